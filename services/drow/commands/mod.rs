@@ -1,0 +1,2 @@
+//! One module per `drow` subcommand.
+pub mod sensors;

@@ -1,0 +1,52 @@
+//! Typed errors that name the file, line and field at fault.
+
+use std::path::{Path, PathBuf};
+
+/// Everything the library can refuse, each variant saying *what* and *where*.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: field {field}: {msg}")]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        field: String,
+        msg: String,
+    },
+    #[error("{path}:{line}: scan has {got} beams but the sensor ({sensor}) has {expected}")]
+    BeamCount {
+        path: PathBuf,
+        line: usize,
+        sensor: String,
+        expected: usize,
+        got: usize,
+    },
+    #[error("{path}: {msg}")]
+    Format { path: PathBuf, msg: String },
+    #[error("config {path}: {msg}")]
+    Config { path: PathBuf, msg: String },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
+        Error::Io { path: path.as_ref().to_path_buf(), source }
+    }
+    pub fn parse(path: impl AsRef<Path>, line: usize, field: impl Into<String>, msg: impl Into<String>) -> Self {
+        Error::Parse { path: path.as_ref().to_path_buf(), line, field: field.into(), msg: msg.into() }
+    }
+    pub fn format(path: impl AsRef<Path>, msg: impl Into<String>) -> Self {
+        Error::Format { path: path.as_ref().to_path_buf(), msg: msg.into() }
+    }
+    pub fn config(path: impl AsRef<Path>, msg: impl Into<String>) -> Self {
+        Error::Config { path: path.as_ref().to_path_buf(), msg: msg.into() }
+    }
+}

@@ -1,0 +1,16 @@
+//! DROW3: person, wheelchair and walker detection in 2D laser scans
+//! (Beyer et al., "Deep Person Detection in 2D Range Data", RA-L 2018).
+//!
+//! This crate is the project's shared library: the data layout, the paper's pre- and
+//! post-processing steps and evaluation. Services and the `drow` command are thin binaries
+//! over it.
+
+pub mod dataset;
+pub mod detections;
+pub mod error;
+pub mod geometry;
+pub mod npy;
+pub mod plot;
+pub mod sensor;
+
+pub use error::{Error, Result};
