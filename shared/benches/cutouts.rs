@@ -1,0 +1,2 @@
+//! Criterion benchmark: cutouts (run: cargo bench --bench cutouts).
+fn main() {}

@@ -1,0 +1,2 @@
+//! Criterion benchmark: sim (run: cargo bench --bench sim).
+fn main() {}

@@ -1,0 +1,2 @@
+//! Criterion benchmark: voting (run: cargo bench --bench voting).
+fn main() {}

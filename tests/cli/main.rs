@@ -1,0 +1,6 @@
+//! The `drow` command end to end, as a user runs it: real files in, real files out.
+
+mod common;
+mod cutouts;
+mod eval;
+mod sim;

@@ -1,0 +1,1 @@
+//! Golden: cutouts (see ../shared/golden/README.md).

@@ -1,0 +1,1 @@
+//! Golden: eval (see ../shared/golden/README.md).

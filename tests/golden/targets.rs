@@ -1,0 +1,1 @@
+//! Golden: targets (see ../shared/golden/README.md).

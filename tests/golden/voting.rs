@@ -1,0 +1,1 @@
+//! Golden: voting (see ../shared/golden/README.md).
