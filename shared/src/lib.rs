@@ -11,6 +11,7 @@ pub mod error;
 pub mod geometry;
 pub mod npy;
 pub mod plot;
+pub mod runtime;
 pub mod sensor;
 
 pub use error::{Error, Result};

@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Installs what the project needs on a fresh Debian machine that has Rust, Python 3 and pip:
+# a project-local venv (.venv) with ONNX Runtime, whose shared library the Rust code loads.
+#   scripts/setup.sh           runtime only (ONNX Runtime, iceoryx2 bindings, pytest)
+#   scripts/setup.sh --train   also the training stack (PyTorch, ONNX tools)
+# Idempotent: a second run only checks.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+venv="$root/.venv"
+
+want_train=0
+for a in "$@"; do
+  case "$a" in
+    --train) want_train=1 ;;
+    *) echo "setup.sh: unknown argument '$a' (use --train)" >&2; exit 2 ;;
+  esac
+done
+
+command -v cargo >/dev/null || { echo "setup.sh: cargo not found: install Rust (rustup) first" >&2; exit 1; }
+command -v python3 >/dev/null || { echo "setup.sh: python3 not found" >&2; exit 1; }
+
+make_venv() {
+  if python3 -m venv "$venv" 2>/dev/null; then return; fi
+  # Debian without python3-venv: virtualenv from PyPI does the same job.
+  rm -rf "$venv"
+  echo "setup.sh: 'python3 -m venv' unavailable; using virtualenv" >&2
+  python3 -m pip install --user --quiet virtualenv 2>/dev/null \
+    || python3 -m pip install --user --quiet --break-system-packages virtualenv
+  python3 -m virtualenv --quiet "$venv"
+}
+
+[ -x "$venv/bin/python" ] || make_venv
+py="$venv/bin/python"
+
+# Install a requirements file only when it changed since the last successful install.
+install_reqs() {
+  local req="$1" stamp="$venv/.installed-$(basename "$1")"
+  if [ -f "$stamp" ] && cmp -s "$req" "$stamp"; then return; fi
+  echo "setup.sh: installing $req into .venv" >&2
+  "$py" -m pip install --quiet --disable-pip-version-check -r "$req"
+  cp "$req" "$stamp"
+}
+
+install_reqs scripts/requirements.txt
+if [ "$want_train" = 1 ]; then
+  install_reqs scripts/requirements-train.txt
+fi
+
+# A stable path to ONNX Runtime's shared library for the Rust runtime (ORT_DYLIB_PATH).
+lib=$(ls "$venv"/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* 2>/dev/null | head -n 1)
+[ -n "$lib" ] || { echo "setup.sh: onnxruntime's libonnxruntime.so not found in .venv" >&2; exit 1; }
+ln -sf "$lib" "$venv/libonnxruntime.so"
+echo "setup.sh: ready (ONNX Runtime: .venv/libonnxruntime.so -> ${lib#$root/})" >&2
