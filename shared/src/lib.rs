@@ -5,6 +5,7 @@
 //! post-processing steps and evaluation. Services and the `drow` command are thin binaries
 //! over it.
 
+pub mod cutout;
 pub mod dataset;
 pub mod detections;
 pub mod error;
@@ -12,5 +13,6 @@ pub mod geometry;
 pub mod npy;
 pub mod plot;
 pub mod sensor;
+pub mod targets;
 
 pub use error::{Error, Result};
