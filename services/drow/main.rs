@@ -19,6 +19,8 @@ struct Cli {
 enum Command {
     /// List the built-in sensor profiles.
     Sensors(commands::sensors::Args),
+    /// Write the temporal cutouts (network input) of one scan of a recording as .npy.
+    Cutouts(commands::cutouts::Args),
 }
 
 fn main() -> ExitCode {
@@ -29,6 +31,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command {
         Command::Sensors(a) => commands::sensors::run(a),
+        Command::Cutouts(a) => commands::cutouts::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
