@@ -12,5 +12,6 @@ pub mod geometry;
 pub mod npy;
 pub mod plot;
 pub mod sensor;
+pub mod voting;
 
 pub use error::{Error, Result};
