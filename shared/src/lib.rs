@@ -8,6 +8,7 @@
 pub mod dataset;
 pub mod detections;
 pub mod error;
+pub mod eval;
 pub mod geometry;
 pub mod npy;
 pub mod plot;

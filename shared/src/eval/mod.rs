@@ -1,0 +1,317 @@
+//! Evaluation — the paper's evaluation protocol: precision-recall curves over all detection
+//! thresholds, a detection being correct when it is matched one-to-one to a label of its
+//! frame within a radius (0.5 m, and the stricter 0.3 m), summarised as AUC, peak-F1 and
+//! EER per class (wheelchair, walker, person) and class-agnostic (all labels jointly, scored
+//! by the foreground sum `p_wc + p_wa + p_wp`).
+//!
+//! Exactly the reference code's `prec_rec_2d`, `auc`, `peakf1` and `eer`
+//! (`../shared/golden/README.md`, "Evaluation"), in float64. Note that its AUC integrates
+//! from the first point's recall (no `(0, 1)` point is added), so a perfect detector on `N`
+//! labels scores `(N - 1) / N`, while its peak-F1 and EER are 1.
+//!
+//! [`curve`] is the algorithm on plain frames/labels/scores; [`evaluate`] applies it to DROW
+//! sequences and JSON-lines detections (what `drow eval` runs); [`plot`] draws the curves.
+
+pub mod curve;
+pub mod plot;
+
+pub use curve::{pr_curve, Label, Metrics, PrCurve, Scored};
+
+use crate::dataset::{Class, Sequence};
+use crate::detections::Detection;
+use crate::error::{Error, Result};
+use crate::geometry::rphi_to_xy;
+use std::collections::HashMap;
+use std::io::Write;
+
+/// What a curve is computed for: one class, or all classes jointly.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scope {
+    /// One foreground class: its labels, scored by its probability.
+    Class(Class),
+    /// Every label, scored by the foreground sum.
+    Agnostic,
+}
+
+impl Scope {
+    /// Wheelchair, walker, person, agnostic: the order of every table and file.
+    pub const ALL: [Scope; 4] = [Scope::Class(Class::Wheelchair), Scope::Class(Class::Walker), Scope::Class(Class::Person), Scope::Agnostic];
+
+    /// `wheelchair`, `walker`, `person` or `agnostic`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scope::Class(c) => c.name(),
+            Scope::Agnostic => "agnostic",
+        }
+    }
+
+    /// The score a detection is ranked by.
+    pub fn score(self, probs: &[f64; 4]) -> f64 {
+        match self {
+            Scope::Class(c) => probs[c.index()],
+            Scope::Agnostic => probs[1] + probs[2] + probs[3],
+        }
+    }
+
+    fn includes(self, class: Class) -> bool {
+        self == Scope::Agnostic || self == Scope::Class(class)
+    }
+}
+
+/// One scope's curve and numbers.
+#[derive(Clone, Debug)]
+pub struct ScopeResult {
+    /// Which class (or agnostic).
+    pub scope: Scope,
+    /// The full curve.
+    pub curve: PrCurve,
+    /// AUC, peak-F1, EER.
+    pub metrics: Metrics,
+}
+
+/// Every scope at one matching radius.
+#[derive(Clone, Debug)]
+pub struct RadiusResult {
+    /// Matching radius, metres.
+    pub radius: f64,
+    /// In [`Scope::ALL`] order.
+    pub scopes: Vec<ScopeResult>,
+}
+
+/// The evaluation of a detection set against labelled sequences.
+#[derive(Clone, Debug)]
+pub struct EvalReport {
+    /// Labelled frames over all sequences (a labelled frame may be empty).
+    pub labelled_frames: usize,
+    /// Detections on labelled frames, which were scored.
+    pub scored_detections: usize,
+    /// Detections on unlabelled frames, which were ignored.
+    pub ignored_detections: usize,
+    /// One result per radius, in the order asked for.
+    pub radii: Vec<RadiusResult>,
+}
+
+/// Scores `detections` against every labelled frame of `sequences` at each radius.
+/// Labels are polar `(r, phi)`, turned into DROW x/y. A labelled frame without labels of a
+/// class counts that class's detections there as false positives; detections on frames
+/// that are not labelled are ignored. Errors: a detection naming a sequence not given, or a
+/// `seq` that is not a scan of its sequence; two sequences with one name; a radius that is
+/// not a positive number; non-finite detection values.
+pub fn evaluate(sequences: &[Sequence], detections: &[Detection], radii: &[f64]) -> Result<EvalReport> {
+    if let Some(r) = radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
+        return Err(Error::Invalid(format!("evaluation radius {r} (need a positive number of metres)")));
+    }
+    let mut by_name: HashMap<&str, usize> = HashMap::new();
+    for (i, s) in sequences.iter().enumerate() {
+        if let Some(j) = by_name.insert(s.name.as_str(), i) {
+            return Err(Error::Invalid(format!(
+                "two sequences are named '{}' ({} and {}); detections could not tell them apart",
+                s.name,
+                sequences[j].prefix.display(),
+                s.prefix.display()
+            )));
+        }
+    }
+    // Frame ids: labelled frames numbered over all sequences.
+    let mut frame_ids: HashMap<(usize, u64), usize> = HashMap::new();
+    let mut labels: Vec<(Class, Label)> = Vec::new();
+    for (si, s) in sequences.iter().enumerate() {
+        for (&seq, frame_labels) in &s.labels {
+            let frame = frame_ids.len();
+            frame_ids.insert((si, seq), frame);
+            for (class, (r, phi)) in frame_labels.iter() {
+                let (x, y) = rphi_to_xy(r, phi);
+                labels.push((class, Label { frame, x, y }));
+            }
+        }
+    }
+    let mut scored: Vec<(usize, &Detection)> = Vec::new();
+    let mut ignored = 0;
+    for (n, d) in detections.iter().enumerate() {
+        let Some(&si) = by_name.get(d.sequence.as_str()) else {
+            let mut known: Vec<&str> = by_name.keys().copied().collect();
+            known.sort_unstable();
+            return Err(Error::Invalid(format!(
+                "detection {} names sequence '{}', which is not among the data (sequences: {})",
+                n + 1,
+                d.sequence,
+                known.join(", ")
+            )));
+        };
+        if !(d.x.is_finite() && d.y.is_finite() && d.probs.iter().all(|p| p.is_finite())) {
+            return Err(Error::Invalid(format!("detection {} ({} seq {}) has a non-finite value", n + 1, d.sequence, d.seq)));
+        }
+        match frame_ids.get(&(si, d.seq)) {
+            Some(&frame) => scored.push((frame, d)),
+            None if sequences[si].row_of_seq(d.seq).is_some() => ignored += 1,
+            None => {
+                return Err(Error::Invalid(format!(
+                    "detection {} names seq {} of '{}', which has no such scan",
+                    n + 1,
+                    d.seq,
+                    d.sequence
+                )))
+            }
+        }
+    }
+    let results = radii
+        .iter()
+        .map(|&radius| RadiusResult {
+            radius,
+            scopes: Scope::ALL
+                .iter()
+                .map(|&scope| {
+                    let dets: Vec<Scored> =
+                        scored.iter().map(|(frame, d)| Scored { frame: *frame, x: d.x, y: d.y, score: scope.score(&d.probs) }).collect();
+                    let labs: Vec<Label> = labels.iter().filter(|(c, _)| scope.includes(*c)).map(|(_, l)| *l).collect();
+                    let curve = pr_curve(&dets, &labs, radius);
+                    ScopeResult { scope, metrics: curve.metrics(), curve }
+                })
+                .collect(),
+        })
+        .collect();
+    Ok(EvalReport { labelled_frames: frame_ids.len(), scored_detections: scored.len(), ignored_detections: ignored, radii: results })
+}
+
+/// A metric as a percentage with one decimal, `-` where undefined.
+fn percent(v: Option<f64>) -> String {
+    v.map_or_else(|| "-".to_string(), |v| format!("{:.1}", 100.0 * v))
+}
+
+impl EvalReport {
+    /// The human-readable table: per radius, one row per scope with the number of labels,
+    /// AUC, peak-F1 and EER in percent.
+    pub fn table(&self) -> String {
+        let mut t = format!(
+            "{} labelled frames, {} detections scored, {} on unlabelled frames ignored\n",
+            self.labelled_frames, self.scored_detections, self.ignored_detections
+        );
+        for r in &self.radii {
+            t += &format!("radius {} m\n{:<12} {:>7} {:>7} {:>8} {:>7}\n", r.radius, "class", "labels", "AUC", "peak-F1", "EER");
+            for s in &r.scopes {
+                t += &format!(
+                    "{:<12} {:>7} {:>7} {:>8} {:>7}\n",
+                    s.scope.name(),
+                    s.curve.n_labels,
+                    percent(s.metrics.auc),
+                    percent(s.metrics.peak_f1),
+                    percent(s.metrics.eer)
+                );
+            }
+        }
+        t
+    }
+
+    /// Every curve point as CSV: `radius,class,rank,threshold,recall,precision`
+    /// (rank 1 = the highest-scored detection; recall empty where undefined).
+    pub fn write_csv(&self, mut w: impl Write) -> std::io::Result<()> {
+        writeln!(w, "radius,class,rank,threshold,recall,precision")?;
+        for r in &self.radii {
+            for s in &r.scopes {
+                let c = &s.curve;
+                for i in 0..c.threshold.len() {
+                    let recall = if c.recall[i].is_nan() { String::new() } else { c.recall[i].to_string() };
+                    writeln!(w, "{},{},{},{},{},{}", r.radius, s.scope.name(), i + 1, c.threshold[i], recall, c.precision[i])?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The machine-readable summary (metrics as fractions, `null` where undefined):
+    /// `{"labelled_frames", "scored_detections", "ignored_detections",
+    ///   "results": [{"radius", "classes": {NAME: {"labels", "auc", "peak_f1", "eer"}}}]}`.
+    pub fn to_json(&self) -> serde_json::Value {
+        let results: Vec<serde_json::Value> = self
+            .radii
+            .iter()
+            .map(|r| {
+                let classes: serde_json::Map<String, serde_json::Value> = r
+                    .scopes
+                    .iter()
+                    .map(|s| {
+                        let m = s.metrics;
+                        let v = serde_json::json!({"labels": s.curve.n_labels, "auc": m.auc, "peak_f1": m.peak_f1, "eer": m.eer});
+                        (s.scope.name().to_string(), v)
+                    })
+                    .collect();
+                serde_json::json!({"radius": r.radius, "classes": classes})
+            })
+            .collect();
+        serde_json::json!({
+            "labelled_frames": self.labelled_frames,
+            "scored_detections": self.scored_detections,
+            "ignored_detections": self.ignored_detections,
+            "results": results,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::FrameLabels;
+    use crate::sensor::SensorProfile;
+    use std::collections::BTreeMap;
+
+    fn sequence(name: &str) -> Sequence {
+        let scans = (0..4).map(|seq| crate::dataset::Scan { seq, time: seq as f64, ranges: vec![1.0; 3] }).collect();
+        let mut labels = BTreeMap::new();
+        labels.insert(1, FrameLabels { persons: vec![(2.0, 0.0)], walkers: vec![(3.0, 0.5)], ..Default::default() });
+        labels.insert(2, FrameLabels::default());
+        let mut sensor = SensorProfile::drow_s300();
+        sensor.n_beams = 3;
+        Sequence { name: name.into(), prefix: name.into(), sensor, scans, labels, odom: None }
+    }
+
+    fn det(sequence: &str, seq: u64, (r, phi): (f64, f64), probs: [f64; 4]) -> Detection {
+        let (x, y) = rphi_to_xy(r, phi);
+        Detection { sequence: sequence.into(), seq, x, y, probs, votes: None }
+    }
+
+    #[test]
+    fn classes_agnostic_empty_and_unlabelled_frames() {
+        let seqs = [sequence("a")];
+        let dets = [
+            det("a", 1, (2.0, 0.0), [0.1, 0.0, 0.1, 0.8]),  // the person
+            det("a", 1, (3.0, 0.5), [0.3, 0.0, 0.6, 0.1]),  // the walker
+            det("a", 2, (1.0, 0.0), [0.5, 0.0, 0.0, 0.5]),  // on a labelled empty frame: FP
+            det("a", 3, (1.0, 0.0), [0.0, 0.0, 0.0, 1.0]),  // unlabelled frame: ignored
+        ];
+        let rep = evaluate(&seqs, &dets, &[0.5, 0.3]).unwrap();
+        assert_eq!((rep.labelled_frames, rep.scored_detections, rep.ignored_detections), (2, 3, 1));
+        let person = &rep.radii[0].scopes[2];
+        assert_eq!(person.scope, Scope::Class(Class::Person));
+        assert_eq!(person.curve.n_labels, 1);
+        // Scores 0.8 (TP), 0.5 (FP on the empty frame), 0.1 (the walker, FP as a person).
+        assert_eq!(person.curve.precision, vec![1.0, 0.5, 1.0 / 3.0]);
+        let agnostic = &rep.radii[0].scopes[3];
+        assert_eq!(agnostic.curve.n_labels, 2);
+        assert_eq!(agnostic.curve.recall, vec![0.5, 1.0, 1.0]);
+        let wheelchair = &rep.radii[0].scopes[0];
+        assert_eq!(wheelchair.metrics, Metrics::default(), "no wheelchair labels: undefined");
+        let table = rep.table();
+        assert!(table.contains("radius 0.3 m") && table.lines().any(|l| l.starts_with("wheelchair") && l.contains('-')), "{table}");
+        let json = rep.to_json();
+        assert_eq!(json["results"][0]["classes"]["person"]["peak_f1"], 1.0);
+        assert!(json["results"][1]["classes"]["wheelchair"]["auc"].is_null());
+        let mut csv = Vec::new();
+        rep.write_csv(&mut csv).unwrap();
+        let csv = String::from_utf8(csv).unwrap();
+        assert_eq!(csv.lines().count(), 1 + 2 * 4 * 3);
+        assert!(csv.contains("0.5,person,1,0.8,1,1\n"), "{csv}");
+    }
+
+    #[test]
+    fn bad_detections_are_named() {
+        let seqs = [sequence("a")];
+        let e = evaluate(&seqs, &[det("b", 1, (1.0, 0.0), [1.0, 0.0, 0.0, 0.0])], &[0.5]).unwrap_err().to_string();
+        assert!(e.contains("detection 1") && e.contains("'b'") && e.contains("sequences: a"), "{e}");
+        let e = evaluate(&seqs, &[det("a", 99, (1.0, 0.0), [1.0, 0.0, 0.0, 0.0])], &[0.5]).unwrap_err().to_string();
+        assert!(e.contains("seq 99"), "{e}");
+        let e = evaluate(&seqs, &[], &[-0.5]).unwrap_err().to_string();
+        assert!(e.contains("radius"), "{e}");
+        let e = evaluate(&[sequence("a"), sequence("a")], &[], &[0.5]).unwrap_err().to_string();
+        assert!(e.contains("two sequences"), "{e}");
+    }
+}
