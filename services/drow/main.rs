@@ -19,6 +19,8 @@ struct Cli {
 enum Command {
     /// List the built-in sensor profiles.
     Sensors(commands::sensors::Args),
+    /// Score detections against labelled sequences: per-class and agnostic AUC, peak-F1, EER.
+    Eval(commands::eval::Args),
 }
 
 fn main() -> ExitCode {
@@ -29,6 +31,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command {
         Command::Sensors(a) => commands::sensors::run(a),
+        Command::Eval(a) => commands::eval::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,1 +1,102 @@
-//! `drow eval`.
+//! `drow eval` on the real recording `leigh_pos1`, with detections made from its labels.
+
+use crate::common::{drow, drow_ok, leigh_dir};
+use drow::dataset::Sequence;
+use drow::detections::{write_jsonl, Detection};
+use drow::geometry::rphi_to_xy;
+use std::path::Path;
+
+/// One detection per person label; `perturb(k, x, y)` may move or drop the k-th.
+fn detections_from_labels(seq: &Sequence, perturb: impl Fn(usize, f64, f64) -> Option<(f64, f64)>) -> Vec<Detection> {
+    let labels = seq.labels.iter().flat_map(|(&frame, l)| l.persons.iter().map(move |&p| (frame, p)));
+    labels
+        .enumerate()
+        .filter_map(|(k, (frame, (r, phi)))| {
+            let (x, y) = rphi_to_xy(r, phi);
+            let (x, y) = perturb(k, x, y)?;
+            // Distinct scores, so that the ranking does not rest on input order.
+            let p = 0.6 + 0.3 * ((k * 7919) % 100) as f64 / 100.0;
+            Some(Detection { sequence: seq.name.clone(), seq: frame, x, y, probs: [1.0 - p, 0.0, 0.02, p - 0.02], votes: None })
+        })
+        .collect()
+}
+
+fn write(path: &Path, dets: &[Detection]) {
+    let mut buf = Vec::new();
+    write_jsonl(&mut buf, dets).unwrap();
+    std::fs::write(path, buf).unwrap();
+}
+
+/// The table's `(AUC, peak-F1, EER)` cells of `class` in the block of `radius`.
+fn row<'a>(table: &'a str, radius: &str, class: &str) -> Vec<&'a str> {
+    let block = table.split("radius ").find(|b| b.starts_with(&format!("{radius} m"))).unwrap_or_else(|| panic!("no radius {radius}:\n{table}"));
+    let line = block.lines().find(|l| l.starts_with(class)).unwrap_or_else(|| panic!("no {class} row:\n{table}"));
+    line.split_whitespace().skip(2).collect()
+}
+
+#[test]
+fn perfect_and_perturbed_detections_on_leigh_pos1() {
+    let Some(leigh) = leigh_dir("perfect_and_perturbed_detections_on_leigh_pos1") else { return };
+    let prefix = leigh.join("leigh_pos1");
+    let seq = Sequence::load(&prefix, None).unwrap();
+    let n = seq.labels.values().map(|l| l.persons.len()).sum::<usize>();
+    let dir = tempfile::tempdir().unwrap();
+    let data = prefix.to_str().unwrap();
+
+    // Perfect: every label found. The reference AUC integrates from recall 1/n, so (n-1)/n.
+    let perfect = dir.path().join("perfect.jsonl");
+    write(&perfect, &detections_from_labels(&seq, |_, x, y| Some((x, y))));
+    let (png, csv, json) = (dir.path().join("pr.png"), dir.path().join("pr.csv"), dir.path().join("pr.json"));
+    let out = drow_ok(&[
+        "eval", "--data", data, "--detections", perfect.to_str().unwrap(), "--plot", png.to_str().unwrap(),
+        "--curves", csv.to_str().unwrap(), "--json", json.to_str().unwrap(),
+    ]);
+    let auc = format!("{:.1}", 100.0 * (n - 1) as f64 / n as f64);
+    assert_eq!(row(&out, "0.5", "person"), vec![auc.as_str(), "100.0", "100.0"], "{out}");
+    assert_eq!(row(&out, "0.5", "agnostic"), vec![auc.as_str(), "100.0", "100.0"], "{out}");
+    assert_eq!(row(&out, "0.5", "wheelchair"), vec!["-", "-", "-"], "no wheelchair labels: {out}");
+    assert!(out.starts_with(&format!("{} labelled frames, {n} detections scored", seq.labels.len())), "{out}");
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+    let curves = std::fs::read_to_string(&csv).unwrap();
+    assert!(curves.starts_with("radius,class,rank,threshold,recall,precision\n"));
+    assert_eq!(curves.lines().count(), 1 + 2 * n, "person and agnostic curves, one row per detection");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(summary["results"][0]["classes"]["person"]["peak_f1"], 1.0);
+    assert_eq!(summary["results"][0]["classes"]["person"]["labels"], n);
+
+    // Perturbed: every 4th moved 0.4 m (a hit at 0.5 m, a miss at 0.3 m), every 10th
+    // dropped, plus a confident false positive 3 m off in every 5th frame.
+    let mut dets = detections_from_labels(&seq, |k, x, y| match k {
+        _ if k % 10 == 9 => None,
+        _ if k % 4 == 0 => Some((x + 0.4, y)),
+        _ => Some((x, y)),
+    });
+    let fps: Vec<Detection> =
+        dets.iter().step_by(5).map(|d| Detection { x: d.x + 3.0, probs: [0.02, 0.0, 0.0, 0.98], ..d.clone() }).collect();
+    dets.extend(fps);
+    let perturbed = dir.path().join("perturbed.jsonl");
+    write(&perturbed, &dets);
+    let out = drow_ok(&["eval", "--data", data, "--detections", perturbed.to_str().unwrap(), "--radius", "0.5", "--radius", "0.3"]);
+    let cell = |radius, class, i: usize| -> f64 { row(&out, radius, class)[i].parse().unwrap() };
+    let (auc_05, auc_03) = (cell("0.5", "person", 0), cell("0.3", "person", 0));
+    assert!(auc_03 < auc_05 && auc_05 < 90.0 && auc_03 > 20.0, "AUC {auc_05} at 0.5 m, {auc_03} at 0.3 m:\n{out}");
+    assert!(cell("0.5", "person", 1) < 100.0 && cell("0.3", "person", 1) < cell("0.5", "person", 1), "{out}");
+}
+
+#[test]
+fn bad_detections_fail_with_one_line() {
+    let Some(leigh) = leigh_dir("bad_detections_fail_with_one_line") else { return };
+    let data = leigh.join("leigh_pos1");
+    let dir = tempfile::tempdir().unwrap();
+    let unknown = dir.path().join("unknown.jsonl");
+    std::fs::write(&unknown, "{\"sequence\":\"elsewhere\",\"seq\":2,\"x\":0,\"y\":1,\"probs\":[0,0,0,1]}\n").unwrap();
+    let malformed = dir.path().join("malformed.jsonl");
+    std::fs::write(&malformed, "{\"sequence\":\"leigh_pos1\",\"seq\":2,\"x\":0,\"y\":1,\"probs\":[0,0,0,1]}\n{\"x\":\n").unwrap();
+    for (file, expect) in [(&unknown, "'elsewhere', which is not among the data"), (&malformed, "malformed.jsonl:2")] {
+        let out = drow(&["eval", "--data", data.to_str().unwrap(), "--detections", file.to_str().unwrap()]);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        let err_line = err.lines().find(|l| l.starts_with("drow: error:")).unwrap_or_else(|| panic!("{err}"));
+        assert!(err_line.contains(expect), "{err}");
+    }
+}

@@ -203,19 +203,19 @@ impl EvalReport {
     }
 
     /// Every curve point as CSV: `radius,class,rank,threshold,recall,precision`
-    /// (rank 1 = the highest-scored detection; recall empty where undefined).
+    /// (rank 1 = the highest-scored detection). Classes without labels have no curve and
+    /// no rows.
     pub fn write_csv(&self, mut w: impl Write) -> std::io::Result<()> {
         writeln!(w, "radius,class,rank,threshold,recall,precision")?;
         for r in &self.radii {
-            for s in &r.scopes {
+            for s in r.scopes.iter().filter(|s| s.curve.n_labels > 0) {
                 let c = &s.curve;
                 for i in 0..c.threshold.len() {
-                    let recall = if c.recall[i].is_nan() { String::new() } else { c.recall[i].to_string() };
-                    writeln!(w, "{},{},{},{},{},{}", r.radius, s.scope.name(), i + 1, c.threshold[i], recall, c.precision[i])?;
+                    writeln!(w, "{},{},{},{},{},{}", r.radius, s.scope.name(), i + 1, c.threshold[i], c.recall[i], c.precision[i])?;
                 }
             }
         }
-        Ok(())
+        w.flush()
     }
 
     /// The machine-readable summary (metrics as fractions, `null` where undefined):
@@ -298,7 +298,7 @@ mod tests {
         let mut csv = Vec::new();
         rep.write_csv(&mut csv).unwrap();
         let csv = String::from_utf8(csv).unwrap();
-        assert_eq!(csv.lines().count(), 1 + 2 * 4 * 3);
+        assert_eq!(csv.lines().count(), 1 + 2 * 3 * 3, "no rows for the class without labels");
         assert!(csv.contains("0.5,person,1,0.8,1,1\n"), "{csv}");
     }
 

@@ -37,6 +37,9 @@ pub fn plot_pr(report: &EvalReport, path: &Path) -> Result<()> {
             .x_desc("Recall [%]")
             .y_desc("Precision [%]")
             .label_style(("sans-serif", 14))
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{v:.0}"))
+            .light_line_style(RGBColor(238, 238, 238))
             .draw()
             .map_err(|e| fail(&e))?;
         let grey = RGBColor(160, 160, 160);
@@ -53,8 +56,13 @@ pub fn plot_pr(report: &EvalReport, path: &Path) -> Result<()> {
                 100.0 * s.metrics.peak_f1.unwrap_or(0.0),
                 100.0 * s.metrics.eer.unwrap_or(0.0)
             );
-            chart
-                .draw_series(LineSeries::new(points, c.stroke_width(2)))
+            // The agnostic curve often lies on a class's: dashed, so both stay visible.
+            let drawn = if s.scope == Scope::Agnostic {
+                chart.draw_series(DashedLineSeries::new(points, 8, 5, c.stroke_width(2)))
+            } else {
+                chart.draw_series(LineSeries::new(points, c.stroke_width(2)))
+            };
+            drawn
                 .map_err(|e| fail(&e))?
                 .label(label)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));

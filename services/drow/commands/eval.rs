@@ -1,0 +1,55 @@
+//! `drow eval`: scores a detections file against the labelled frames of DROW sequences —
+//! per-class and class-agnostic precision-recall, AUC, peak-F1 and EER (the paper's protocol).
+
+use anyhow::Context;
+use drow::eval::{evaluate, plot::plot_pr};
+use drow::sensor::SensorProfile;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Sequences to score against: prefixes (`DIR/NAME`), `.csv` files or dataset directories.
+    #[arg(long, required = true, num_args = 1..)]
+    data: Vec<PathBuf>,
+    /// Detections as JSON lines (`{"sequence","seq","x","y","probs"}`), e.g. from `drow detect`.
+    #[arg(long)]
+    detections: PathBuf,
+    /// Matching radius in metres; repeat (or separate with commas) for several.
+    #[arg(long, default_values_t = [0.5], value_delimiter = ',')]
+    radius: Vec<f64>,
+    /// Write the precision-recall figure (PNG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Write every curve point as CSV (`radius,class,rank,threshold,recall,precision`).
+    #[arg(long)]
+    curves: Option<PathBuf>,
+    /// Write the metrics as JSON (fractions; `null` where undefined).
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Sensor geometry for sequences without a `.sensor.json` (built-in name or TOML file).
+    #[arg(long)]
+    sensor: Option<String>,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let sensor = a.sensor.as_deref().map(SensorProfile::load).transpose()?;
+    let sequences = drow::dataset::load_sequences(&a.data, sensor.as_ref())?;
+    let detections = drow::detections::read_jsonl(&a.detections)?;
+    let report = evaluate(&sequences, &detections, &a.radius).with_context(|| format!("scoring {}", a.detections.display()))?;
+    print!("{}", report.table());
+    if let Some(path) = &a.curves {
+        let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        report.write_csv(std::io::BufWriter::new(file)).with_context(|| format!("writing {}", path.display()))?;
+        tracing::info!("wrote {}", path.display());
+    }
+    if let Some(path) = &a.json {
+        let text = serde_json::to_string_pretty(&report.to_json())? + "\n";
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        tracing::info!("wrote {}", path.display());
+    }
+    if let Some(path) = &a.plot {
+        plot_pr(&report, path)?;
+        tracing::info!("wrote {}", path.display());
+    }
+    Ok(())
+}
