@@ -21,6 +21,8 @@ enum Command {
     Sensors(commands::sensors::Args),
     /// Write the temporal cutouts (network input) of one scan of a recording as .npy.
     Cutouts(commands::cutouts::Args),
+    /// Score detections against labelled sequences: per-class and agnostic AUC, peak-F1, EER.
+    Eval(commands::eval::Args),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +34,7 @@ fn main() -> ExitCode {
     let result: anyhow::Result<()> = match cli.command {
         Command::Sensors(a) => commands::sensors::run(a),
         Command::Cutouts(a) => commands::cutouts::run(a),
+        Command::Eval(a) => commands::eval::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -9,11 +9,13 @@ pub mod cutout;
 pub mod dataset;
 pub mod detections;
 pub mod error;
+pub mod eval;
 pub mod geometry;
 pub mod npy;
 pub mod plot;
 pub mod runtime;
 pub mod sensor;
 pub mod targets;
+pub mod voting;
 
 pub use error::{Error, Result};

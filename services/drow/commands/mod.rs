@@ -1,3 +1,4 @@
 //! One module per `drow` subcommand.
 pub mod cutouts;
+pub mod eval;
 pub mod sensors;
