@@ -12,6 +12,7 @@ pub mod error;
 pub mod eval;
 pub mod geometry;
 pub mod npy;
+pub mod model;
 pub mod plot;
 pub mod runtime;
 pub mod sensor;
