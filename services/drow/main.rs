@@ -19,6 +19,10 @@ struct Cli {
 enum Command {
     /// List the built-in sensor profiles.
     Sensors(commands::sensors::Args),
+    /// Simulate DROW datasets (or print a dataset's statistics with --stats).
+    Sim(commands::sim::Args),
+    /// Draw one frame (scan, labels, detections) as PNG.
+    Render(commands::render::Args),
 }
 
 fn main() -> ExitCode {
@@ -29,6 +33,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command {
         Command::Sensors(a) => commands::sensors::run(a),
+        Command::Sim(a) => commands::sim::run(a),
+        Command::Render(a) => commands::render::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

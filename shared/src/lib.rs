@@ -11,6 +11,8 @@ pub mod error;
 pub mod geometry;
 pub mod npy;
 pub mod plot;
+pub mod render;
 pub mod sensor;
+pub mod sim;
 
 pub use error::{Error, Result};

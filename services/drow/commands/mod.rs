@@ -1,2 +1,4 @@
 //! One module per `drow` subcommand.
 pub mod sensors;
+pub mod render;
+pub mod sim;
