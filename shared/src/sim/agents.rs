@@ -117,6 +117,7 @@ pub struct Agent {
     stance: (f64, f64),
     route: Vec<usize>,
     next: usize,
+    stuck: f64,
 }
 
 /// Cadence in steps per second as a function of walking speed.
@@ -330,6 +331,7 @@ impl Crowd {
                 stance,
                 route: Vec::new(),
                 next: 0,
+                stuck: 0.0,
             });
             crowd.agents.len() - 1
         };
@@ -419,8 +421,15 @@ impl Crowd {
 
     fn new_route(agent: &mut Agent, world: &World, rng: &mut impl Rng) {
         let from = world.nav.nearest(agent.pos);
+        // Most walks go along the corridor or hall; residents with aids rarely enter rooms.
+        let main_share = if matches!(agent.aid, Aid::None) { 0.75 } else { 0.92 };
+        let main: Vec<usize> = (0..world.nav.nodes.len()).filter(|&n| world.nav.area[n] == 0).collect();
         for _ in 0..8 {
-            let to = rng.random_range(0..world.nav.nodes.len());
+            let to = if !main.is_empty() && rng.random::<f64>() < main_share {
+                main[rng.random_range(0..main.len())]
+            } else {
+                rng.random_range(0..world.nav.nodes.len())
+            };
             if let Some(path) = world.nav.path(from, to) {
                 if path.len() >= 3 {
                     agent.route = path;
@@ -537,8 +546,16 @@ impl Crowd {
             match a.motion {
                 Motion::Route => {
                     let reach = if matches!(a.aid, Aid::None) { 0.45 } else { 0.65 };
+                    // Someone blocked (by the robot standing on a waypoint, by a crowd)
+                    // gives up after a while and goes elsewhere.
+                    a.stuck = if a.speed < 0.1 { a.stuck + dt } else { 0.0 };
+                    if a.stuck > 2.5 {
+                        a.stuck = 0.0;
+                        a.next = a.route.len();
+                    }
                     if let Some(&node) = a.route.get(a.next) {
-                        if dist(world.nav.nodes[node], a.pos) < reach {
+                        let target = world.nav.nodes[node];
+                        if dist(target, a.pos) < reach || dist(target, robot) < 0.75 {
                             a.next += 1;
                             if a.next < a.route.len() && rng.random::<f64>() < cfg.pause_prob * 0.15 {
                                 a.motion = Motion::Pause { until: now + rng.random_range(0.5..3.0), face: a.heading + rng.random_range(-1.5..1.5) };
