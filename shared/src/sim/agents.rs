@@ -302,11 +302,13 @@ impl Crowd {
         };
         let speed = |rng: &mut dyn rand::RngCore, max: f64| rng.random_range(cfg.speed_mps[0]..=cfg.speed_mps[1].max(cfg.speed_mps[0])).min(max);
         let mut used_nodes: Vec<usize> = Vec::new();
-        let mut free_node = |rng: &mut dyn rand::RngCore, crowd: &Crowd| -> Option<usize> {
-            for _ in 0..30 {
+        // A waypoint away from the robot and others with `clear` metres to the nearest obstacle.
+        let mut free_node = |rng: &mut dyn rand::RngCore, crowd: &Crowd, clear: f64| -> Option<usize> {
+            for _ in 0..40 {
                 let n = rng.random_range(0..world.nav.nodes.len());
                 let p = world.nav.nodes[n];
-                if dist(p, keep_clear) > 1.2 && !used_nodes.contains(&n) && crowd.agents.iter().all(|a| dist(a.pos, p) > 0.9) {
+                let ok = dist(p, keep_clear) > 1.2 && !used_nodes.contains(&n) && world.obstacles.clearance(p) >= clear;
+                if ok && crowd.agents.iter().all(|a| dist(a.pos, p) > 0.9) {
                     used_nodes.push(n);
                     return Some(n);
                 }
@@ -337,7 +339,7 @@ impl Crowd {
         };
         // Walking people, some in groups.
         for _ in 0..count(cfg.walking, rng) {
-            let Some(n) = free_node(rng, &crowd) else { break };
+            let Some(n) = free_node(rng, &crowd, 0.3) else { break };
             let (body, child) = sample_body(cfg, rng);
             let pref = speed(rng, if child { 1.4 } else { 1.6 });
             let heading = rng.random_range(-3.14..3.14);
@@ -355,7 +357,7 @@ impl Crowd {
         }
         // Standing people, alone or chatting in a circle.
         for _ in 0..count(cfg.standing, rng) {
-            let Some(n) = free_node(rng, &crowd) else { break };
+            let Some(n) = free_node(rng, &crowd, 0.3) else { break };
             let c = world.nav.nodes[n];
             let size = if rng.random::<f64>() < cfg.group_prob { rng.random_range(2..=4) } else { 1 };
             let a0 = rng.random_range(0.0..std::f64::consts::TAU);
@@ -385,7 +387,7 @@ impl Crowd {
         }
         // Walker users.
         for _ in 0..count(cfg.walkers, rng) {
-            let Some(n) = free_node(rng, &crowd) else { break };
+            let Some(n) = free_node(rng, &crowd, 0.65) else { break };
             let (body, _) = sample_body(cfg, rng);
             let aid = Aid::Walker {
                 width: rng.random_range(0.45..0.62),
@@ -399,7 +401,7 @@ impl Crowd {
         }
         // Wheelchairs, some pushed.
         for _ in 0..count(cfg.wheelchairs, rng) {
-            let Some(n) = free_node(rng, &crowd) else { break };
+            let Some(n) = free_node(rng, &crowd, 0.75) else { break };
             let (body, _) = sample_body(cfg, rng);
             let body = match body {
                 Body::Legs { .. } => body,
@@ -522,8 +524,18 @@ impl Crowd {
                 a.vel = (a.vel.0 * 0.5, a.vel.1 * 0.5);
             }
             let new_pos = (a.pos.0 + a.vel.0 * dt, a.pos.1 + a.vel.1 * dt);
-            // Never step through a wall or into furniture.
-            let blocked = world.obstacles.near(new_pos).any(|o| o.distance(new_pos).0 < 0.12);
+            // Never step into a wall or furniture (a step that gets clear again is allowed).
+            let hard = match a.aid {
+                Aid::None if matches!(a.body, Body::Coat { .. }) => 0.2,
+                Aid::None => 0.12,
+                Aid::Walker { .. } => 0.35,
+                Aid::Wheelchair { .. } => 0.45,
+            };
+            let moved = (centre.0 + a.vel.0 * dt, centre.1 + a.vel.1 * dt);
+            // The robot's body (about 0.3 m radius) is an obstacle too.
+            let clearance = |p: P2| world.obstacles.clearance(p).min(dist(p, robot) - 0.3);
+            let (now_clear, new_clear) = (clearance(centre), clearance(moved));
+            let blocked = new_clear < hard && new_clear < now_clear;
             if blocked {
                 a.vel = (0.0, 0.0);
             } else {

@@ -146,6 +146,15 @@ impl Geometry {
         }
     }
 
+    /// Distance from `o` to the nearest point of the shape.
+    pub fn distance_from(&self, o: P2) -> f64 {
+        match *self {
+            Geometry::Segment { p, q } => segment_distance(o, p, q),
+            Geometry::Circle { centre, radius } => ((o.0 - centre.0).hypot(o.1 - centre.1) - radius).max(0.0),
+            Geometry::Ellipse { centre, a, b, .. } => ((o.0 - centre.0).hypot(o.1 - centre.1) - a.max(b)).max(0.0),
+        }
+    }
+
     /// The bearing interval `(start, width)` under which the shape is seen from `o`
     /// (start in [-pi, pi), width < pi), or `None` when it is farther than `max_range`
     /// or encloses `o`.
@@ -247,8 +256,15 @@ impl BeamFan {
         assert_eq!(hits.len(), self.len(), "one hit slot per beam");
         let (sh, ch) = heading.sin_cos();
         let n = self.len() as isize;
-        for shape in shapes {
-            let Some((start, width)) = shape.geometry.bearing_interval(origin, max_range) else { continue };
+        // Nearest shapes first, so that farther ones are skipped on beams already hit closer.
+        let mut order: Vec<(f64, usize, f64, f64)> = shapes
+            .iter()
+            .enumerate()
+            .filter_map(|(k, s)| s.geometry.bearing_interval(origin, max_range).map(|(a, w)| (s.geometry.distance_from(origin), k, a, w)))
+            .collect();
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for &(nearest, k, start, width) in &order {
+            let shape = &shapes[k];
             // Beams whose world bearing heading + first + i*inc lies in [start, start + width],
             // trying the interval and its copy one turn lower (the fan may cross +-pi).
             let rel = wrap(start - heading);
@@ -258,6 +274,9 @@ impl BeamFan {
                 let (lo, hi) = (lo.max(0), hi.min(n - 1));
                 for i in lo..=hi {
                     let i = i as usize;
+                    if hits[i].range <= nearest {
+                        continue;
+                    }
                     let (dc, ds) = self.directions[i];
                     let d = (ch * dc - sh * ds, sh * dc + ch * ds);
                     let Some(hit) = intersect(&shape.geometry, origin, d) else { continue };
