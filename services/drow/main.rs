@@ -23,6 +23,10 @@ enum Command {
     Cutouts(commands::cutouts::Args),
     /// Score detections against labelled sequences: per-class and agnostic AUC, peak-F1, EER.
     Eval(commands::eval::Args),
+    /// Simulate DROW datasets (or print a dataset's statistics with --stats).
+    Sim(commands::sim::Args),
+    /// Draw one frame (scan, labels, detections) as PNG.
+    Render(commands::render::Args),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +39,8 @@ fn main() -> ExitCode {
         Command::Sensors(a) => commands::sensors::run(a),
         Command::Cutouts(a) => commands::cutouts::run(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::Sim(a) => commands::sim::run(a),
+        Command::Render(a) => commands::render::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

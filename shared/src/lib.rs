@@ -11,11 +11,13 @@ pub mod detections;
 pub mod error;
 pub mod eval;
 pub mod geometry;
-pub mod npy;
 pub mod model;
+pub mod npy;
 pub mod plot;
+pub mod render;
 pub mod runtime;
 pub mod sensor;
+pub mod sim;
 pub mod targets;
 pub mod voting;
 
