@@ -17,6 +17,7 @@ pub mod plot;
 pub mod render;
 pub mod runtime;
 pub mod sensor;
+pub mod shards;
 pub mod sim;
 pub mod targets;
 pub mod voting;
