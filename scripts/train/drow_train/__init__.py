@@ -1,0 +1,33 @@
+"""Training and ONNX export of the DROW3 detector (Beyer et al., RA-L 2018).
+
+The Rust side owns every algorithm outside the network: `drow dataset export` writes the
+cutouts and vote targets as shards (`shards`), the Rust runtime loads the ONNX model that
+`onnx_export` writes and does the joint voting. This package only learns the weights.
+
+Modules, in data-flow order:
+- `shards`: read and validate `drow-shards/1` directories (the exporter's contract).
+- `augment`: target noise and left-right flip ("Training" in the paper).
+- `model`: the DROW3 network and its early/late temporal fusion variants.
+- `trainer`: loss, optimiser, sampling, the training loop.
+- `evaluate`: per-class accuracy and vote error, per sensor profile.
+- `metadata`: the `drow-model/1` metadata and the paper's voting parameters.
+- `onnx_export`: fp32 ONNX export with metadata and parity files.
+- `quantize`: int8 QDQ static quantisation and the fp32/int8 comparison.
+- `fake_shards`: synthetic shards for tests.
+"""
+
+__all__ = [
+    "augment",
+    "evaluate",
+    "fake_shards",
+    "metadata",
+    "model",
+    "onnx_export",
+    "quantize",
+    "shards",
+    "trainer",
+]
+
+
+class DrowTrainError(Exception):
+    """A problem with the user's input (shards, checkpoint, options), reported in one line."""

@@ -1,0 +1,90 @@
+"""Synthetic `drow-shards/1` directories for tests and dry runs, before or without a real
+`drow dataset export`. Cutouts are random but learnable: background is a rough surface,
+an object is a dip (legs, wheels) whose width depends on its class, centred at the sample
+its dx points to, so a smoke run shows the loss falling and the metrics mean something.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+from .shards import CLASSES, FORMAT
+
+CLASS_FREQUENCIES = (0.82, 0.05, 0.05, 0.08)
+# Half-width of the dip in samples per class (wheelchair > walker > person).
+_DIP_HALF_WIDTH = (0, 11, 7, 4)
+WIDTH_M = 1.66
+
+
+def cutout_config(time_steps: int, samples: int = 48, variant: str = "fixed", odometry: str = "none") -> dict:
+    """A manifest `cutout` object with the paper's window parameters."""
+    return {
+        "time_steps": time_steps,
+        "samples": samples,
+        "width_m": WIDTH_M,
+        "depth_m": 1.0,
+        "pad_value": 29.99,
+        "variant": variant,
+        "odometry": odometry,
+    }
+
+
+def fake_cutouts(count: int, time_steps: int, samples: int, rng: np.random.Generator):
+    """(cutouts float32 [M, T, L], classes int64 [M], offsets float32 [M, 2])."""
+    classes = rng.choice(len(CLASSES), size=count, p=CLASS_FREQUENCIES).astype(np.int64)
+    offsets = np.zeros((count, 2), np.float32)
+    foreground = classes != 0
+    offsets[foreground, 0] = rng.uniform(-0.45, 0.45, foreground.sum())
+    offsets[foreground, 1] = rng.uniform(-0.1, 0.4, foreground.sum())
+    steps = np.arange(samples)
+    cutouts = np.empty((count, time_steps, samples), np.float32)
+    for row in range(count):
+        surface = np.cumsum(rng.normal(0.0, 0.08, (time_steps, samples)), axis=1) + rng.uniform(-0.6, 0.9)
+        half = _DIP_HALF_WIDTH[classes[row]]
+        if half:
+            centre = (offsets[row, 0] / WIDTH_M + 0.5) * samples
+            for t in range(time_steps):
+                drift = 0.5 * (time_steps - 1 - t)  # objects move a little between scans
+                inside = np.abs(steps + 0.5 - centre - drift) <= half
+                surface[t, inside] = offsets[row, 1] - 0.3 + rng.normal(0.0, 0.02, inside.sum())
+        cutouts[row] = np.clip(surface, -1.0, 1.0)
+    return cutouts, classes, offsets
+
+
+def write_fake_shards(
+    root: str,
+    time_steps: int = 1,
+    shards: tuple[tuple[int, str | None, str], ...] = ((400, "train", "sick-s300"), (160, "val", "sick-s300")),
+    samples: int = 48,
+    seed: int = 0,
+    variant: str = "fixed",
+    odometry: str = "none",
+) -> str:
+    """Writes a shard directory; `shards` lists (count, split, profile). Returns `root`."""
+    os.makedirs(root, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    entries, totals, sources = [], np.zeros(len(CLASSES), np.int64), []
+    for index, (count, split, profile) in enumerate(shards):
+        name = f"shard-{index:05d}"
+        cutouts, classes, offsets = fake_cutouts(count, time_steps, samples, rng)
+        files = {kind: f"{name}.{kind}.npy" for kind in ("cutouts", "classes", "offsets")}
+        for kind, array in (("cutouts", cutouts), ("classes", classes), ("offsets", offsets)):
+            np.save(os.path.join(root, files[kind]), array)
+        entries.append({"name": name, **files, "count": count, "profile": profile, "split": split})
+        totals += np.bincount(classes, minlength=len(CLASSES))
+        sources.append({"sequence": f"fake-{index}", "profile": profile, "frames": math.ceil(count / 450)})
+    manifest = {
+        "format": FORMAT,
+        "cutout": cutout_config(time_steps, samples, variant, odometry),
+        "classes": list(CLASSES),
+        "shards": entries,
+        "class_counts": totals.tolist(),
+        "sources": sources,
+    }
+    with open(os.path.join(root, "manifest.json"), "w", encoding="utf-8") as handle:
+        json.dump(manifest, handle, indent=2)
+    return root

@@ -1,0 +1,164 @@
+"""The self-describing model metadata (`drow-model/1`), stored as ONNX metadata_props key
+`drow`, and the paper's tuned joint-voting parameters (paper, "Voting")."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import onnx
+
+from . import DrowTrainError
+from .shards import CLASSES, validate_cutout
+
+FORMAT = "drow-model/1"
+ARCHITECTURE = "drow3"
+METADATA_KEY = "drow"
+QUANTIZATIONS = (None, "int8-qdq")
+
+# The paper's hyper-parameters of joint voting, tuned on the DROW validation set.
+VOTING_DEFAULTS = {
+    "blur_sigma": 2.23409276092903,
+    "blur_win": 11,
+    "bin_size": 0.04566379529562327,
+    "vote_collect_radius": 0.6351825665330302,
+    "min_thresh": 0.0027015322261551397,
+    "class_weights": [0.89740097838073, 0.3280190481521334, 0.4575675717820713],
+}
+TRAINING_FIELDS = ("steps", "batch_size", "wall_s", "device", "seed")
+
+
+def default_name(fusion: str, time_steps: int) -> str:
+    """`drow3-t1`, `drow3-ef-t5`, `drow3-lf-t5`: architecture, fusion, scans."""
+    tag = {"none": "", "early": "ef-", "late": "lf-"}[fusion]
+    return f"drow3-{tag}t{time_steps}"
+
+
+def _positive_number(value, key: str, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise DrowTrainError(f"{where}: field '{key}' must be a positive number, got {value!r}")
+    return value
+
+
+def validate_voting(voting: dict, where: str) -> dict:
+    """Checks a complete voting object; raises naming the field."""
+    for key in VOTING_DEFAULTS:
+        if key not in voting:
+            raise DrowTrainError(f"{where}: field '{key}' is missing")
+    for key in ("blur_sigma", "bin_size", "vote_collect_radius"):
+        _positive_number(voting[key], key, where)
+    if isinstance(voting["min_thresh"], bool) or not isinstance(voting["min_thresh"], (int, float)) \
+            or not math.isfinite(voting["min_thresh"]) or voting["min_thresh"] < 0:
+        raise DrowTrainError(f"{where}: field 'min_thresh' must be a number >= 0, got {voting['min_thresh']!r}")
+    win = voting["blur_win"]
+    if isinstance(win, bool) or not isinstance(win, int) or win < 1 or win % 2 == 0:
+        raise DrowTrainError(f"{where}: field 'blur_win' must be an odd positive integer, got {win!r}")
+    weights = voting["class_weights"]
+    if not isinstance(weights, list) or len(weights) != len(CLASSES) - 1:
+        raise DrowTrainError(f"{where}: field 'class_weights' must list {len(CLASSES) - 1} numbers (wc, wa, wp)")
+    for index, weight in enumerate(weights):
+        _positive_number(weight, f"class_weights[{index}]", where)
+    return voting
+
+
+def load_voting(path: str | None) -> dict:
+    """The paper's voting parameters, with the fields of the JSON file at `path` overriding."""
+    voting = dict(VOTING_DEFAULTS)
+    if path is None:
+        return voting
+    try:
+        with open(path, encoding="utf-8") as handle:
+            override = json.load(handle)
+    except FileNotFoundError:
+        raise DrowTrainError(f"{path}: voting override file not found") from None
+    except json.JSONDecodeError as err:
+        raise DrowTrainError(f"{path}: line {err.lineno} column {err.colno}: invalid JSON: {err.msg}") from None
+    if not isinstance(override, dict):
+        raise DrowTrainError(f"{path}: must be a JSON object of voting parameters")
+    unknown = sorted(set(override) - set(VOTING_DEFAULTS))
+    if unknown:
+        raise DrowTrainError(f"{path}: unknown voting field(s) {unknown}; known: {sorted(VOTING_DEFAULTS)}")
+    voting.update(override)
+    return validate_voting(voting, path)
+
+
+def build_metadata(
+    name: str,
+    fusion: str,
+    cutout: dict,
+    voting: dict,
+    trained_on: dict,
+    training: dict,
+    metrics: dict,
+    quantization: str | None = None,
+) -> dict:
+    """The `drow-model/1` object, fields in the contract's order."""
+    if quantization not in QUANTIZATIONS:
+        raise DrowTrainError(f"quantization must be one of {QUANTIZATIONS}, got {quantization!r}")
+    missing = [key for key in TRAINING_FIELDS if key not in training]
+    if missing:
+        raise DrowTrainError(f"training record lacks {missing}")
+    return {
+        "format": FORMAT,
+        "architecture": ARCHITECTURE,
+        "name": name,
+        "classes": list(CLASSES),
+        "cutout": dict(cutout),
+        "fusion": fusion,
+        "voting": dict(voting),
+        "quantization": quantization,
+        "trained_on": {"shards": list(trained_on["shards"]), "class_counts": list(trained_on["class_counts"])},
+        "training": {key: training[key] for key in TRAINING_FIELDS},
+        "metrics": metrics,
+    }
+
+
+def validate_metadata(meta: object, where: str) -> dict:
+    """Checks a parsed `drow` metadata object against the contract."""
+    if not isinstance(meta, dict):
+        raise DrowTrainError(f"{where}: metadata 'drow' must be a JSON object")
+    expected = {"format": FORMAT, "architecture": ARCHITECTURE, "classes": CLASSES}
+    for key, value in expected.items():
+        if meta.get(key) != value:
+            raise DrowTrainError(f"{where}: metadata field '{key}' must be {value!r}, got {meta.get(key)!r}")
+    for key in ("name", "fusion", "cutout", "voting", "quantization", "trained_on", "training", "metrics"):
+        if key not in meta:
+            raise DrowTrainError(f"{where}: metadata field '{key}' is missing")
+    if meta["fusion"] not in ("none", "early", "late"):
+        raise DrowTrainError(f"{where}: metadata field 'fusion' is {meta['fusion']!r}")
+    if meta["quantization"] not in QUANTIZATIONS:
+        raise DrowTrainError(f"{where}: metadata field 'quantization' is {meta['quantization']!r}")
+    validate_cutout(meta["cutout"], f"{where}: metadata")
+    validate_voting(meta["voting"], f"{where}: metadata 'voting'")
+    return meta
+
+
+def set_metadata(model: onnx.ModelProto, meta: dict) -> None:
+    """Stores `meta` as the model's `drow` metadata_props entry (replacing an old one)."""
+    kept = [prop for prop in model.metadata_props if prop.key != METADATA_KEY]
+    del model.metadata_props[:]
+    model.metadata_props.extend(kept)
+    model.metadata_props.add(key=METADATA_KEY, value=json.dumps(meta))
+
+
+def get_metadata(model: onnx.ModelProto, where: str) -> dict:
+    """The validated `drow` metadata of an ONNX model."""
+    for prop in model.metadata_props:
+        if prop.key == METADATA_KEY:
+            try:
+                meta = json.loads(prop.value)
+            except json.JSONDecodeError as err:
+                raise DrowTrainError(f"{where}: metadata 'drow' is not valid JSON: {err.msg}") from None
+            return validate_metadata(meta, where)
+    raise DrowTrainError(f"{where}: no 'drow' metadata; not a DROW model export")
+
+
+def read_metadata(path: str) -> dict:
+    """The validated `drow` metadata of the ONNX file at `path`."""
+    try:
+        model = onnx.load(path, load_external_data=False)
+    except FileNotFoundError:
+        raise DrowTrainError(f"{path}: model file not found") from None
+    except Exception as err:  # onnx raises DecodeError and others for corrupt files
+        raise DrowTrainError(f"{path}: not a readable ONNX model: {err}") from None
+    return get_metadata(model, path)

@@ -1,0 +1,129 @@
+"""The DROW3 network (paper, "Network Architecture") and its temporal fusion variants
+(paper, "Temporal fusion").
+
+Three stages of three 3-tap convolutions (BatchNorm, LeakyReLU 0.1), each stage followed by
+max-pooling by 2 and dropout; a fourth stage of two convolutions; global average pooling;
+a 4-way class head and a 2-D vote head (window-frame dx, dy in metres) on the 128 channels.
+
+The 1-D convolutions are written as 2-D convolutions with 1x3 kernels on [N, C, 1, L]:
+numerically identical, and ONNX Runtime's CPU kernels for 2-D `Conv` are about 2.5x faster
+than for 1-D (the Rust runtime's hot path).
+
+Fusion variants (input always [N, T, L]):
+- `none`: one scan, T = 1.
+- `early`: the T scans are the T input channels of the first convolution.
+- `late`: stages 1-2 run on every scan with shared weights; their features are summed over
+  time before stage 3.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from . import DrowTrainError
+
+FUSIONS = ("none", "early", "late")
+NUM_CLASSES = 4
+LEAKY_SLOPE = 0.1
+STAGE_CHANNELS = ((64, 64, 128), (128, 128, 256), (256, 256, 512), (256, 128))
+
+
+def conv_bn_leaky(in_channels: int, out_channels: int) -> nn.Sequential:
+    """A 3-tap convolution (padding 1), BatchNorm and LeakyReLU(0.1), as a 1x3 2-D conv."""
+    return nn.Sequential(
+        nn.Conv2d(in_channels, out_channels, kernel_size=(1, 3), padding=(0, 1)),
+        nn.BatchNorm2d(out_channels),
+        nn.LeakyReLU(LEAKY_SLOPE),
+    )
+
+
+def stage(in_channels: int, widths: tuple[int, ...], dropout: float | None) -> nn.Sequential:
+    """Convolutions of the given widths, then max-pool 2 and dropout unless `dropout` is None."""
+    layers, channels = [], in_channels
+    for width in widths:
+        layers.append(conv_bn_leaky(channels, width))
+        channels = width
+    if dropout is not None:
+        layers += [nn.MaxPool2d(kernel_size=(1, 2)), nn.Dropout(dropout)]
+    return nn.Sequential(*layers)
+
+
+class Drow3(nn.Module):
+    """DROW3 over cutouts [N, T, L]; `forward` returns class logits [N, 4] and votes [N, 2]."""
+
+    def __init__(self, fusion: str = "none", time_steps: int = 1, dropout: float = 0.25):
+        super().__init__()
+        if fusion not in FUSIONS:
+            raise DrowTrainError(f"fusion must be one of {list(FUSIONS)}, got {fusion!r}")
+        if time_steps < 1:
+            raise DrowTrainError(f"time_steps must be >= 1, got {time_steps}")
+        if fusion == "none" and time_steps != 1:
+            raise DrowTrainError(
+                f"fusion 'none' takes one scan but the cutouts have T={time_steps}; use --fusion early or late"
+            )
+        if not 0.0 <= dropout < 1.0:
+            raise DrowTrainError(f"dropout must be in [0, 1), got {dropout}")
+        self.fusion = fusion
+        self.time_steps = time_steps
+        self.dropout = dropout
+        first_in = time_steps if fusion == "early" else 1
+        (w1, w2, w3, w4) = STAGE_CHANNELS
+        self.stage1 = stage(first_in, w1, dropout)
+        self.stage2 = stage(w1[-1], w2, dropout)
+        self.stage3 = stage(w2[-1], w3, dropout)
+        self.stage4 = stage(w3[-1], w4, None)
+        self.global_pool = nn.AdaptiveAvgPool2d(1)
+        self.classifier = nn.Linear(w4[-1], NUM_CLASSES)
+        self.vote = nn.Linear(w4[-1], 2)
+        self._init_weights()
+
+    def _init_weights(self):
+        for module in self.modules():
+            if isinstance(module, nn.Conv2d):
+                nn.init.kaiming_normal_(module.weight, a=LEAKY_SLOPE, nonlinearity="leaky_relu")
+                nn.init.zeros_(module.bias)
+            elif isinstance(module, nn.BatchNorm2d):
+                nn.init.ones_(module.weight)
+                nn.init.zeros_(module.bias)
+
+    def forward(self, cutouts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Class logits [N, 4] and window-frame votes [N, 2] for cutouts [N, T, L]."""
+        samples = cutouts.shape[-1]
+        if self.fusion == "late":
+            # Every scan through stages 1-2 with tied weights, then sum over time.
+            per_scan = self.stage2(self.stage1(cutouts.reshape(-1, 1, 1, samples)))
+            features = per_scan.reshape(-1, self.time_steps, per_scan.shape[1], 1, per_scan.shape[-1]).sum(dim=1)
+        else:
+            features = self.stage2(self.stage1(cutouts.unsqueeze(2)))
+        features = self.stage4(self.stage3(features))
+        pooled = self.global_pool(features).flatten(1)
+        return self.classifier(pooled), self.vote(pooled)
+
+
+class Drow3Inference(nn.Module):
+    """The exported graph: `cutouts` [N, T, L] -> `probs` [N, 4] (softmax) and `votes` [N, 2]."""
+
+    def __init__(self, network: Drow3):
+        super().__init__()
+        self.network = network
+
+    def forward(self, cutouts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Softmax class probabilities and votes."""
+        logits, votes = self.network(cutouts)
+        return torch.softmax(logits, dim=-1), votes
+
+
+def parameter_count(network: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in network.parameters() if p.requires_grad)
+
+
+def build(config: dict) -> Drow3:
+    """A network from a checkpoint's `network` config (`fusion`, `time_steps`, `dropout`)."""
+    return Drow3(config["fusion"], int(config["time_steps"]), float(config["dropout"]))
+
+
+def network_config(network: Drow3) -> dict:
+    """What `build` needs to recreate `network`."""
+    return {"fusion": network.fusion, "time_steps": network.time_steps, "dropout": network.dropout}

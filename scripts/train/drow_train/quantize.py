@@ -1,0 +1,117 @@
+"""int8 static quantisation of an exported DROW3 model (ONNX Runtime, QDQ format,
+per-channel weights), calibrated on training cutouts, and its comparison with fp32.
+
+Only the convolutional trunk is quantised: the two small heads (Gemm) and the softmax stay
+in float, as they cost nothing and int8 steps on votes (metres) and probabilities (the
+voting thresholds) would show directly in the detections. Needs no PyTorch.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+
+import numpy as np
+import onnx
+from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+from onnxruntime.quantization.shape_inference import quant_pre_process
+
+from . import DrowTrainError
+from .metadata import get_metadata, set_metadata
+from .onnx_export import INPUT_NAME, parity_deviation, parity_paths
+
+QUANTIZATION = "int8-qdq"
+# Trunk operators quantised; LeakyRelu and MaxPool take int8 in and out, so ONNX Runtime
+# runs the whole trunk as QLinear kernels without float round trips.
+QUANTIZED_OPS = ["Conv", "LeakyRelu", "MaxPool", "Reshape", "ReduceSum"]
+CALIBRATION_BATCH = 64
+
+
+def int8_path(fp32_path: str) -> str:
+    """`NAME-int8.onnx` beside `NAME.onnx`."""
+    base = fp32_path[:-len(".onnx")] if fp32_path.endswith(".onnx") else fp32_path
+    return f"{base}-int8.onnx"
+
+
+class _CalibrationReader(CalibrationDataReader):
+    """Feeds calibration cutouts to ONNX Runtime's calibrator in batches."""
+
+    def __init__(self, cutouts: np.ndarray):
+        self._batches = [np.ascontiguousarray(cutouts[i:i + CALIBRATION_BATCH], dtype=np.float32)
+                         for i in range(0, cutouts.shape[0], CALIBRATION_BATCH)]
+        self._next = 0
+
+    def get_next(self):
+        """The next batch as an input feed, None when done."""
+        if self._next >= len(self._batches):
+            return None
+        self._next += 1
+        return {INPUT_NAME: self._batches[self._next - 1]}
+
+    def rewind(self):
+        """Starts over (the calibrator may read twice)."""
+        self._next = 0
+
+
+def quantize_model(fp32_path: str, calibration: np.ndarray, output_path: str | None = None) -> str:
+    """Writes the int8 QDQ model (metadata copied, `quantization` = "int8-qdq") and parity
+    files holding the fp32 model's PyTorch reference outputs; returns its path."""
+    if calibration.shape[0] == 0:
+        raise DrowTrainError(f"{fp32_path}: no calibration cutouts for int8 quantisation")
+    output_path = output_path or int8_path(fp32_path)
+    meta = get_metadata(onnx.load(fp32_path), fp32_path)
+    expected = (int(meta["cutout"]["time_steps"]), int(meta["cutout"]["samples"]))
+    if tuple(calibration.shape[1:]) != expected:
+        raise DrowTrainError(
+            f"{fp32_path}: calibration cutouts have shape {tuple(calibration.shape[1:])}, the model takes {expected}"
+        )
+
+    reader = _CalibrationReader(calibration)
+    with tempfile.TemporaryDirectory(prefix="drow-quant-") as scratch:
+        prepared = os.path.join(scratch, "prepared.onnx")
+        quant_pre_process(fp32_path, prepared, skip_symbolic_shape=False)
+        quantize_static(
+            prepared,
+            output_path,
+            reader,
+            quant_format=QuantFormat.QDQ,
+            op_types_to_quantize=QUANTIZED_OPS,
+            per_channel=True,
+            activation_type=QuantType.QInt8,
+            weight_type=QuantType.QInt8,
+            extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
+        )
+    quantized = onnx.load(output_path)
+    _drop_unused_opsets(quantized)
+    meta = dict(meta, quantization=QUANTIZATION)
+    set_metadata(quantized, meta)
+    quantized.producer_name = "drow-train"
+    onnx.save(quantized, output_path)
+
+    for kind, path in parity_paths(output_path).items():
+        shutil.copyfile(parity_paths(fp32_path)[kind], path)
+    return output_path
+
+
+def _drop_unused_opsets(model: onnx.ModelProto) -> None:
+    """The pre-processing optimiser declares every domain ONNX Runtime knows; keep only the
+    ones nodes use, so the model loads in runtimes that lack the training domains."""
+    used = {node.domain for node in model.graph.node} | {""}
+    kept = [opset for opset in model.opset_import if opset.domain in used]
+    del model.opset_import[:]
+    model.opset_import.extend(kept)
+
+
+def update_metrics(model_path: str, metrics: dict) -> None:
+    """Replaces the `metrics` of a model's `drow` metadata."""
+    model = onnx.load(model_path)
+    meta = get_metadata(model, model_path)
+    meta["metrics"] = metrics
+    set_metadata(model, meta)
+    onnx.save(model, model_path)
+
+
+def int8_parity(int8_model: str, fp32_model: str) -> dict[str, float]:
+    """Max deviation of the int8 model from the fp32 PyTorch references."""
+    return parity_deviation(int8_model, fp32_model)

@@ -1,0 +1,252 @@
+"""Training DROW3 (paper, "Training"): softmax cross-entropy plus the Euclidean vote error
+on foreground cutouts, Adam with the learning rate decaying exponentially from 1e-3 to 1e-6
+over the run, left-right flips and target noise, optional foreground-heavy sampling (the
+data is over 90% background)."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from . import DrowTrainError, artifacts, evaluate
+from .augment import augment_batch
+from .metadata import build_metadata, default_name, load_voting
+from .model import Drow3, network_config, parameter_count
+from .shards import Pool, load_shards, split_data, truncated
+
+CHECKPOINT_FORMAT = "drow-checkpoint/1"
+# Default run lengths: about ten minutes on a 2-core CPU (0.4 s per batch of 256 at T=1,
+# 1.2 s at T=5), and a proper run on a GPU.
+CPU_STEPS = {1: 1500}
+CPU_STEPS_TEMPORAL = 500
+CUDA_STEPS = 20000
+# Smoke runs: a handful of steps on a few hundred cutouts, export included.
+SMOKE_STEPS, SMOKE_BATCH, SMOKE_ROWS, SMOKE_CALIBRATION = 4, 32, 256, 64
+
+
+@dataclass
+class TrainOptions:
+    """Everything a run depends on (the CLI's flags)."""
+
+    shards: str
+    out: str
+    val_shards: str | None = None
+    fusion: str | None = None
+    steps: int | None = None
+    batch: int = 256
+    name: str | None = None
+    device: str = "cpu"
+    seed: int = 0
+    lr: float = 1e-3
+    lr_final: float = 1e-6
+    dropout: float = 0.25
+    target_noise: float = 0.05
+    flip: bool = True
+    fg_fraction: float = 0.0
+    val_fraction: float = 0.1
+    log_every: int = 50
+    voting: str | None = None
+    calibration: int = 1024
+    int8: bool = True
+    threads: int | None = None
+    smoke: bool = False
+
+
+def available_cores() -> int:
+    """CPU cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def default_steps(options: TrainOptions, time_steps: int) -> int:
+    """The run length when `--steps` is not given."""
+    if options.smoke:
+        return SMOKE_STEPS
+    if options.device == "cuda":
+        return CUDA_STEPS
+    return CPU_STEPS.get(time_steps, CPU_STEPS_TEMPORAL)
+
+
+def drow_loss(logits, votes, classes, offsets):
+    """(total, cross-entropy, vote error): the vote term is the mean Euclidean distance over
+    foreground cutouts only (background has no object to vote for)."""
+    cross_entropy = F.cross_entropy(logits, classes)
+    foreground = (classes != 0).to(votes.dtype)
+    distance = torch.sqrt(((votes - offsets) ** 2).sum(dim=1) + 1e-12)
+    vote_error = (distance * foreground).sum() / foreground.sum().clamp(min=1.0)
+    return cross_entropy + vote_error, cross_entropy, vote_error
+
+
+def learning_rate(step: int, steps: int, start: float, final: float) -> float:
+    """Exponential decay from `start` at step 0 to `final` at the last step."""
+    progress = step / max(steps - 1, 1)
+    return start * (final / start) ** progress
+
+
+def sample_rows(rng: np.random.Generator, classes: np.ndarray, foreground: np.ndarray, batch: int,
+                fg_fraction: float) -> np.ndarray:
+    """A batch of rows: `fg_fraction` of them drawn from foreground cutouts, the rest uniform."""
+    wanted = int(round(fg_fraction * batch)) if foreground.size else 0
+    rows = rng.integers(0, classes.shape[0], batch - wanted)
+    if wanted:
+        rows = np.concatenate([rows, foreground[rng.integers(0, foreground.size, wanted)]])
+    return rows
+
+
+def _check_device(device: str) -> str:
+    if device not in ("cpu", "cuda"):
+        raise DrowTrainError(f"--device must be cpu or cuda, got {device!r}")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise DrowTrainError("--device cuda: PyTorch sees no CUDA device (driver, CUDA_VISIBLE_DEVICES?)")
+    return device
+
+
+def train(options: TrainOptions) -> dict:
+    """The whole run: load, train, evaluate, checkpoint, export; returns the report."""
+    started = time.time()
+    device = _check_device(options.device)
+    threads = options.threads or available_cores()
+    torch.set_num_threads(threads)
+    torch.manual_seed(options.seed)
+    rng = np.random.default_rng(options.seed)
+
+    train_set = load_shards(options.shards)
+    val_set = load_shards(options.val_shards) if options.val_shards else None
+    train_shards, val_shards, val_source = split_data(train_set, val_set, options.val_fraction)
+    if options.smoke:
+        train_shards = [truncated(s, SMOKE_ROWS) for s in train_shards]
+        val_shards = [truncated(s, SMOKE_ROWS) for s in val_shards]
+    pool = Pool(train_shards)
+    if len(pool) == 0:
+        raise DrowTrainError(f"{options.shards}: the training shards hold no cutouts")
+    time_steps = train_set.time_steps
+    fusion = options.fusion or ("none" if time_steps == 1 else "late")
+    name = options.name or default_name(fusion, time_steps)
+    steps = options.steps if options.steps is not None else default_steps(options, time_steps)
+    batch = SMOKE_BATCH if options.smoke else options.batch
+    if steps < 1 or batch < 2:
+        raise DrowTrainError(f"need --steps >= 1 and --batch >= 2, got {steps} and {batch}")
+    if not 0.0 <= options.fg_fraction <= 1.0:
+        raise DrowTrainError(f"--fg-fraction must be in [0, 1], got {options.fg_fraction}")
+    voting = load_voting(options.voting)
+
+    network = Drow3(fusion, time_steps, options.dropout).to(device)
+    print(f"[train] {name}: fusion {fusion}, T={time_steps}, {parameter_count(network):,} parameters; "
+          f"{len(pool):,} training cutouts {pool.class_counts()}, validation: {val_source}; "
+          f"{steps} steps of {batch} on {device} ({threads} threads)", flush=True)
+
+    history, train_wall = _train_loop(network, pool, options, steps, batch, device, rng)
+
+    val_result = evaluate.evaluate(evaluate.torch_predictor(network, device), val_shards)
+    print(f"[val] {evaluate.summary(val_result)}", flush=True)
+    for profile, result in val_result["per_profile"].items():
+        if len(val_result["per_profile"]) > 1:
+            print(f"[val] {profile}: {evaluate.summary({'all': result})}", flush=True)
+
+    training = {"steps": steps, "batch_size": batch, "wall_s": round(train_wall, 1), "device": device,
+                "seed": options.seed}
+    metrics = {"val": val_result["all"], "val_per_profile": val_result["per_profile"], "val_source": val_source}
+    meta = build_metadata(name, fusion, train_set.cutout, voting,
+                          {"shards": train_set.sources, "class_counts": pool.class_counts()}, training, metrics)
+
+    os.makedirs(options.out, exist_ok=True)
+    parity_input = artifacts.pick_parity_input(val_shards or train_shards, rng)
+    calibration_count = SMOKE_CALIBRATION if options.smoke else options.calibration
+    calibration = artifacts.pick_calibration(train_shards, calibration_count, rng) if options.int8 else None
+    checkpoint_path = os.path.join(options.out, f"{name}.pt")
+    save_checkpoint(checkpoint_path, network, meta, parity_input, calibration)
+    print(f"[train] checkpoint {checkpoint_path}", flush=True)
+
+    exported = artifacts.export_models(network, meta, options.out, parity_input, calibration, val_shards)
+    report = {
+        "name": name,
+        "options": asdict(options),
+        "parameters": parameter_count(network),
+        "host": {"python": platform.python_version(), "torch": torch.__version__, "threads": threads},
+        "training": training,
+        "history": history,
+        "train_class_counts": pool.class_counts(),
+        "validation": {"source": val_source, **val_result},
+        "files": {"checkpoint": checkpoint_path, **{k: v["path"] for k, v in exported.items()}},
+        "onnx": exported,
+        "wall_s": round(time.time() - started, 1),
+    }
+    report_path = os.path.join(options.out, f"{name}.report.json")
+    with open(report_path, "w", encoding="utf-8") as handle:
+        json.dump(report, handle, indent=2)
+    print(f"[train] report {report_path} ({report['wall_s']} s in all)", flush=True)
+    return report
+
+
+def _train_loop(network, pool: Pool, options: TrainOptions, steps: int, batch: int, device: str,
+                rng: np.random.Generator):
+    optimiser = torch.optim.Adam(network.parameters(), lr=options.lr)
+    generator = torch.Generator().manual_seed(options.seed)
+    foreground = np.flatnonzero(pool.classes != 0)
+    log_every = max(1, min(options.log_every, steps))
+    history, window = [], []
+    network.train()
+    started = last_log = time.time()
+    for step in range(steps):
+        for group in optimiser.param_groups:
+            group["lr"] = learning_rate(step, steps, options.lr, options.lr_final)
+        cutouts, classes, offsets = pool.gather(sample_rows(rng, pool.classes, foreground, batch, options.fg_fraction))
+        cutouts, offsets = augment_batch(torch.from_numpy(cutouts), torch.from_numpy(offsets), options.flip,
+                                         options.target_noise, generator)
+        classes = torch.from_numpy(classes).to(device)
+        logits, votes = network(cutouts.to(device))
+        loss, cross_entropy, vote_error = drow_loss(logits, votes, classes, offsets.to(device))
+        if not torch.isfinite(loss):
+            raise DrowTrainError(f"step {step}: loss is {loss.item()} (learning rate {options.lr} too high?)")
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        accuracy = (logits.argmax(dim=1) == classes).float().mean()
+        window.append(torch.stack([loss.detach(), cross_entropy.detach(), vote_error.detach(), accuracy]))
+        if (step + 1) % log_every == 0 or step + 1 == steps:
+            means = torch.stack(window).mean(dim=0).tolist()
+            now = time.time()
+            entry = {"step": step + 1, "loss": means[0], "cross_entropy": means[1], "vote_error_m": means[2],
+                     "accuracy": means[3], "lr": optimiser.param_groups[0]["lr"],
+                     "s_per_step": (now - last_log) / len(window)}
+            history.append(entry)
+            print(f"[train] step {entry['step']}/{steps} loss {entry['loss']:.4f} (ce {entry['cross_entropy']:.4f} "
+                  f"+ vote {entry['vote_error_m']:.4f} m) acc {100 * entry['accuracy']:.1f}% "
+                  f"lr {entry['lr']:.2e} {entry['s_per_step']:.2f} s/step", flush=True)
+            window, last_log = [], now
+    network.eval()
+    return history, time.time() - started
+
+
+def save_checkpoint(path: str, network, meta: dict, parity_input: np.ndarray, calibration: np.ndarray | None):
+    """Weights plus what re-exporting needs without the shards (see `export.py`)."""
+    torch.save({
+        "format": CHECKPOINT_FORMAT,
+        "network": network_config(network),
+        "state_dict": {k: v.detach().cpu() for k, v in network.state_dict().items()},
+        "metadata": meta,
+        "parity_input": torch.from_numpy(parity_input),
+        "calibration": None if calibration is None else torch.from_numpy(calibration),
+    }, path)
+
+
+def load_checkpoint(path: str) -> dict:
+    """A checkpoint written by `save_checkpoint`, validated."""
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise DrowTrainError(f"{path}: checkpoint not found") from None
+    except Exception as err:  # torch raises many kinds for corrupt or foreign files
+        raise DrowTrainError(f"{path}: not a readable checkpoint: {err}") from None
+    if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT:
+        raise DrowTrainError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
+    return checkpoint

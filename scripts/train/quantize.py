@@ -1,0 +1,43 @@
+#!/usr/bin/env python3
+"""Quantises an exported fp32 DROW3 model to int8 (QDQ, per-channel), calibrated on
+training shards, and compares fp32 and int8 on the validation cutouts. Needs no PyTorch.
+
+    .venv/bin/python scripts/train/quantize.py --model models/drow3-t1/drow3-t1.onnx --shards runs/shards-t1
+
+Writes NAME-int8.onnx and NAME-int8.parity-{input,probs,votes}.npy beside the model (the
+parity references are the fp32 model's PyTorch outputs).
+"""
+
+import argparse
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from drow_train import cli  # noqa: E402
+
+
+def main() -> None:
+    """Entry point."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", required=True, help="fp32 NAME.onnx written by train.py or export.py")
+    parser.add_argument("--shards", required=True, help="training shards for calibration")
+    parser.add_argument("--val-shards", help="separate validation shards")
+    parser.add_argument("--val-fraction", type=float, default=0.1, help="hold-out fraction without a val split")
+    parser.add_argument("--calibration", type=int, default=1024, help="calibration cutouts (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    import numpy as np
+
+    from drow_train import artifacts
+    from drow_train.metadata import read_metadata
+
+    meta = read_metadata(args.model)
+    train, val = artifacts.shards_for_model(args.shards, args.val_shards, args.val_fraction, meta["cutout"], args.model)
+    calibration = artifacts.pick_calibration(train, args.calibration, np.random.default_rng(args.seed))
+    artifacts.quantize_and_compare(args.model, calibration, val)
+
+
+if __name__ == "__main__":
+    cli.run("quantize", main)
