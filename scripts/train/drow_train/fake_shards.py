@@ -43,8 +43,10 @@ def fake_cutouts(count: int, time_steps: int, samples: int, rng: np.random.Gener
     steps = np.arange(samples)
     cutouts = np.empty((count, time_steps, samples), np.float32)
     for row in range(count):
-        surface = np.cumsum(rng.normal(0.0, 0.08, (time_steps, samples)), axis=1) + rng.uniform(-0.6, 0.9)
         half = _DIP_HALF_WIDTH[classes[row]]
+        # A rough surface; behind an object it is farther than the object (a wall, a room).
+        level = rng.uniform(0.45, 0.9) if half else rng.uniform(-0.6, 0.9)
+        surface = np.cumsum(rng.normal(0.0, 0.03, (time_steps, samples)), axis=1) + level
         if half:
             centre = (offsets[row, 0] / WIDTH_M + 0.5) * samples
             for t in range(time_steps):

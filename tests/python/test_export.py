@@ -1,0 +1,134 @@
+"""End to end: a smoke training run on fake shards, exported to ONNX fp32 and int8; ONNX
+Runtime must reproduce the parity files and the metadata must follow `drow-model/1`."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+
+from drow_train.metadata import VOTING_DEFAULTS, read_metadata
+from drow_train.fake_shards import cutout_config, write_fake_shards
+from drow_train.metadata import build_metadata
+from drow_train.model import Drow3
+from drow_train.onnx_export import export_fp32, parity_paths
+
+from conftest import REPO, TRAIN_SCRIPTS
+
+TOLERANCE = 1e-4
+
+
+def _script(name, *args):
+    return subprocess.run([sys.executable, os.path.join(TRAIN_SCRIPTS, name), *args],
+                          capture_output=True, text=True, cwd=REPO, timeout=300)
+
+
+def _run_onnx(path, cutouts):
+    session = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["cutouts"]
+    assert [o.name for o in session.get_outputs()] == ["probs", "votes"]
+    return session.run(["probs", "votes"], {"cutouts": cutouts})
+
+
+def _check_model(path, cutout, fusion, quantization, tolerance):
+    time_steps = cutout["time_steps"]
+    parity = {kind: np.load(p) for kind, p in parity_paths(path).items()}
+    assert parity["input"].shape == (64, time_steps, 48) and parity["input"].dtype == np.float32
+    probs, votes = _run_onnx(path, parity["input"])
+    assert probs.shape == (64, 4) and votes.shape == (64, 2)
+    assert np.abs(probs - parity["probs"]).max() <= tolerance
+    assert np.abs(votes - parity["votes"]).max() <= tolerance
+    np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-5)  # softmax is in the graph
+    one, _ = _run_onnx(path, parity["input"][:1])  # N is dynamic
+    np.testing.assert_allclose(one[0], probs[0], atol=max(tolerance, 1e-5))
+
+    meta = read_metadata(path)
+    raw = json.loads({p.key: p.value for p in onnx.load(path).metadata_props}["drow"])
+    assert raw == meta
+    assert meta["format"] == "drow-model/1" and meta["architecture"] == "drow3"
+    assert meta["classes"] == ["background", "wheelchair", "walker", "person"]
+    assert meta["fusion"] == fusion and meta["quantization"] == quantization
+    assert meta["cutout"] == cutout  # the manifest's object, verbatim
+    assert meta["voting"] == VOTING_DEFAULTS
+    assert set(meta["training"]) == {"steps", "batch_size", "wall_s", "device", "seed"}
+    assert meta["training"]["device"] == "cpu" and meta["training"]["steps"] >= 1
+    assert len(meta["trained_on"]["class_counts"]) == 4
+    return meta
+
+
+@pytest.mark.parametrize("fusion,time_steps", [("none", 1), ("late", 3)])
+def test_smoke_train_and_export(tmp_path, fusion, time_steps):
+    shards = write_fake_shards(str(tmp_path / "shards"), time_steps, ((600, "train", "sick-s300"),
+                                                                      (200, "val", "sick-s300")))
+    out = str(tmp_path / "model")
+    done = _script("train.py", "--shards", shards, "--out", out, "--fusion", fusion, "--smoke", "--seed", "3")
+    assert done.returncode == 0, done.stdout + done.stderr
+    name = "drow3-t1" if fusion == "none" else f"drow3-lf-t{time_steps}"
+    assert "1,518,918 parameters" in done.stdout
+
+    fp32 = _check_model(os.path.join(out, f"{name}.onnx"), cutout_config(time_steps), fusion, None, TOLERANCE)
+    assert fp32["name"] == name
+    assert fp32["trained_on"]["shards"][0]["sequence"] == "fake-0"
+    assert fp32["metrics"]["val"]["samples"] == 200
+    # int8 is checked against the PyTorch fp32 outputs, so only to quantisation accuracy.
+    int8 = _check_model(os.path.join(out, f"{name}-int8.onnx"), cutout_config(time_steps), fusion, "int8-qdq", 0.1)
+    assert {k: v for k, v in int8.items() if k not in ("quantization", "metrics")} == \
+        {k: v for k, v in fp32.items() if k not in ("quantization", "metrics")}
+    assert set(int8["metrics"]) >= {"val", "fp32_val", "parity_max_abs_deviation"}
+    assert "QuantizeLinear" in {n.op_type for n in onnx.load(os.path.join(out, f"{name}-int8.onnx")).graph.node}
+
+    with open(os.path.join(out, f"{name}.report.json")) as handle:
+        report = json.load(handle)
+    assert report["parameters"] == 1_518_918 and report["history"][-1]["step"] == fp32["training"]["steps"]
+    assert os.path.exists(os.path.join(out, f"{name}.pt"))
+
+    if fusion == "none":  # re-export from the checkpoint alone gives the same network
+        again = _script("export.py", "--checkpoint", os.path.join(out, f"{name}.pt"), "--out", str(tmp_path / "re"),
+                        "--no-int8")
+        assert again.returncode == 0, again.stdout + again.stderr
+        reexported = os.path.join(tmp_path, "re", f"{name}.onnx")
+        original_probs, _ = _run_onnx(os.path.join(out, f"{name}.onnx"), np.load(parity_paths(reexported)["input"]))
+        np.testing.assert_allclose(original_probs, np.load(parity_paths(reexported)["probs"]), atol=TOLERANCE)
+
+
+def test_early_fusion_exports_with_parity(tmp_path):
+    torch.manual_seed(0)
+    network = Drow3("early", 5).eval()
+    meta = build_metadata("drow3-ef-t5", "early", cutout_config(5), VOTING_DEFAULTS,
+                          {"shards": [], "class_counts": [1, 0, 0, 0]},
+                          {"steps": 0, "batch_size": 0, "wall_s": 0.0, "device": "cpu", "seed": 0}, {})
+    path = str(tmp_path / "drow3-ef-t5.onnx")
+    deviation = export_fp32(network, meta, path, np.random.default_rng(0).uniform(-1, 1, (64, 5, 48)).astype(np.float32))
+    assert max(deviation.values()) <= TOLERANCE
+    assert read_metadata(path)["fusion"] == "early"
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--shards", "/nonexistent/shards"], "/nonexistent/shards: shard directory does not exist"),
+    (["--fusion", "none"], "fusion 'none' takes one scan but the cutouts have T=2"),
+])
+def test_cli_errors_are_one_line(tmp_path, args, message):
+    shards = write_fake_shards(str(tmp_path / "shards"), 2, ((50, "train", "sick-s300"),))
+    argv = ["--shards", shards, "--out", str(tmp_path / "out"), "--smoke"]
+    done = _script("train.py", *(argv + args))
+    assert done.returncode == 2
+    assert done.stderr.strip().count("\n") == 0, done.stderr
+    assert done.stderr.startswith("train: error: ") and message in done.stderr
+
+
+@pytest.mark.skipif(not os.environ.get("DROW_TEST_SHARDS"),
+                    reason="set DROW_TEST_SHARDS=DIR to smoke-train on real `drow dataset export` shards")
+def test_smoke_on_real_shards(tmp_path):
+    from drow_train.shards import load_shards
+
+    shards = load_shards(os.environ["DROW_TEST_SHARDS"])
+    done = _script("train.py", "--shards", shards.root, "--out", str(tmp_path), "--smoke")
+    assert done.returncode == 0, done.stdout + done.stderr
+    fusion = "none" if shards.time_steps == 1 else "late"
+    (model,) = [f for f in os.listdir(tmp_path) if f.endswith(".onnx") and not f.endswith("-int8.onnx")]
+    _check_model(str(tmp_path / model), shards.cutout, fusion, None, TOLERANCE)

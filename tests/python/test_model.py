@@ -1,0 +1,60 @@
+"""The DROW3 network: parameter count, shapes of every fusion variant, fusion semantics."""
+
+import pytest
+import torch
+
+from drow_train import DrowTrainError
+from drow_train.model import Drow3, parameter_count
+
+
+def test_parameter_count_matches_paper():
+    network = Drow3("none", 1)
+    count = parameter_count(network)
+    print(f"DROW3 T=1: {count:,} parameters")
+    # Convs 1,511,616 weights + 2,176 biases, BatchNorm 4,352, heads 774: 1.52 M as in the paper.
+    assert count == 1_518_918
+    assert round(count / 1e6, 2) == 1.52
+
+
+def test_early_fusion_only_widens_the_first_convolution():
+    assert parameter_count(Drow3("early", 5)) - parameter_count(Drow3("none", 1)) == 4 * 64 * 3
+    assert parameter_count(Drow3("late", 5)) == parameter_count(Drow3("none", 1))  # tied weights
+
+
+@pytest.mark.parametrize("fusion,steps", [("none", 1), ("early", 5), ("late", 5), ("late", 2)])
+def test_forward_shapes(fusion, steps):
+    network = Drow3(fusion, steps).eval()
+    logits, votes = network(torch.rand(7, steps, 48) * 2 - 1)
+    assert logits.shape == (7, 4)
+    assert votes.shape == (7, 2)
+    assert torch.isfinite(logits).all() and torch.isfinite(votes).all()
+
+
+def test_late_fusion_sums_per_scan_features():
+    torch.manual_seed(0)
+    network = Drow3("late", 3).eval()
+    cutouts = torch.rand(4, 3, 48) * 2 - 1
+    with torch.no_grad():
+        joint = network.stage2(network.stage1(cutouts.reshape(-1, 1, 1, 48))).reshape(4, 3, 256, 1, 12).sum(1)
+        scans = sum(network.stage2(network.stage1(cutouts[:, t:t + 1].unsqueeze(2))) for t in range(3))
+        # The order of scans must not matter to a sum.
+        shuffled = network(cutouts[:, [2, 0, 1]])[0]
+    assert torch.allclose(joint, scans, atol=1e-5)
+    assert torch.allclose(network(cutouts)[0], shuffled, atol=1e-5)
+
+
+def test_early_fusion_sees_scan_order():
+    torch.manual_seed(0)
+    network = Drow3("early", 3).eval()
+    cutouts = torch.rand(4, 3, 48) * 2 - 1
+    with torch.no_grad():
+        assert not torch.allclose(network(cutouts)[0], network(cutouts[:, [2, 0, 1]])[0], atol=1e-4)
+
+
+def test_bad_configurations_are_refused():
+    with pytest.raises(DrowTrainError, match="fusion 'none' takes one scan"):
+        Drow3("none", 5)
+    with pytest.raises(DrowTrainError, match="fusion must be one of"):
+        Drow3("middle", 5)
+    with pytest.raises(DrowTrainError, match="dropout"):
+        Drow3("none", 1, dropout=1.5)
