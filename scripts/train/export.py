@@ -8,7 +8,6 @@ are used and the metadata keeps the checkpoint's metrics; with --shards they are
 afresh and int8 is compared with fp32 on the validation cutouts.
 """
 
-import argparse
 import os
 import sys
 
@@ -19,17 +18,14 @@ from drow_train import DrowTrainError, cli  # noqa: E402
 
 def main() -> None:
     """Entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.parser(__doc__)
     parser.add_argument("--checkpoint", required=True, help="NAME.pt written by train.py")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--name", help="model name (default: the checkpoint's)")
     parser.add_argument("--shards", help="shards to draw parity, calibration and validation cutouts from")
-    parser.add_argument("--val-shards", help="separate validation shards")
-    parser.add_argument("--val-fraction", type=float, default=0.1, help="hold-out fraction without a val split")
     parser.add_argument("--voting", help="JSON file overriding the voting parameters in the metadata")
-    parser.add_argument("--calibration", type=int, default=1024, help="int8 calibration cutouts (with --shards)")
     parser.add_argument("--no-int8", dest="int8", action="store_false", help="skip the int8 model")
-    parser.add_argument("--seed", type=int, default=0)
+    cli.add_data_args(parser)
     args = parser.parse_args()
 
     import numpy as np

@@ -4,7 +4,6 @@
     .venv/bin/python scripts/train/make_fake_shards.py --out runs/fake-t5 --time-steps 5
 """
 
-import argparse
 import os
 import sys
 
@@ -16,7 +15,7 @@ from drow_train.fake_shards import write_fake_shards  # noqa: E402
 
 def main() -> None:
     """Entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.parser(__doc__)
     parser.add_argument("--out", required=True, help="directory to write")
     parser.add_argument("--time-steps", type=int, default=1, help="T, scans per cutout (default: %(default)s)")
     parser.add_argument("--train", type=int, default=4000, help="training cutouts (default: %(default)s)")

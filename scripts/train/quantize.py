@@ -8,7 +8,6 @@ Writes NAME-int8.onnx and NAME-int8.parity-{input,probs,votes}.npy beside the mo
 parity references are the fp32 model's PyTorch outputs).
 """
 
-import argparse
 import os
 import sys
 
@@ -19,13 +18,10 @@ from drow_train import cli  # noqa: E402
 
 def main() -> None:
     """Entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.parser(__doc__)
     parser.add_argument("--model", required=True, help="fp32 NAME.onnx written by train.py or export.py")
     parser.add_argument("--shards", required=True, help="training shards for calibration")
-    parser.add_argument("--val-shards", help="separate validation shards")
-    parser.add_argument("--val-fraction", type=float, default=0.1, help="hold-out fraction without a val split")
-    parser.add_argument("--calibration", type=int, default=1024, help="calibration cutouts (default: %(default)s)")
-    parser.add_argument("--seed", type=int, default=0)
+    cli.add_data_args(parser)
     args = parser.parse_args()
 
     import numpy as np

@@ -9,33 +9,29 @@ Writes into --out: NAME.pt (checkpoint), NAME.onnx, NAME-int8.onnx, their
 NAME[-int8].parity-{input,probs,votes}.npy, and NAME.report.json.
 """
 
-import argparse
 import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from drow_train import cli  # noqa: E402
-from drow_train.trainer import TrainOptions  # noqa: E402
+from drow_train.trainer import CPU_STEPS, CPU_STEPS_TEMPORAL, CUDA_STEPS, TrainOptions, train  # noqa: E402
 
 DEFAULTS = TrainOptions(shards="", out="")
 
 
 def parse_args(argv=None) -> TrainOptions:
     """The command line as `TrainOptions`."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.parser(__doc__)
     parser.add_argument("--shards", required=True, help="shard directory (manifest.json) to train on")
-    parser.add_argument("--val-shards", help="separate validation shards (default: the manifest's 'val' split, "
-                                             "else the last --val-fraction of every training shard)")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--fusion", choices=["none", "early", "late"],
                         help="temporal fusion (default: none for T=1, late for T>1)")
     parser.add_argument("--name", help="model name (default: drow3-t1, drow3-ef-tT, drow3-lf-tT)")
-    parser.add_argument("--steps", type=int, help="training steps (default: 1500 at T=1, 500 at T>1 on CPU; "
-                                                  f"{20000} on CUDA)")
+    parser.add_argument("--steps", type=int, help=f"training steps (default on CPU: {CPU_STEPS[1]} at T=1, "
+                                                  f"{CPU_STEPS_TEMPORAL} at T>1; on CUDA: {CUDA_STEPS})")
     parser.add_argument("--batch", type=int, default=DEFAULTS.batch, help="batch size (default: %(default)s)")
     parser.add_argument("--device", choices=["cpu", "cuda"], default=DEFAULTS.device)
-    parser.add_argument("--seed", type=int, default=DEFAULTS.seed)
     parser.add_argument("--lr", type=float, default=DEFAULTS.lr, help="initial learning rate (default: %(default)s)")
     parser.add_argument("--lr-final", type=float, default=DEFAULTS.lr_final,
                         help="learning rate at the last step, exponential decay (default: %(default)s)")
@@ -46,14 +42,11 @@ def parse_args(argv=None) -> TrainOptions:
     parser.add_argument("--fg-fraction", type=float, default=DEFAULTS.fg_fraction,
                         help="fraction of each batch drawn from foreground cutouts; 0 samples uniformly "
                              "(default: %(default)s)")
-    parser.add_argument("--val-fraction", type=float, default=DEFAULTS.val_fraction,
-                        help="hold-out fraction when there is no validation split (default: %(default)s)")
     parser.add_argument("--log-every", type=int, default=DEFAULTS.log_every, help="steps between log lines")
     parser.add_argument("--voting", help="JSON file overriding the paper's voting parameters in the metadata")
-    parser.add_argument("--calibration", type=int, default=DEFAULTS.calibration,
-                        help="training cutouts for int8 calibration (default: %(default)s)")
     parser.add_argument("--no-int8", dest="int8", action="store_false", help="skip the int8 model")
     parser.add_argument("--threads", type=int, help="torch threads (default: all cores)")
+    cli.add_data_args(parser, DEFAULTS.calibration)
     parser.add_argument("--smoke", action="store_true",
                         help="a few steps on a few hundred cutouts, full export: checks the pipeline in seconds")
     return TrainOptions(**vars(parser.parse_args(argv)))
@@ -61,10 +54,7 @@ def parse_args(argv=None) -> TrainOptions:
 
 def main() -> None:
     """Entry point."""
-    options = parse_args()
-    from drow_train.trainer import train
-
-    train(options)
+    train(parse_args())
 
 
 if __name__ == "__main__":

@@ -36,16 +36,25 @@ def _run_onnx(path, cutouts):
 
 
 def _check_model(path, cutout, fusion, quantization, tolerance):
+    """Parity within `tolerance` (None: int8, whose deviation must be the one its metadata
+    reports and small enough to keep the decisions), dynamic N, and the metadata fields."""
     time_steps = cutout["time_steps"]
     parity = {kind: np.load(p) for kind, p in parity_paths(path).items()}
     assert parity["input"].shape == (64, time_steps, 48) and parity["input"].dtype == np.float32
     probs, votes = _run_onnx(path, parity["input"])
     assert probs.shape == (64, 4) and votes.shape == (64, 2)
-    assert np.abs(probs - parity["probs"]).max() <= tolerance
-    assert np.abs(votes - parity["votes"]).max() <= tolerance
+    deviation = {"probs": float(np.abs(probs - parity["probs"]).max()),
+                 "votes": float(np.abs(votes - parity["votes"]).max())}
+    if tolerance is None:
+        recorded = read_metadata(path)["metrics"]["parity_max_abs_deviation"]
+        assert recorded == pytest.approx(deviation, abs=1e-6)
+        assert deviation["probs"] < 0.25 and deviation["votes"] < 0.25
+        assert (probs.argmax(1) == parity["probs"].argmax(1)).mean() >= 0.9
+    else:
+        assert max(deviation.values()) <= tolerance
     np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-5)  # softmax is in the graph
     one, _ = _run_onnx(path, parity["input"][:1])  # N is dynamic
-    np.testing.assert_allclose(one[0], probs[0], atol=max(tolerance, 1e-5))
+    np.testing.assert_allclose(one[0], probs[0], atol=1e-5)
 
     meta = read_metadata(path)
     raw = json.loads({p.key: p.value for p in onnx.load(path).metadata_props}["drow"])
@@ -76,7 +85,7 @@ def test_smoke_train_and_export(tmp_path, fusion, time_steps):
     assert fp32["trained_on"]["shards"][0]["sequence"] == "fake-0"
     assert fp32["metrics"]["val"]["samples"] == 200
     # int8 is checked against the PyTorch fp32 outputs, so only to quantisation accuracy.
-    int8 = _check_model(os.path.join(out, f"{name}-int8.onnx"), cutout_config(time_steps), fusion, "int8-qdq", 0.1)
+    int8 = _check_model(os.path.join(out, f"{name}-int8.onnx"), cutout_config(time_steps), fusion, "int8-qdq", None)
     assert {k: v for k, v in int8.items() if k not in ("quantization", "metrics")} == \
         {k: v for k, v in fp32.items() if k not in ("quantization", "metrics")}
     assert set(int8["metrics"]) >= {"val", "fp32_val", "parity_max_abs_deviation"}

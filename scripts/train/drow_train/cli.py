@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 from typing import Callable
 
@@ -18,3 +19,19 @@ def run(program: str, main: Callable[[], None]) -> None:
     except KeyboardInterrupt:
         print(f"{program}: interrupted", file=sys.stderr)
         sys.exit(130)
+
+
+def parser(doc: str) -> argparse.ArgumentParser:
+    """An argument parser showing the script's docstring as its help."""
+    return argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def add_data_args(parser: argparse.ArgumentParser, calibration: int = 1024) -> None:
+    """Where validation cutouts come from, int8 calibration size and the seed of the draws."""
+    parser.add_argument("--val-shards", help="separate validation shards (default: the manifest's 'val' split, "
+                                             "else the last --val-fraction of every training shard)")
+    parser.add_argument("--val-fraction", type=float, default=0.1,
+                        help="hold-out fraction when there is no validation split (default: %(default)s)")
+    parser.add_argument("--calibration", type=int, default=calibration,
+                        help="training cutouts for int8 calibration (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)")

@@ -56,7 +56,7 @@ def predict_all(predict: Predictor, cutouts: np.ndarray) -> tuple[np.ndarray, np
         probs.append(p)
         votes.append(v)
     if not probs:
-        return np.zeros((0, len(CLASSES)), np.float32), np.zeros((0, 2), np.float32)
+        return _EMPTY[0], _EMPTY[1]
     return np.concatenate(probs), np.concatenate(votes)
 
 
@@ -86,23 +86,22 @@ def score(probs: np.ndarray, votes: np.ndarray, classes: np.ndarray, offsets: np
 
 
 def evaluate(predict: Predictor, shards: Sequence[Shard]) -> dict:
-    """`score` over all shards, and per sensor profile where the shards carry several."""
-    outputs = {}
+    """`score` over all shards (`all`) and per sensor profile (`per_profile`)."""
+    columns: dict[str, list[list[np.ndarray]]] = {}  # profile -> [probs, votes, classes, offsets] parts
     for shard in shards:
         probs, votes = predict_all(predict, shard.cutouts)
-        bucket = outputs.setdefault(shard.profile, ([], [], [], []))
-        for part, values in zip(bucket, (probs, votes, np.asarray(shard.classes), np.asarray(shard.offsets))):
+        parts = columns.setdefault(shard.profile, [[], [], [], []])
+        for part, values in zip(parts, (probs, votes, np.asarray(shard.classes), np.asarray(shard.offsets))):
             part.append(values)
-    joined = {profile: [np.concatenate(part) for part in parts] for profile, parts in outputs.items()}
-    if not joined:
-        return {"all": score(*_empty()), "per_profile": {}}
-    overall = score(*[np.concatenate([arrays[i] for arrays in joined.values()]) for i in range(4)])
-    return {"all": overall, "per_profile": {profile: score(*arrays) for profile, arrays in joined.items()}}
+    per_profile = {profile: [np.concatenate(part) for part in parts] for profile, parts in columns.items()}
+    everything = [np.concatenate([arrays[i] for arrays in per_profile.values()]) if per_profile else empty
+                  for i, empty in enumerate(_EMPTY)]
+    return {"all": score(*everything),
+            "per_profile": {profile: score(*arrays) for profile, arrays in per_profile.items()}}
 
 
-def _empty():
-    return (np.zeros((0, len(CLASSES)), np.float32), np.zeros((0, 2), np.float32),
-            np.zeros(0, np.int64), np.zeros((0, 2), np.float32))
+_EMPTY = (np.zeros((0, len(CLASSES)), np.float32), np.zeros((0, 2), np.float32),
+          np.zeros(0, np.int64), np.zeros((0, 2), np.float32))
 
 
 def summary(result: dict) -> str:

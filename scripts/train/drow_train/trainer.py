@@ -114,6 +114,8 @@ def train(options: TrainOptions) -> dict:
     """The whole run: load, train, evaluate, checkpoint, export; returns the report."""
     started = time.time()
     device = _check_device(options.device)
+    if not 0.0 <= options.val_fraction < 1.0:
+        raise DrowTrainError(f"--val-fraction must be in [0, 1), got {options.val_fraction}")
     threads = options.threads or available_cores()
     torch.set_num_threads(threads)
     torch.manual_seed(options.seed)
@@ -137,6 +139,8 @@ def train(options: TrainOptions) -> dict:
         raise DrowTrainError(f"need --steps >= 1 and --batch >= 2, got {steps} and {batch}")
     if not 0.0 <= options.fg_fraction <= 1.0:
         raise DrowTrainError(f"--fg-fraction must be in [0, 1], got {options.fg_fraction}")
+    if options.int8 and options.calibration < 1:
+        raise DrowTrainError(f"--calibration must be >= 1 (or --no-int8), got {options.calibration}")
     voting = load_voting(options.voting)
 
     network = Drow3(fusion, time_steps, options.dropout).to(device)

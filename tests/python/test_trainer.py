@@ -1,0 +1,58 @@
+"""Loss, learning-rate schedule, sampling and evaluation of the trainer (paper, "Training")."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from drow_train.evaluate import score
+from drow_train.trainer import drow_loss, learning_rate, sample_rows
+
+
+def test_learning_rate_decays_exponentially_from_1e3_to_1e6():
+    steps = 1500
+    assert learning_rate(0, steps, 1e-3, 1e-6) == pytest.approx(1e-3)
+    assert learning_rate(steps - 1, steps, 1e-3, 1e-6) == pytest.approx(1e-6)
+    assert learning_rate((steps - 1) // 3, steps, 1e-3, 1e-6) == pytest.approx(1e-4, rel=1e-2)
+    rates = [learning_rate(s, steps, 1e-3, 1e-6) for s in range(steps)]
+    assert all(b < a for a, b in zip(rates, rates[1:]))
+
+
+def test_loss_is_cross_entropy_plus_euclidean_vote_error_on_foreground():
+    logits = torch.tensor([[2.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 1.0, 0.0, 0.0]])
+    classes = torch.tensor([0, 3, 1])
+    votes = torch.tensor([[5.0, 5.0], [0.3, 0.4], [0.0, 0.0]])  # the background vote is ignored
+    targets = torch.tensor([[0.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    total, cross_entropy, vote = drow_loss(logits, votes, classes, targets)
+    assert float(cross_entropy) == pytest.approx(float(torch.nn.functional.cross_entropy(logits, classes)))
+    assert float(vote) == pytest.approx((0.5 + 1.0) / 2, abs=1e-5)
+    assert float(total) == pytest.approx(float(cross_entropy + vote))
+    _, _, no_foreground = drow_loss(logits[:1], votes[:1], classes[:1], targets[:1])
+    assert float(no_foreground) == 0.0
+
+
+def test_sampling_draws_the_asked_foreground_fraction():
+    rng = np.random.default_rng(0)
+    classes = np.zeros(10000, np.int64)
+    classes[::50] = 3  # 2% foreground
+    foreground = np.flatnonzero(classes)
+    rows = np.concatenate([sample_rows(rng, classes, foreground, 256, 0.5) for _ in range(40)])
+    assert abs((classes[rows] != 0).mean() - (0.5 + 0.5 * 0.02)) < 0.02
+    uniform = np.concatenate([sample_rows(rng, classes, foreground, 256, 0.0) for _ in range(40)])
+    assert (classes[uniform] != 0).mean() < 0.04
+
+
+def test_score_counts_per_class_accuracy_and_vote_error():
+    probs = np.eye(4, dtype=np.float32)[[0, 0, 1, 3, 3]]
+    classes = np.array([0, 1, 1, 3, 2])
+    votes = np.array([[0, 0], [0, 0], [0.3, 0.4], [0, 0], [0, 0]], np.float32)
+    offsets = np.array([[9, 9], [0, 0], [0, 0], [0, 1], [0, 0]], np.float32)
+    result = score(probs, votes, classes, offsets)
+    assert result["accuracy"] == pytest.approx(3 / 5)
+    assert result["per_class"]["wheelchair"]["accuracy"] == 0.5
+    assert result["per_class"]["walker"]["accuracy"] == 0.0
+    assert result["balanced_accuracy"] == pytest.approx((1 + 0.5 + 0 + 1) / 4)
+    assert result["vote_error_m"] == pytest.approx((0 + 0.5 + 1 + 0) / 4)
+    assert "vote_error_m" not in result["per_class"]["background"]
+    assert math.isclose(result["per_class"]["wheelchair"]["vote_error_m"], 0.25)
