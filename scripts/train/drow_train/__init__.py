@@ -12,12 +12,16 @@ Modules, in data-flow order:
 - `evaluate`: per-class accuracy and vote error, per sensor profile.
 - `metadata`: the `drow-model/1` metadata and the paper's voting parameters.
 - `onnx_export`: fp32 ONNX export with metadata and parity files.
-- `quantize`: int8 QDQ static quantisation and the fp32/int8 comparison.
+- `quantize`: int8 QDQ static quantisation of an exported model.
+- `artifacts`: the delivered files: fp32 + int8 export, fp32/int8 comparison on validation.
 - `fake_shards`: synthetic shards for tests.
+- `cli`: one-line errors and the options the scripts share.
 """
 
 __all__ = [
+    "artifacts",
     "augment",
+    "cli",
     "evaluate",
     "fake_shards",
     "metadata",
