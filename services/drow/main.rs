@@ -21,6 +21,8 @@ enum Command {
     Sensors(commands::sensors::Args),
     /// Write the temporal cutouts (network input) of one scan of a recording as .npy.
     Cutouts(commands::cutouts::Args),
+    /// Training data: export shards of Rust-built cutouts and vote targets.
+    Dataset(commands::dataset::Args),
     /// Score detections against labelled sequences: per-class and agnostic AUC, peak-F1, EER.
     Eval(commands::eval::Args),
     /// Simulate DROW datasets (or print a dataset's statistics with --stats).
@@ -38,6 +40,7 @@ fn main() -> ExitCode {
     let result: anyhow::Result<()> = match cli.command {
         Command::Sensors(a) => commands::sensors::run(a),
         Command::Cutouts(a) => commands::cutouts::run(a),
+        Command::Dataset(a) => commands::dataset::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Sim(a) => commands::sim::run(a),
         Command::Render(a) => commands::render::run(a),

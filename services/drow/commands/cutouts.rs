@@ -5,7 +5,8 @@
 //! implementation.
 
 use anyhow::{bail, Context};
-use drow::cutout::{CutoutBuilder, CutoutParams, Odometry, Variant};
+use super::cutout_args::CutoutArgs;
+use drow::cutout::{CutoutBuilder, Odometry};
 use drow::dataset::{read_odom, with_ext, Sequence};
 use drow::sensor::SensorProfile;
 use std::path::PathBuf;
@@ -18,22 +19,11 @@ pub struct Args {
     /// Csv row (0-based line index) of the scan to cut.
     #[arg(long, value_name = "ROW")]
     frame: usize,
-    /// Scans per cutout, oldest first [default: 1, or the --config value].
-    #[arg(long, value_name = "T")]
-    time_steps: Option<usize>,
-    /// Motion compensation of the past scans; `rotation` reads PREFIX.odom2 (or --odom)
-    /// [default: none, or the --config value].
-    #[arg(long, value_enum)]
-    odometry: Option<OdometryArg>,
-    /// Cut each past scan around its own range instead of the current beam's window.
-    #[arg(long)]
-    naive: bool,
+    #[command(flatten)]
+    cutout: CutoutArgs,
     /// Odometry file (`seq,time,x,y,phi`) to use instead of PREFIX.odom2.
     #[arg(long, value_name = "FILE")]
     odom: Option<PathBuf>,
-    /// Cutout parameters (TOML, see config/cutouts.toml); the flags above override it.
-    #[arg(long, value_name = "FILE")]
-    config: Option<PathBuf>,
     /// Sensor profile (built-in name or TOML) for a sequence without `.sensor.json`.
     #[arg(long, value_name = "PROFILE")]
     sensor: Option<String>,
@@ -42,30 +32,8 @@ pub struct Args {
     out: PathBuf,
 }
 
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum OdometryArg {
-    None,
-    Rotation,
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut params = match &args.config {
-        Some(path) => CutoutParams::load(path)?,
-        None => CutoutParams::default(),
-    };
-    if let Some(t) = args.time_steps {
-        params.time_steps = t;
-    }
-    if let Some(o) = args.odometry {
-        params.odometry = match o {
-            OdometryArg::None => Odometry::None,
-            OdometryArg::Rotation => Odometry::Rotation,
-        };
-    }
-    if args.naive {
-        params.variant = Variant::Naive;
-    }
-    params.validate()?;
+    let params = args.cutout.params()?;
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
     let mut seq = Sequence::load(&args.data, sensor.as_ref())?;
     if let Some(path) = &args.odom {

@@ -1,5 +1,7 @@
 //! One module per `drow` subcommand.
+pub mod cutout_args;
 pub mod cutouts;
+pub mod dataset;
 pub mod eval;
 pub mod render;
 pub mod sensors;

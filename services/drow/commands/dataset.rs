@@ -1,0 +1,71 @@
+//! `drow dataset export`: training shards from DROW-format data (see `drow::shards`).
+
+use super::cutout_args::CutoutArgs;
+use anyhow::bail;
+use drow::cutout::Odometry;
+use drow::dataset::{load_sequences, with_ext};
+use drow::sensor::SensorProfile;
+use drow::shards::{export, ExportOptions};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    command: Sub,
+}
+
+#[derive(clap::Subcommand)]
+enum Sub {
+    /// Write the labelled frames' cutouts, classes and vote offsets as .npy shards + manifest.
+    Export(ExportArgs),
+}
+
+#[derive(clap::Args)]
+struct ExportArgs {
+    /// Sequence prefixes or dataset directories (flat or train/ val/ test/).
+    #[arg(long, value_name = "PREFIX_OR_DIR", num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
+    #[command(flatten)]
+    cutout: CutoutArgs,
+    /// Output directory.
+    #[arg(long, value_name = "SHARDS")]
+    out: PathBuf,
+    /// Background beams per labelled frame, drawn at random [default: all].
+    #[arg(long, value_name = "K")]
+    negatives_per_frame: Option<usize>,
+    /// Seed of the background sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Samples per shard file.
+    #[arg(long, default_value_t = 100_000)]
+    shard_size: usize,
+    /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
+    #[arg(long, value_name = "PROFILE")]
+    sensor: Option<String>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let Sub::Export(args) = args.command;
+    let cutout = args.cutout.params()?;
+    let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
+    let sequences = load_sequences(&args.data, sensor.as_ref())?;
+    if cutout.odometry == Odometry::Rotation {
+        if let Some(s) = sequences.iter().find(|s| s.odom.is_none()) {
+            bail!("--odometry rotation needs odometry, but {} does not exist", with_ext(&s.prefix, "odom2").display());
+        }
+    }
+    let opts = ExportOptions { cutout, negatives_per_frame: args.negatives_per_frame, seed: args.seed, shard_size: args.shard_size };
+    let m = export(&sequences, &opts, &args.out)?;
+    let total: usize = m.shards.iter().map(|s| s.count).sum();
+    let frames: usize = m.sources.iter().map(|s| s.frames).sum();
+    println!(
+        "{}: {} samples from {} labelled frames of {} sequences in {} shards; per class {:?} (bg, wc, wa, wp)",
+        args.out.display(),
+        total,
+        frames,
+        m.sources.len(),
+        m.shards.len(),
+        m.class_counts
+    );
+    Ok(())
+}
