@@ -5,20 +5,18 @@ use std::path::{Path, PathBuf};
 /// Everything the library can refuse, each variant saying *what* and *where*.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{path}:{line}: field {field}: {msg}")]
+    // The OS error is part of the message, not a `source`, so that a chain printer
+    // (`{:#}`) does not say it twice.
+    #[error("{}: {err}", path.display())]
+    Io { path: PathBuf, err: std::io::Error },
+    #[error("{}:{line}: field {field}: {msg}", path.display())]
     Parse {
         path: PathBuf,
         line: usize,
         field: String,
         msg: String,
     },
-    #[error("{path}:{line}: scan has {got} beams but the sensor ({sensor}) has {expected}")]
+    #[error("{}:{line}: scan has {got} beams but the sensor ({sensor}) has {expected}", path.display())]
     BeamCount {
         path: PathBuf,
         line: usize,
@@ -26,9 +24,9 @@ pub enum Error {
         expected: usize,
         got: usize,
     },
-    #[error("{path}: {msg}")]
+    #[error("{}: {msg}", path.display())]
     Format { path: PathBuf, msg: String },
-    #[error("config {path}: {msg}")]
+    #[error("config {}: {msg}", path.display())]
     Config { path: PathBuf, msg: String },
     #[error("{0}")]
     Invalid(String),
@@ -38,7 +36,7 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
-        Error::Io { path: path.as_ref().to_path_buf(), source }
+        Error::Io { path: path.as_ref().to_path_buf(), err: source }
     }
     pub fn parse(path: impl AsRef<Path>, line: usize, field: impl Into<String>, msg: impl Into<String>) -> Self {
         Error::Parse { path: path.as_ref().to_path_buf(), line, field: field.into(), msg: msg.into() }
