@@ -14,7 +14,7 @@ fn detections_from_labels(seq: &Sequence, perturb: impl Fn(usize, f64, f64) -> O
         .filter_map(|(k, (frame, (r, phi)))| {
             let (x, y) = rphi_to_xy(r, phi);
             let (x, y) = perturb(k, x, y)?;
-            // Distinct scores, so that the ranking does not rest on input order.
+            // Varied scores, so that the ranking is not just the input order.
             let p = 0.6 + 0.3 * ((k * 7919) % 100) as f64 / 100.0;
             Some(Detection { sequence: seq.name.clone(), seq: frame, x, y, probs: [1.0 - p, 0.0, 0.02, p - 0.02], votes: None })
         })

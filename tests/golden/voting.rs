@@ -53,7 +53,9 @@ fn load(dir: &Path) -> Golden {
     }
 }
 
-fn assert_frame_matches(frame: usize, got: &[VoteDetection], want: &[(f64, f64, [f64; 4])]) {
+/// Asserts set, order and values; returns the largest position and probability deviations.
+fn assert_frame_matches(frame: usize, got: &[VoteDetection], want: &[(f64, f64, [f64; 4])]) -> (f64, f64) {
+    let mut worst = (0f64, 0f64);
     assert_eq!(got.len(), want.len(), "frame {frame}: {} detections, golden {}", got.len(), want.len());
     for (k, (g, w)) in got.iter().zip(want).enumerate() {
         assert!(
@@ -66,8 +68,11 @@ fn assert_frame_matches(frame: usize, got: &[VoteDetection], want: &[(f64, f64, 
         );
         for c in 0..4 {
             assert!((g.probs[c] - w.2[c]).abs() < 1e-4, "frame {frame} detection {k}: probs {:?} vs golden {:?}", g.probs, w.2);
+            worst.1 = worst.1.max((g.probs[c] - w.2[c]).abs());
         }
+        worst.0 = worst.0.max((g.x - w.0).abs()).max((g.y - w.1).abs());
     }
+    worst
 }
 
 #[test]
@@ -83,12 +88,15 @@ fn joint_voting_matches_reference() {
     let mut voter = Voter::new(g.params.clone()).unwrap();
     let n = g.beams;
     let mut total = 0;
+    let mut worst = (0f64, 0f64);
     for (i, want) in g.detections.iter().enumerate() {
         let got = voter.vote(&g.probas[i * n..(i + 1) * n], &g.xy[i * n..(i + 1) * n]).unwrap();
-        assert_frame_matches(g.frames[i], &got, want);
+        let w = assert_frame_matches(g.frames[i], &got, want);
+        worst = (worst.0.max(w.0), worst.1.max(w.1));
         total += got.len();
     }
     assert_eq!(total, g.detections.iter().map(Vec::len).sum::<usize>());
+    eprintln!("joint voting: {total} detections match; worst deviation {:.1e} m, {:.1e} in probability", worst.0, worst.1);
 }
 
 #[test]

@@ -7,6 +7,8 @@
 //! below evaluates the same per-cell arithmetic whichever spans it is given: on the spans
 //! around the votes it produces bit for bit what the whole-grid blur produces there.
 
+use crate::error::{Error, Result};
+
 /// Normalised Gaussian taps as OpenCV's `getGaussianKernel(ksize, sigma, CV_32F)`:
 /// computed in double precision in OpenCV's order, then rounded to float.
 #[derive(Clone, Debug, PartialEq)]
@@ -15,9 +17,11 @@ pub struct GaussianKernel {
 }
 
 impl GaussianKernel {
-    /// `ksize` taps (odd, >= 1) of standard deviation `sigma` (> 0) cells.
-    pub fn new(ksize: usize, sigma: f64) -> Self {
-        assert!(ksize % 2 == 1 && sigma > 0.0, "kernel needs odd ksize and sigma > 0 (checked by VotingParams)");
+    /// `ksize` taps (odd) of standard deviation `sigma` (finite, > 0) cells.
+    pub fn new(ksize: usize, sigma: f64) -> Result<Self> {
+        if ksize.is_multiple_of(2) || !(sigma.is_finite() && sigma > 0.0) {
+            return Err(Error::Invalid(format!("Gaussian kernel of {ksize} taps, sigma {sigma} (need odd taps, sigma > 0)")));
+        }
         let half = ksize / 2;
         // OpenCV evaluates exp((2d)^2 * (-0.125 / sigma^2)) for the offsets d = -half..-1,
         // mirrors them, and adds the centre tap 1.
@@ -36,7 +40,7 @@ impl GaussianKernel {
             taps[ksize - 1 - i] = (t * norm) as f32;
         }
         taps[half] = norm as f32;
-        GaussianKernel { taps }
+        Ok(GaussianKernel { taps })
     }
 
     /// The taps, left to right.
@@ -53,10 +57,10 @@ impl GaussianKernel {
 /// OpenCV's `BORDER_REFLECT_101` index (`gfedcb|abcdefgh|gfedcba`) for any offset.
 #[inline]
 pub fn reflect101(i: isize, n: usize) -> usize {
-    let n = n as isize;
-    if n == 1 {
+    if n <= 1 {
         return 0;
     }
+    let n = n as isize;
     let period = 2 * (n - 1);
     let m = i.rem_euclid(period);
     (if m < n { m } else { period - m }) as usize
@@ -64,13 +68,13 @@ pub fn reflect101(i: isize, n: usize) -> usize {
 
 /// Cells `start..end` of grid row `row` (a row is one x index; cells along it are y).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-pub struct Span {
+pub(crate) struct Span {
     /// The x index.
-    pub row: u32,
+    pub(crate) row: u32,
     /// First y index.
-    pub start: u32,
+    pub(crate) start: u32,
     /// One past the last y index.
-    pub end: u32,
+    pub(crate) end: u32,
 }
 
 /// A row-major `nx x ny` float grid (`cell = x * ny + y`).
@@ -84,7 +88,7 @@ pub struct Shape {
 
 /// First pass: blur along y. Writes `dst` on `spans` from `src` (any cells of the same rows).
 /// `scratch` is reused between calls.
-pub fn blur_rows(src: &[f32], dst: &mut [f32], shape: Shape, spans: &[Span], k: &GaussianKernel, scratch: &mut Vec<f32>) {
+pub(crate) fn blur_rows(src: &[f32], dst: &mut [f32], shape: Shape, spans: &[Span], k: &GaussianKernel, scratch: &mut Vec<f32>) {
     let r = k.radius();
     let taps = k.taps();
     for s in spans {
@@ -105,7 +109,7 @@ pub fn blur_rows(src: &[f32], dst: &mut [f32], shape: Shape, spans: &[Span], k: 
 
 /// Second pass: blur along x, OpenCV's symmetric column form
 /// `t0 * c + sum_k t_k * (above_k + below_k)`. Writes `dst` on `spans` from `src`.
-pub fn blur_columns(src: &[f32], dst: &mut [f32], shape: Shape, spans: &[Span], k: &GaussianKernel) {
+pub(crate) fn blur_columns(src: &[f32], dst: &mut [f32], shape: Shape, spans: &[Span], k: &GaussianKernel) {
     let r = k.radius();
     let taps = k.taps();
     for s in spans {
@@ -128,18 +132,21 @@ pub fn blur_columns(src: &[f32], dst: &mut [f32], shape: Shape, spans: &[Span], 
 }
 
 /// Spans covering the whole grid.
-pub fn full_spans(shape: Shape) -> Vec<Span> {
+pub(crate) fn full_spans(shape: Shape) -> Vec<Span> {
     (0..shape.nx as u32).map(|row| Span { row, start: 0, end: shape.ny as u32 }).collect()
 }
 
 /// Blurs a whole grid (the dense reference the sparse evaluation must equal).
-pub fn blur_full(src: &[f32], shape: Shape, k: &GaussianKernel) -> Vec<f32> {
+pub fn blur_full(src: &[f32], shape: Shape, k: &GaussianKernel) -> Result<Vec<f32>> {
+    if src.len() != shape.nx * shape.ny || shape.nx == 0 || shape.ny == 0 {
+        return Err(Error::Invalid(format!("blur: {} cells for a {} x {} grid", src.len(), shape.nx, shape.ny)));
+    }
     let spans = full_spans(shape);
     let mut tmp = vec![0f32; src.len()];
     let mut out = vec![0f32; src.len()];
     blur_rows(src, &mut tmp, shape, &spans, k, &mut Vec::new());
     blur_columns(&tmp, &mut out, shape, &spans, k);
-    out
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -169,7 +176,7 @@ mod tests {
 
     #[test]
     fn kernel_is_normalised_symmetric_gaussian() {
-        let k = GaussianKernel::new(11, 2.23409276092903);
+        let k = GaussianKernel::new(11, 2.23409276092903).unwrap();
         let t = k.taps();
         assert_eq!(t.len(), 11);
         let sum: f64 = t.iter().map(|&v| v as f64).sum();
@@ -182,8 +189,15 @@ mod tests {
         let s2 = 2.23409276092903f64.powi(2);
         assert!(((t[4] as f64 / t[5] as f64) - (-1.0 / (2.0 * s2)).exp()).abs() < 1e-6);
         // OpenCV's getGaussianKernel(3, 1.0): [0.27406862, 0.45186276, 0.27406862].
-        let k3 = GaussianKernel::new(3, 1.0);
+        let k3 = GaussianKernel::new(3, 1.0).unwrap();
         assert!((k3.taps()[0] - 0.274_068_62).abs() < 1e-7 && (k3.taps()[1] - 0.451_862_76).abs() < 1e-7);
+    }
+
+    #[test]
+    fn bad_kernels_are_errors() {
+        assert!(GaussianKernel::new(4, 1.0).is_err());
+        assert!(GaussianKernel::new(5, 0.0).is_err());
+        assert!(GaussianKernel::new(5, f64::NAN).is_err());
     }
 
     #[test]
@@ -202,8 +216,8 @@ mod tests {
         for (x, y, v) in [(0, 0, 1.0), (16, 12, 0.5), (8, 6, 2.0), (1, 11, 0.25), (15, 2, 0.75)] {
             g[x * shape.ny + y] += v;
         }
-        let k = GaussianKernel::new(11, 2.0);
-        let sep = blur_full(&g, shape, &k);
+        let k = GaussianKernel::new(11, 2.0).unwrap();
+        let sep = blur_full(&g, shape, &k).unwrap();
         let direct = convolve_2d(&g, shape, &k);
         for (a, b) in sep.iter().zip(&direct) {
             assert!((*a as f64 - b).abs() < 1e-6, "{a} vs {b}");
@@ -213,7 +227,7 @@ mod tests {
         let shape = Shape { nx: 21, ny: 21 };
         let mut g = vec![0f32; 21 * 21];
         g[10 * 21 + 10] = 1.0;
-        let b = blur_full(&g, shape, &k);
+        let b = blur_full(&g, shape, &k).unwrap();
         for x in 0..21 {
             for y in 0..21 {
                 let v = b[x * 21 + y];
@@ -230,8 +244,9 @@ mod tests {
         let mut g = vec![0f32; shape.nx * shape.ny];
         g[3 * 25 + 4] = 0.7;
         g[20 * 25 + 24] = 0.3;
-        let k = GaussianKernel::new(7, 1.5);
-        let full = blur_full(&g, shape, &k);
+        let k = GaussianKernel::new(7, 1.5).unwrap();
+        let full = blur_full(&g, shape, &k).unwrap();
+        assert!(blur_full(&g[1..], shape, &k).is_err());
         let r = k.radius() as u32;
         // Rows of votes blurred along y only where needed, then x only where needed.
         let rows = [Span { row: 3, start: 1, end: 4 + r + 1 }, Span { row: 20, start: 24 - r, end: 25 }];

@@ -150,7 +150,7 @@ impl Voter {
         let (nx, ny) = params.grid_shape();
         let cells = nx * ny;
         Ok(Voter {
-            kernel: GaussianKernel::new(params.blur_win, params.blur_sigma),
+            kernel: GaussianKernel::new(params.blur_win, params.blur_sigma)?,
             shape: Shape { nx, ny },
             params,
             votes: Vec::new(),

@@ -111,7 +111,7 @@ impl VotingParams {
         positive("bin_size", self.bin_size)?;
         positive("vote_collect_radius", self.vote_collect_radius)?;
         positive("split_nms_radius", self.split_nms_radius)?;
-        if self.blur_win == 0 || self.blur_win % 2 == 0 {
+        if self.blur_win == 0 || self.blur_win.is_multiple_of(2) {
             return Err(format!("blur_win = {} (need an odd number of taps)", self.blur_win));
         }
         if !(self.min_thresh.is_finite() && self.min_thresh >= 0.0) {

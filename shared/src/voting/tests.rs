@@ -106,7 +106,7 @@ fn sparse_blur_equals_whole_grid_blur() {
         for vote in &v.votes {
             v.grid[vote.cell as usize] += vote.foreground;
         }
-        let dense = blur_full(&v.grid, Shape { nx, ny }, &v.kernel);
+        let dense = blur_full(&v.grid, Shape { nx, ny }, &v.kernel).unwrap();
         blur_rows(&v.grid, &mut v.rows_blurred, v.shape, &v.row_spans, &v.kernel, &mut v.scratch);
         blur_columns(&v.rows_blurred, &mut v.blurred, v.shape, &v.spans, &v.kernel);
         assert!(v.blurred == dense, "round {round}: sparse blur differs from the whole-grid blur");
