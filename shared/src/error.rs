@@ -32,6 +32,15 @@ pub enum Error {
     Config { path: PathBuf, msg: String },
     #[error("{0}")]
     Invalid(String),
+    /// An iceoryx2 service could not be opened or used.
+    #[error("service {service}: {msg}")]
+    Transport { service: String, msg: String },
+    /// A peer speaks another version of the service contract (`drow::contract`).
+    #[error("service {service}: peer speaks DROW contract version {theirs}, this process speaks version {ours}; run binaries of one build")]
+    ContractMismatch { service: String, ours: u32, theirs: String },
+    /// A termination signal (SIGINT/SIGTERM) arrived while waiting.
+    #[error("interrupted by a termination signal")]
+    Shutdown,
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

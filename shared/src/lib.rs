@@ -5,12 +5,15 @@
 //! post-processing steps and evaluation. Services and the `drow` command are thin binaries
 //! over it.
 
+pub mod contract;
 pub mod dataset;
 pub mod detections;
 pub mod error;
 pub mod geometry;
 pub mod npy;
 pub mod plot;
+pub mod rosbag;
 pub mod sensor;
+pub mod transport;
 
 pub use error::{Error, Result};
