@@ -19,6 +19,8 @@ struct Cli {
 enum Command {
     /// List the built-in sensor profiles.
     Sensors(commands::sensors::Args),
+    /// Start and supervise the service set of a launch config.
+    Launch(commands::launch::Args),
 }
 
 fn main() -> ExitCode {
@@ -29,6 +31,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command {
         Command::Sensors(a) => commands::sensors::run(a),
+        Command::Launch(a) => commands::launch::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

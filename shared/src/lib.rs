@@ -10,6 +10,8 @@ pub mod dataset;
 pub mod detections;
 pub mod error;
 pub mod geometry;
+pub mod ingest;
+pub mod launch;
 pub mod npy;
 pub mod plot;
 pub mod rosbag;

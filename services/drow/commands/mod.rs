@@ -1,2 +1,3 @@
 //! One module per `drow` subcommand.
+pub mod launch;
 pub mod sensors;

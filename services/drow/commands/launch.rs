@@ -1,0 +1,53 @@
+//! `drow launch --config config/launch/NAME.toml`: start the service set and supervise it.
+
+use anyhow::bail;
+use drow::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Start the DROW services of a launch config as child processes, restart the ones that die
+/// and stop them all on SIGINT/SIGTERM.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Launch config (TOML), e.g. config/launch/drow-s300.toml.
+    #[arg(long)]
+    config: PathBuf,
+    /// Directory of the service binaries (default: next to this `drow`).
+    #[arg(long)]
+    bin_dir: Option<PathBuf>,
+    /// Print the command lines and exit without starting anything.
+    #[arg(long)]
+    dry_run: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = LaunchConfig::load(&args.config)?;
+    let bin_dir = match args.bin_dir {
+        Some(d) => d,
+        None => sibling_dir()?,
+    };
+    drow::transport::install_signal_handler();
+    let plans = plan(&config, &args.config, &bin_dir)?;
+    if args.dry_run {
+        for p in &plans {
+            println!("{}: {}", p.label, p.command_line());
+        }
+    }
+    check_binaries(&plans, &args.config)?;
+    if args.dry_run {
+        return Ok(());
+    }
+    let summary = supervise(
+        plans,
+        &config.restart,
+        Duration::from_millis(config.stop_timeout_ms),
+        drow::transport::shutdown_requested,
+    )?;
+    for (label, restarts, exit) in &summary.processes {
+        eprintln!("drow launch: {label}: {} restart(s), last exit: {}", restarts, exit.as_deref().unwrap_or("still running"));
+    }
+    if summary.failed {
+        bail!("a stage failed and was not restarted");
+    }
+    Ok(())
+}
