@@ -476,21 +476,9 @@ pub fn run(source: &mut dyn ScanSource, output: &mut Output<Scans>, options: &In
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rosbag::{BagWriter, RosHeader};
+    use crate::rosbag::tests::scan;
+    use crate::rosbag::BagWriter;
 
-    fn scan(seq: u32, n: usize) -> LaserScan {
-        LaserScan {
-            header: RosHeader { seq, stamp_ns: 10_000_000_000 + seq as u64 * 100_000_000, frame_id: "laser".into() },
-            angle_min: -1.0,
-            angle_max: 1.0,
-            angle_increment: 2.0 / (n - 1) as f32,
-            scan_time: 0.1,
-            range_min: 0.0,
-            range_max: 20.0,
-            ranges: vec![2.0; n],
-            ..Default::default()
-        }
-    }
 
     #[test]
     fn bag_source_reads_scans_with_interpolated_odometry() {
@@ -501,12 +489,12 @@ mod tests {
         let o = w.connection::<RosOdometry>("/odom");
         for i in 0..3u32 {
             let mut odom = RosOdometry::default();
-            odom.header.stamp_ns = 10_000_000_000 + i as u64 * 200_000_000;
+            odom.header.stamp_ns = 1_000_000_000 + i as u64 * 200_000_000;
             odom.pose.position = [i as f64 * 2.0, 0.0, 0.0];
             w.message(o, odom.header.stamp_ns, odom.encode());
         }
         for i in 0..3u32 {
-            w.message(s, 10_000_000_000 + i as u64 * 100_000_000, scan(i, 5).encode());
+            w.message(s, 1_000_000_000 + i as u64 * 100_000_000, scan(i, 5).encode());
         }
         w.write(&p).unwrap();
         let mut src = BagSource::open(&p, "/scan", None, 10.0).unwrap();

@@ -678,6 +678,23 @@ impl LaserScan {
         out
     }
 
+    /// A scan from DROW-convention ranges and geometry (the inverse of [`LaserScan::to_drow`] and
+    /// [`LaserScan::geometry`]): for converters that publish DROW data to ROS, and for fixtures.
+    pub fn from_drow(header: RosHeader, geometry: &SensorGeometry, ranges: &[f32]) -> Self {
+        LaserScan {
+            header,
+            angle_min: geometry.angle_min as f32,
+            angle_max: (geometry.angle_min + geometry.fov_rad) as f32,
+            angle_increment: geometry.angle_increment as f32,
+            time_increment: 0.0,
+            scan_time: if geometry.rate_hz > 0.0 { (1.0 / geometry.rate_hz) as f32 } else { 0.0 },
+            range_min: 0.0,
+            range_max: geometry.range_max as f32,
+            ranges: ranges.to_vec(),
+            intensities: Vec::new(),
+        }
+    }
+
     /// The scan's geometry in the DROW convention; `rate_hz` is used when `scan_time` is 0.
     pub fn geometry(&self, rate_hz: f64) -> SensorGeometry {
         let n = self.ranges.len();
@@ -1019,7 +1036,7 @@ impl BagWriter {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::dataset::Sequence;
 
@@ -1033,18 +1050,20 @@ mod tests {
         }
     }
 
-    fn scan(seq: u32, n: usize) -> LaserScan {
-        LaserScan {
-            header: RosHeader { seq, stamp_ns: 1_000_000_000 + seq as u64 * 100_000_000, frame_id: "laser".into() },
+    /// A test scan of `n` beams over 2 rad at 10 Hz, ranges `1, 2, 3, ...`.
+    pub(crate) fn scan(seq: u32, n: usize) -> LaserScan {
+        let geometry = SensorGeometry {
+            n_beams: n as u32,
+            fov_rad: 2.0,
             angle_min: -1.0,
-            angle_max: 1.0,
-            angle_increment: 2.0 / (n - 1) as f32,
-            scan_time: 0.1,
-            range_min: 0.1,
+            angle_increment: 2.0 / (n - 1) as f64,
+            rate_hz: 10.0,
             range_max: 10.0,
-            ranges: (0..n).map(|i| 1.0 + i as f32).collect(),
             ..Default::default()
-        }
+        };
+        let header = RosHeader { seq, stamp_ns: 1_000_000_000 + seq as u64 * 100_000_000, frame_id: "laser".into() };
+        let ranges: Vec<f32> = (0..n).map(|i| 1.0 + i as f32).collect();
+        LaserScan { range_min: 0.1, ..LaserScan::from_drow(header, &geometry, &ranges) }
     }
 
     fn small_bag(n_scans: u32) -> Vec<u8> {
@@ -1072,6 +1091,8 @@ mod tests {
         let scans = bag.decode::<LaserScan>("/scan").unwrap();
         assert_eq!(scans.len(), 3);
         assert_eq!(scans[2].msg, scan(2, 4));
+        let g = scans[2].msg.geometry(1.0);
+        assert_eq!(LaserScan { range_min: 0.1, ..LaserScan::from_drow(scans[2].msg.header.clone(), &g, &scans[2].msg.to_drow()) }, scans[2].msg);
         assert_eq!(scans[2].time_ns, 7);
         let odom = bag.decode::<Odometry>("/odom").unwrap();
         assert!((odom[1].msg.pose.yaw() - 0.5).abs() < 1e-12);
@@ -1155,6 +1176,7 @@ mod tests {
     fn drow_conversion_handles_invalid_ranges_and_reversed_scanners() {
         let mut s = scan(0, 5);
         s.ranges = vec![f32::NAN, 0.05, 3.0, f32::INFINITY, 11.0];
+        s.range_max = 10.0;
         assert_eq!(s.to_drow(), vec![NO_RETURN, NO_RETURN, 3.0, NO_RETURN, NO_RETURN]);
         let g = s.geometry(7.5);
         assert_eq!(g.n_beams, 5);

@@ -39,6 +39,9 @@
 //! (iceoryx2 `BackpressureStrategy::RetryUntilDelivered`), so the source runs at the pace of the
 //! slowest stage and a replay gives exactly the offline detector's results. A subscriber that
 //! stays full for `stall_timeout` (a dead process) is skipped and dead nodes are cleaned up.
+//! iceoryx2 only blocks for a subscriber that has *attached* to the publisher (done inside its
+//! receive call), so subscribers must be polling ([`Input::next`]) when a lossless stream starts:
+//! the publisher pauses briefly whenever new subscribers appear to let them attach.
 //!
 //! **Waiting.** Each publish-subscribe service has an event service of the same name; publishers
 //! notify it after each send and [`Input::next`] sleeps on its listener, so there is no busy
@@ -86,6 +89,10 @@ const MAX_BORROWED: usize = 4;
 const WAIT_SLICE: Duration = Duration::from_millis(50);
 /// Silence after which an input looks for dead peers to clean up.
 const IDLE_CLEANUP: Duration = Duration::from_secs(1);
+/// Lossless mode: pause after new subscribers appear, so that each of them (polling in
+/// [`Input::next`], at most [`WAIT_SLICE`] apart) attaches before samples are sent — iceoryx2
+/// discards rather than blocks for a subscriber that has not attached yet.
+const ATTACH_GRACE: Duration = Duration::from_millis(120);
 /// Frames an out-of-order sample may lag and still count as "late" rather than a new stream.
 const REORDER_WINDOW: u64 = 64;
 
@@ -292,6 +299,7 @@ impl StageNode {
             stalls,
             stalls_seen: 0,
             published: 0,
+            attached_subscribers: 0,
         })
     }
 
@@ -429,6 +437,7 @@ pub struct Output<T: Topic> {
     stalls: Arc<AtomicU64>,
     stalls_seen: u64,
     published: u64,
+    attached_subscribers: usize,
 }
 
 impl<T: Topic> Output<T> {
@@ -452,15 +461,16 @@ impl<T: Topic> Output<T> {
         self.stalls.load(Ordering::Relaxed)
     }
 
-    /// Waits until at least `n` subscribers are connected; false on timeout.
+    /// Waits until at least `n` subscribers are connected; false on timeout (`Duration::MAX`:
+    /// no timeout).
     pub fn wait_for_subscribers(&self, n: usize, timeout: Duration) -> Result<bool> {
-        let end = Instant::now() + timeout;
+        let end = Instant::now().checked_add(timeout);
         let mut announced = false;
         while self.subscribers() < n {
             if shutdown_requested() {
                 return Err(Error::Shutdown);
             }
-            if Instant::now() >= end {
+            if end.is_some_and(|end| Instant::now() >= end) {
                 return Ok(false);
             }
             if !announced && timeout > Duration::from_secs(1) {
@@ -486,8 +496,16 @@ impl<T: Topic> Output<T> {
                 ),
             ));
         }
-        if self.options.mode == Mode::Lossless && self.options.min_subscribers > 0 {
+        if self.options.mode == Mode::Lossless {
             self.wait_for_subscribers(self.options.min_subscribers, Duration::MAX)?;
+            let n = self.subscribers();
+            if n > self.attached_subscribers {
+                let _ = self.notifier.notify();
+                if !sleep_unless_shutdown(ATTACH_GRACE) {
+                    return Err(Error::Shutdown);
+                }
+            }
+            self.attached_subscribers = n;
         }
         let mut sample = self
             .publisher
@@ -688,7 +706,7 @@ impl<T: Topic> Input<T> {
     /// The next frame, sleeping until one arrives, the timeout passes or a signal comes.
     /// A header of another contract version or a payload that contradicts its shape is an error.
     pub fn next(&mut self, timeout: Duration) -> Result<Next<T>> {
-        let end = Instant::now() + timeout;
+        let end = Instant::now().checked_add(timeout).unwrap_or_else(|| Instant::now() + Duration::from_secs(86_400 * 365));
         loop {
             if shutdown_requested() {
                 return Ok(Next::Shutdown);

@@ -1,0 +1,108 @@
+//! `drow launch`: a killed child is restarted, SIGTERM stops everything, missing stages are named.
+
+use crate::common::*;
+use drow::contract::Mode;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+fn pid_of(line: &str) -> u32 {
+    let at = line.find("(pid ").expect("pid in line") + 5;
+    line[at..].split(')').next().unwrap().parse().expect("pid")
+}
+
+fn write_config(dir: &std::path::Path, prefix: &str, bag: &std::path::Path, extra_stage: &str) -> std::path::PathBuf {
+    let config = dir.join("launch.toml");
+    std::fs::write(
+        &config,
+        format!(
+            r#"prefix = "{prefix}"
+sensor = "hokuyo-utm30lx"
+stop_timeout_ms = 2000
+[source]
+kind = "bag"
+path = "{}"
+topic = "/scan"
+loop = true
+[restart]
+initial_backoff_ms = 100
+max_backoff_ms = 1000
+[[stage]]
+binary = "scan-ingest"
+args = ["{{source}}", "--sensor", "{{sensor}}"]
+{extra_stage}"#,
+            bag.display()
+        ),
+    )
+    .unwrap();
+    config
+}
+
+#[test]
+fn the_launcher_restarts_a_killed_child_and_stops_all_on_sigterm() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("l.bag");
+    write_scan_bag(&bag, &[16; 40]);
+    let prefix = unique_prefix("launch");
+    let config = write_config(dir.path(), &prefix, &bag, "");
+    let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow"))
+        .args(["launch", "--config", config.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut launcher);
+    let started = wait_for_line(&lines, "started scan-ingest.0 (pid ", Duration::from_secs(5)).expect("child started");
+    let first = pid_of(&started);
+    let a = next_frame(&mut input, Duration::from_secs(5)).expect("the child publishes");
+
+    signal(first, libc::SIGKILL);
+    wait_for_line(&lines, "scan-ingest.0 exited (signal 9); restarting in 100ms", Duration::from_secs(3)).expect("death noticed");
+    let restarted = wait_for_line(&lines, "started scan-ingest.0 (pid ", Duration::from_secs(3)).expect("child restarted");
+    let second = pid_of(&restarted);
+    assert_ne!(first, second);
+    let b = loop {
+        let h = next_frame(&mut input, Duration::from_secs(3)).expect("the restarted child publishes");
+        if h.stream_id != a.stream_id {
+            break h;
+        }
+    };
+    assert_ne!(a.stream_id, b.stream_id);
+    assert_eq!(input.stats().restarts, 1);
+
+    signal(launcher.id(), libc::SIGTERM);
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(5)).expect("the launcher stops on SIGTERM");
+    assert!(status.success(), "{status:?}");
+    assert!(!alive(second), "the child was stopped with the launcher");
+    // Its stderr was forwarded with the stage label; its exit summary was printed.
+    let rest: Vec<String> = lines.try_iter().collect();
+    assert!(rest.iter().any(|l| l.contains("scan-ingest.0: 1 restart(s)")), "{rest:?}");
+}
+
+#[test]
+fn a_stage_that_is_not_built_is_named_before_anything_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("l.bag");
+    write_scan_bag(&bag, &[4; 2]);
+    let config = write_config(dir.path(), &unique_prefix("missing"), &bag, "[[stage]]\nbinary = \"cutout-builder-not-built\"\n");
+    let out = Command::new(env!("CARGO_BIN_EXE_drow")).args(["launch", "--config", config.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("cutout-builder-not-built") && err.contains("not built"), "{err}");
+    assert!(!err.contains("started"), "nothing was started: {err}");
+}
+
+#[test]
+fn shipped_configs_parse_and_name_all_four_stages() {
+    for name in ["drow-s300", "hokuyo-leigh"] {
+        let path = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/config/launch")).join(format!("{name}.toml"));
+        let c = drow::launch::LaunchConfig::load(&path).unwrap();
+        let bins: Vec<&str> = c.stages.iter().map(|s| s.binary.as_str()).collect();
+        assert_eq!(bins, ["scan-ingest", "cutout-builder", "inference-worker", "voting-publisher"], "{name}");
+        let out = Command::new(env!("CARGO_BIN_EXE_drow"))
+            .args(["launch", "--dry-run", "--config", path.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("scan-ingest.0:") && text.contains("--prefix"), "{text}");
+    }
+}

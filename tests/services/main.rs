@@ -1,0 +1,10 @@
+//! The services as separate processes over real iceoryx2 shared memory: scan-ingest replays,
+//! contract refusal, rejoining after a crash, the launcher's supervision, malformed input.
+//! Every test uses its own service prefix (tests run in parallel) and stays well under 10 s.
+
+mod common;
+mod contract;
+mod launch;
+mod malformed;
+mod rejoin;
+mod replay;
