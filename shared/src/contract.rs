@@ -269,17 +269,22 @@ pub struct SensorGeometry {
 }
 
 impl SensorGeometry {
-    /// The geometry of a sensor profile (centred field of view).
-    pub fn from_profile(p: &SensorProfile) -> Self {
+    /// A scanner whose field of view is centred on straight ahead (`angle_min = -fov/2`).
+    pub fn centred(n_beams: usize, fov_rad: f64, rate_hz: f64, range_max: f64) -> Self {
         SensorGeometry {
-            n_beams: p.n_beams as u32,
+            n_beams: n_beams as u32,
             reserved: 0,
-            fov_rad: p.fov_rad(),
-            angle_min: p.beam_angle(0),
-            angle_increment: p.angle_increment(),
-            rate_hz: p.rate_hz,
-            range_max: p.max_range_m,
+            fov_rad,
+            angle_min: -fov_rad / 2.0,
+            angle_increment: fov_rad / (n_beams.max(2) - 1) as f64,
+            rate_hz,
+            range_max,
         }
+    }
+
+    /// The geometry of a sensor profile.
+    pub fn from_profile(p: &SensorProfile) -> Self {
+        Self::centred(p.n_beams, p.fov_rad(), p.rate_hz, p.max_range_m)
     }
 
     /// A sensor profile with this geometry (noise model zero), for code that takes profiles.

@@ -1052,15 +1052,7 @@ pub(crate) mod tests {
 
     /// A test scan of `n` beams over 2 rad at 10 Hz, ranges `1, 2, 3, ...`.
     pub(crate) fn scan(seq: u32, n: usize) -> LaserScan {
-        let geometry = SensorGeometry {
-            n_beams: n as u32,
-            fov_rad: 2.0,
-            angle_min: -1.0,
-            angle_increment: 2.0 / (n - 1) as f64,
-            rate_hz: 10.0,
-            range_max: 10.0,
-            ..Default::default()
-        };
+        let geometry = SensorGeometry::centred(n, 2.0, 10.0, 10.0);
         let header = RosHeader { seq, stamp_ns: 1_000_000_000 + seq as u64 * 100_000_000, frame_id: "laser".into() };
         let ranges: Vec<f32> = (0..n).map(|i| 1.0 + i as f32).collect();
         LaserScan { range_min: 0.1, ..LaserScan::from_drow(header, &geometry, &ranges) }

@@ -161,15 +161,7 @@ pub fn wait_for_line(rx: &mpsc::Receiver<String>, needle: &str, timeout: Duratio
 
 /// A LaserScan of `n` beams over 4 rad at 40 Hz with recognisable ranges (`1 + seq/100 + i/1000`).
 pub fn laser_scan(seq: u32, n: usize) -> LaserScan {
-    let geometry = SensorGeometry {
-        n_beams: n as u32,
-        fov_rad: 4.0,
-        angle_min: -2.0,
-        angle_increment: 4.0 / (n - 1) as f64,
-        rate_hz: 40.0,
-        range_max: 20.0,
-        ..Default::default()
-    };
+    let geometry = SensorGeometry::centred(n, 4.0, 40.0, 20.0);
     let header = RosHeader { seq, stamp_ns: 1_700_000_000_000_000_000 + seq as u64 * 25_000_000, frame_id: "laser".into() };
     let ranges: Vec<f32> = (0..n).map(|i| 1.0 + seq as f32 * 0.01 + i as f32 / 1000.0).collect();
     LaserScan::from_drow(header, &geometry, &ranges)
