@@ -29,6 +29,8 @@ enum Command {
     Sim(commands::sim::Args),
     /// Draw one frame (scan, labels, detections) as PNG.
     Render(commands::render::Args),
+    /// Start and supervise the service set of a launch config.
+    Launch(commands::launch::Args),
 }
 
 fn main() -> ExitCode {
@@ -44,6 +46,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => commands::eval::run(a),
         Command::Sim(a) => commands::sim::run(a),
         Command::Render(a) => commands::render::run(a),
+        Command::Launch(a) => commands::launch::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

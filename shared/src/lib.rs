@@ -5,21 +5,26 @@
 //! post-processing steps and evaluation. Services and the `drow` command are thin binaries
 //! over it.
 
+pub mod contract;
 pub mod cutout;
 pub mod dataset;
 pub mod detections;
 pub mod error;
 pub mod eval;
 pub mod geometry;
+pub mod ingest;
+pub mod launch;
 pub mod model;
 pub mod npy;
 pub mod plot;
 pub mod render;
+pub mod rosbag;
 pub mod runtime;
 pub mod sensor;
 pub mod shards;
 pub mod sim;
 pub mod targets;
+pub mod transport;
 pub mod voting;
 
 pub use error::{Error, Result};

@@ -3,6 +3,7 @@ pub mod cutout_args;
 pub mod cutouts;
 pub mod dataset;
 pub mod eval;
+pub mod launch;
 pub mod render;
 pub mod sensors;
 pub mod sim;
