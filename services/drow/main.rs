@@ -23,6 +23,8 @@ enum Command {
     Cutouts(commands::cutouts::Args),
     /// Training data: export shards of Rust-built cutouts and vote targets.
     Dataset(commands::dataset::Args),
+    /// Run a model over recordings (cutouts -> ONNX Runtime -> voting), writing JSON lines.
+    Detect(commands::detect::Args),
     /// Score detections against labelled sequences: per-class and agnostic AUC, peak-F1, EER.
     Eval(commands::eval::Args),
     /// Simulate DROW datasets (or print a dataset's statistics with --stats).
@@ -35,7 +37,7 @@ enum Command {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("DROW_LOG").unwrap_or_else(|_| "info".into()))
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("DROW_LOG").unwrap_or_else(|_| "info,ort=warn".into()))
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
         Command::Sensors(a) => commands::sensors::run(a),
         Command::Cutouts(a) => commands::cutouts::run(a),
         Command::Dataset(a) => commands::dataset::run(a),
+        Command::Detect(a) => commands::detect::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Sim(a) => commands::sim::run(a),
         Command::Render(a) => commands::render::run(a),

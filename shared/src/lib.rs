@@ -9,6 +9,7 @@ pub mod contract;
 pub mod cutout;
 pub mod dataset;
 pub mod detections;
+pub mod detector;
 pub mod error;
 pub mod eval;
 pub mod geometry;

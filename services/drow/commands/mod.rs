@@ -2,6 +2,7 @@
 pub mod cutout_args;
 pub mod cutouts;
 pub mod dataset;
+pub mod detect;
 pub mod eval;
 pub mod launch;
 pub mod render;

@@ -1,0 +1,74 @@
+//! `drow detect`: the offline detector over recordings, writing `drow eval`'s JSON lines.
+
+use anyhow::Context;
+use drow::dataset::load_sequences;
+use drow::detector::Detector;
+use drow::model::{resolve_model_path, DrowModel};
+use drow::runtime::{Device, RuntimeOptions};
+use drow::sensor::SensorProfile;
+use drow::voting::VotingParams;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Model file (.onnx) or the name of a shipped model (e.g. drow3-t1).
+    #[arg(long, value_name = "M.onnx")]
+    model: String,
+    /// Sequence prefixes or dataset directories.
+    #[arg(long, value_name = "PREFIX_OR_DIR", num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
+    /// Output JSON-lines file (`-` for stdout).
+    #[arg(long, value_name = "DETS.jsonl")]
+    out: PathBuf,
+    /// Detect on every frame, not only the labelled ones.
+    #[arg(long)]
+    all_frames: bool,
+    /// ONNX Runtime intra-op threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    #[arg(long, value_enum, default_value_t = Device::Cpu)]
+    device: Device,
+    /// Voting parameters (TOML) instead of the model's own.
+    #[arg(long, value_name = "FILE")]
+    voting: Option<PathBuf>,
+    /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
+    #[arg(long, value_name = "PROFILE")]
+    sensor: Option<String>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
+    let sequences = load_sequences(&args.data, sensor.as_ref())?;
+    let opts = RuntimeOptions { threads: args.threads, device: args.device, ..Default::default() };
+    let model = DrowModel::load(&resolve_model_path(&args.model), &opts)?;
+    let voting = args.voting.as_deref().map(VotingParams::load).transpose()?;
+    let mut detector = Detector::new(model, voting)?;
+    let mut sink: Box<dyn Write> = if args.out.as_os_str() == "-" {
+        Box::new(std::io::stdout().lock())
+    } else {
+        Box::new(std::io::BufWriter::new(
+            std::fs::File::create(&args.out).with_context(|| format!("creating {}", args.out.display()))?,
+        ))
+    };
+    let (mut frames, mut total) = (0usize, 0usize);
+    let start = Instant::now();
+    for seq in &sequences {
+        let rows: Vec<usize> = if args.all_frames { (0..seq.scans.len()).collect() } else { seq.labelled_rows() };
+        let dets = detector.detect_rows(seq, &rows)?;
+        drow::detections::write_jsonl(&mut sink, &dets).with_context(|| format!("writing {}", args.out.display()))?;
+        frames += rows.len();
+        total += dets.len();
+    }
+    sink.flush()?;
+    let secs = start.elapsed().as_secs_f64();
+    eprintln!(
+        "drow detect: {} detections on {frames} frames of {} sequences in {secs:.1} s ({:.1} ms/frame) -> {}",
+        total,
+        sequences.len(),
+        1e3 * secs / frames.max(1) as f64,
+        args.out.display()
+    );
+    Ok(())
+}
