@@ -1,23 +1,10 @@
 //! Running the built `drow` binary.
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
 
-/// `../shared` beside the repository.
-pub fn shared_dir() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared"))
-}
-
-/// The real recordings folder `../shared/data/leigh`, or `None` (after saying so).
-pub fn leigh_dir(test: &str) -> Option<PathBuf> {
-    let dir = shared_dir().join("data/leigh");
-    if dir.join("leigh_pos1.csv").exists() {
-        Some(dir)
-    } else {
-        eprintln!("SKIPPED {test}: {} is absent (real recordings)", dir.display());
-        None
-    }
-}
+#[path = "../support/shared_data.rs"]
+mod shared_data;
+pub use shared_data::*;
 
 /// Runs `drow ARGS...` and returns its output.
 pub fn drow(args: &[&str]) -> Output {

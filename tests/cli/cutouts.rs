@@ -1,20 +1,10 @@
 //! `drow cutouts`: the .npy it writes for frame 57 of leigh_pos1 equals the reference's.
 
-use crate::common::{drow, drow_ok, leigh_dir, shared_dir};
-use std::path::{Path, PathBuf};
+use crate::common::{drow, drow_ok, golden_dir, leigh_dir};
+use std::path::Path;
 
 /// Index of csv row 57 among the golden frames `[0, 3, 10, 57, 123, 399]`.
 const FRAME_57: usize = 3;
-
-fn golden_dir(test: &str) -> Option<PathBuf> {
-    let dir = shared_dir().join("golden");
-    if dir.join("README.md").exists() {
-        Some(dir)
-    } else {
-        eprintln!("SKIPPED {test}: {} is absent (golden outputs of the reference code)", dir.display());
-        None
-    }
-}
 
 /// Runs `drow cutouts --frame 57 ARGS --out F` and compares F with frame 57 of `golden`.
 fn compare(data: &Path, extra: &[&str], golden: &Path) {
