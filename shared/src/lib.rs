@@ -6,6 +6,7 @@
 //! over it.
 
 pub mod contract;
+pub mod config;
 pub mod cutout;
 pub mod dataset;
 pub mod detections;

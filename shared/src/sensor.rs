@@ -2,6 +2,7 @@
 //!
 //! Beam 0 is the rightmost; `phi_i = -fov/2 + i * fov/(n-1)`, phi > 0 to the left.
 
+use crate::config::Presets;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -39,12 +40,16 @@ fn default_height() -> f64 {
 }
 
 /// Profiles shipped in `config/sensors/`, embedded so that no file is needed at run time.
-const BUILTIN: &[(&str, &str)] = &[
-    ("sick-s300", include_str!("../../config/sensors/sick-s300.toml")),
-    ("hokuyo-leigh", include_str!("../../config/sensors/hokuyo-leigh.toml")),
-    ("hokuyo-utm30lx", include_str!("../../config/sensors/hokuyo-utm30lx.toml")),
-    ("generic-360", include_str!("../../config/sensors/generic-360.toml")),
-];
+const BUILTIN: Presets = Presets {
+    kind: "sensor profile",
+    dir: "sensors",
+    entries: &[
+        ("sick-s300", include_str!("../../config/sensors/sick-s300.toml")),
+        ("hokuyo-leigh", include_str!("../../config/sensors/hokuyo-leigh.toml")),
+        ("hokuyo-utm30lx", include_str!("../../config/sensors/hokuyo-utm30lx.toml")),
+        ("generic-360", include_str!("../../config/sensors/generic-360.toml")),
+    ],
+};
 
 /// The `.sensor.json` written beside a DROW sequence.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -63,23 +68,12 @@ pub struct SensorJson {
 impl SensorProfile {
     /// Names of the built-in profiles.
     pub fn builtin_names() -> impl Iterator<Item = &'static str> {
-        BUILTIN.iter().map(|(n, _)| *n)
+        BUILTIN.names()
     }
 
     /// A built-in profile by name, or a TOML file if `name_or_path` is a path.
     pub fn load(name_or_path: &str) -> Result<Self> {
-        if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
-            return Self::from_toml(text, Path::new(&format!("config/sensors/{name_or_path}.toml")));
-        }
-        let path = Path::new(name_or_path);
-        if path.exists() {
-            let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-            return Self::from_toml(&text, path);
-        }
-        Err(Error::Invalid(format!(
-            "unknown sensor profile '{name_or_path}' (built-in: {}; or give a TOML file)",
-            Self::builtin_names().collect::<Vec<_>>().join(", ")
-        )))
+        BUILTIN.load(name_or_path, Self::from_toml)
     }
 
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {

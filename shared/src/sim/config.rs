@@ -1,5 +1,6 @@
 //! World presets (`config/worlds/*.toml`) and the annotation policy.
 
+use crate::config::Presets;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -201,32 +202,25 @@ impl Default for RobotConfig {
 }
 
 /// Presets shipped in `config/worlds/`, embedded so that no file is needed at run time.
-const PRESETS: &[(&str, &str)] = &[
-    ("care-home-aisle", include_str!("../../../config/worlds/care-home-aisle.toml")),
-    ("office", include_str!("../../../config/worlds/office.toml")),
-    ("open-hall", include_str!("../../../config/worlds/open-hall.toml")),
-];
+const PRESETS: Presets = Presets {
+    kind: "world preset",
+    dir: "worlds",
+    entries: &[
+        ("care-home-aisle", include_str!("../../../config/worlds/care-home-aisle.toml")),
+        ("office", include_str!("../../../config/worlds/office.toml")),
+        ("open-hall", include_str!("../../../config/worlds/open-hall.toml")),
+    ],
+};
 
 impl WorldConfig {
     /// Names of the built-in presets; the first is the default.
     pub fn preset_names() -> impl Iterator<Item = &'static str> {
-        PRESETS.iter().map(|(n, _)| *n)
+        PRESETS.names()
     }
 
     /// A built-in preset by name, or a TOML file.
     pub fn load(name_or_path: &str) -> Result<Self> {
-        if let Some((_, text)) = PRESETS.iter().find(|(n, _)| *n == name_or_path) {
-            return Self::from_toml(text, Path::new(&format!("config/worlds/{name_or_path}.toml")));
-        }
-        let path = Path::new(name_or_path);
-        if path.exists() {
-            let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-            return Self::from_toml(&text, path);
-        }
-        Err(Error::Invalid(format!(
-            "unknown world preset '{name_or_path}' (built-in: {}; or give a TOML file)",
-            Self::preset_names().collect::<Vec<_>>().join(", ")
-        )))
+        PRESETS.load(name_or_path, Self::from_toml)
     }
 
     /// The default world: the DROW-like care-home aisle.
