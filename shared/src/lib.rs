@@ -17,6 +17,7 @@ pub mod ingest;
 pub mod launch;
 pub mod model;
 pub mod npy;
+pub mod onnx_props;
 pub mod plot;
 pub mod render;
 pub mod rosbag;
@@ -26,6 +27,7 @@ pub mod shards;
 pub mod sim;
 pub mod targets;
 pub mod transport;
+pub mod tune;
 pub mod voting;
 
 pub use error::{Error, Result};

@@ -8,3 +8,4 @@ pub mod launch;
 pub mod render;
 pub mod sensors;
 pub mod sim;
+pub mod tune_voting;

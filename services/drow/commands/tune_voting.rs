@@ -1,0 +1,163 @@
+//! `drow tune-voting`: tunes a model's voting parameters on validation data (the paper's
+//! hyperparameter search of the vote aggregation, see `drow::tune`) and writes them into the
+//! model's `drow` metadata.
+
+use anyhow::{bail, Context};
+use drow::dataset::load_sequences;
+use drow::detector::Detector;
+use drow::model::{resolve_model_path, DrowModel, METADATA_KEY};
+use drow::onnx_props::{read_metadata, rewrite_metadata};
+use drow::runtime::{Device, RuntimeOptions};
+use drow::sensor::SensorProfile;
+use drow::tune::{tune, FrameCache, SearchOptions, Trial};
+use drow::voting::VotingParams;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("dest").args(["out", "in_place"])))]
+pub struct Args {
+    /// Model file (.onnx) or the name of a shipped model.
+    #[arg(long, value_name = "M.onnx")]
+    model: String,
+    /// Validation sequences: prefixes or dataset directories.
+    #[arg(long, value_name = "PREFIX_OR_DIR", num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
+    /// Parameter sets to try after the model's own.
+    #[arg(long, default_value_t = 200)]
+    trials: usize,
+    /// Seed of the search (same seed and data: same result).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Matching radius of the objective (sum of per-class AUCs), metres.
+    #[arg(long, default_value_t = 0.5)]
+    radius: f64,
+    /// Share of the trials spent on random search before local refinement.
+    #[arg(long, default_value_t = 0.5)]
+    random_fraction: f64,
+    /// Write the tuned model here.
+    #[arg(long, value_name = "OUT.onnx")]
+    out: Option<PathBuf>,
+    /// Rewrite the model file itself.
+    #[arg(long)]
+    in_place: bool,
+    /// Other models (e.g. the int8 sibling) to receive the same voting parameters, in place.
+    #[arg(long, value_name = "OTHER.onnx", num_args = 1..)]
+    also: Vec<PathBuf>,
+    /// Start from these voting parameters (TOML) instead of the model's own.
+    #[arg(long, value_name = "FILE")]
+    voting: Option<PathBuf>,
+    /// Threads: ONNX Runtime intra-op while predicting, and voting per trial (0: all cores).
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    #[arg(long, value_enum, default_value_t = Device::Cpu)]
+    device: Device,
+    /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
+    #[arg(long, value_name = "PROFILE")]
+    sensor: Option<String>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let model_path = resolve_model_path(&args.model);
+    // Fail on unwritable targets before minutes of search.
+    let others: Vec<(PathBuf, String)> = args.also.iter().map(|p| Ok((p.clone(), drow_metadata(p)?))).collect::<anyhow::Result<_>>()?;
+    let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
+    let sequences = load_sequences(&args.data, sensor.as_ref())?;
+    let threads = if args.threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { args.threads };
+    let opts = RuntimeOptions { threads, device: args.device, ..Default::default() };
+    let model = DrowModel::load(&model_path, &opts)?;
+    let start_params = match &args.voting {
+        Some(path) => VotingParams::load(path)?,
+        None => model.meta().voting.clone(),
+    };
+    let mut detector = Detector::new(model, Some(start_params.clone()))?;
+
+    let clock = Instant::now();
+    let cache = FrameCache::predict(&mut detector, &sequences)?;
+    eprintln!(
+        "drow tune-voting: network on {} labelled frames of {} sequences in {:.1} s",
+        cache.len(),
+        sequences.len(),
+        clock.elapsed().as_secs_f64()
+    );
+    let search = SearchOptions {
+        trials: args.trials,
+        seed: args.seed,
+        radius: args.radius,
+        random_fraction: args.random_fraction,
+        threads,
+        ..Default::default()
+    };
+    let clock = Instant::now();
+    let outcome = tune(&cache, &start_params, &search, |n, trial: &Trial, improved| {
+        if improved {
+            eprintln!("  trial {n}/{}: {}", search.trials, trial.score.summary());
+        }
+    })?;
+    let secs = clock.elapsed().as_secs_f64();
+    println!("searched {} trials in {secs:.1} s (seed {}, radius {} m)", outcome.trials, args.seed, args.radius);
+    println!("before: {}", outcome.start.score.summary());
+    println!("after:  {}", outcome.best.score.summary());
+    println!("tuned voting parameters: {}", outcome.best.params.to_json());
+    for (label, trial) in [("before", &outcome.start), ("after", &outcome.best)] {
+        let report = cache.report(&trial.params, &[args.radius, 0.3], threads)?;
+        println!("--- {label} ---\n{}", report.table());
+    }
+
+    let tuning = serde_json::json!({
+        "data": args.data.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "labelled_frames": cache.len(),
+        "trials": outcome.trials,
+        "seed": args.seed,
+        "radius": args.radius,
+        "objective": "sum of per-class AUCs",
+        "before": outcome.start.score.to_json(),
+        "after": outcome.best.score.to_json(),
+        "wall_s": secs,
+    });
+    let dest = match (&args.out, args.in_place) {
+        (Some(out), _) => Some(out.clone()),
+        (None, true) => Some(model_path.clone()),
+        (None, false) => None,
+    };
+    let Some(dest) = dest else {
+        if !others.is_empty() {
+            bail!("--also needs --out or --in-place (the tuned model itself must be written too)");
+        }
+        println!("(no --out or --in-place: nothing written)");
+        return Ok(());
+    };
+    let targets = std::iter::once((model_path.clone(), drow_metadata(&model_path)?, dest)).chain(others.into_iter().map(|(p, m)| (p.clone(), m, p)));
+    for (source, meta, dest) in targets {
+        let text = with_voting(&meta, &outcome.best.params, &tuning).with_context(|| format!("metadata of {}", source.display()))?;
+        rewrite_metadata(&source, &dest, METADATA_KEY, Some(&text))?;
+        // The written file must load and carry exactly the tuned parameters.
+        let written = DrowModel::load(&dest, &opts)?;
+        anyhow::ensure!(written.meta().voting == outcome.best.params, "{}: voting parameters did not round-trip", dest.display());
+        println!("wrote {}", dest.display());
+    }
+    Ok(())
+}
+
+/// The raw `drow` metadata JSON of a model file.
+fn drow_metadata(path: &Path) -> anyhow::Result<String> {
+    read_metadata(path)?
+        .into_iter()
+        .find(|(k, _)| k == METADATA_KEY)
+        .map(|(_, v)| v)
+        .ok_or_else(|| anyhow::anyhow!("{}: not a DROW model: no '{METADATA_KEY}' metadata", path.display()))
+}
+
+/// `meta` with its `voting` replaced and the search recorded under `metrics.voting_tuning`;
+/// every other field is kept.
+fn with_voting(meta: &str, params: &VotingParams, tuning: &serde_json::Value) -> anyhow::Result<String> {
+    let mut value: serde_json::Value = serde_json::from_str(meta).context("'drow' metadata is not JSON")?;
+    let obj = value.as_object_mut().context("'drow' metadata is not a JSON object")?;
+    obj.insert("voting".into(), serde_json::to_value(params)?);
+    let metrics = obj.entry("metrics").or_insert_with(|| serde_json::json!({}));
+    if !metrics.is_object() {
+        *metrics = serde_json::json!({});
+    }
+    metrics.as_object_mut().expect("made an object").insert("voting_tuning".into(), tuning.clone());
+    Ok(serde_json::to_string(&value)?)
+}
