@@ -1,0 +1,75 @@
+//! Every model under `models/` (or `DROW_MODELS_DIR`) through the Rust runtime on its parity
+//! input equals the PyTorch outputs recorded at export.
+//!
+//! Tolerance: fp32 models 1e-4 on probabilities and votes. int8 models are compared with the
+//! same PyTorch fp32 outputs, within the deviation their export measured with ONNX Runtime
+//! from Python (`metrics.parity_max_abs_deviation` in their metadata) plus 1e-4: the Rust
+//! side runs the same ONNX Runtime, so it may not drift further than that.
+
+use super::common::{load, repo};
+use drow::npy;
+use std::path::{Path, PathBuf};
+
+const FP32_TOLERANCE: f64 = 1e-4;
+
+/// `NAME.parity-KIND.npy` beside `NAME.onnx`.
+fn parity_file(model: &Path, kind: &str) -> PathBuf {
+    let stem = model.file_stem().unwrap().to_string_lossy();
+    model.with_file_name(format!("{stem}.parity-{kind}.npy"))
+}
+
+fn max_abs_diff(a: &[f32], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(&x, &y)| (x as f64 - y).abs()).fold(0.0, f64::max)
+}
+
+/// Runs `model` on its parity input and checks both outputs; returns the deviations.
+pub fn check_parity(model: &Path) -> (f64, f64) {
+    let mut m = load(model).unwrap_or_else(|e| panic!("{e}"));
+    let read = |kind| {
+        let p = parity_file(model, kind);
+        npy::read(&p).unwrap_or_else(|e| panic!("{}: parity file of a shipped model: {e}", p.display()))
+    };
+    let (input, probs_ref, votes_ref) = (read("input"), read("probs"), read("votes"));
+    let (t, s) = (m.meta().cutout.time_steps, m.meta().cutout.samples);
+    let n = input.shape[0];
+    assert_eq!(input.shape, vec![n, t, s], "{}: parity input shape", model.display());
+    assert_eq!((probs_ref.shape.as_slice(), votes_ref.shape.as_slice()), ([n, 4].as_slice(), [n, 2].as_slice()));
+    let (mut probs, mut votes) = (vec![0f32; n * 4], vec![0f32; n * 2]);
+    m.infer(&input.to_f32(), n, &mut probs, &mut votes).unwrap();
+    let dev = (max_abs_diff(&probs, &probs_ref.data), max_abs_diff(&votes, &votes_ref.data));
+    let (tol_probs, tol_votes) = match m.meta().quantization {
+        None => (FP32_TOLERANCE, FP32_TOLERANCE),
+        Some(_) => {
+            let recorded = &m.meta().metrics["parity_max_abs_deviation"];
+            let get = |k: &str| {
+                recorded[k].as_f64().unwrap_or_else(|| panic!("{}: quantised model without metrics.parity_max_abs_deviation.{k}", model.display()))
+            };
+            (get("probs") + FP32_TOLERANCE, get("votes") + FP32_TOLERANCE)
+        }
+    };
+    assert!(
+        dev.0 <= tol_probs && dev.1 <= tol_votes,
+        "{}: Rust runtime deviates from PyTorch by probs {:.2e} (allowed {tol_probs:.2e}), votes {:.2e} (allowed {tol_votes:.2e})",
+        model.display(),
+        dev.0,
+        dev.1
+    );
+    dev
+}
+
+#[test]
+fn shipped_models_match_their_pytorch_outputs() {
+    let dir = std::env::var_os("DROW_MODELS_DIR").map(PathBuf::from).unwrap_or_else(|| repo().join("models"));
+    let mut models: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "onnx")).collect())
+        .unwrap_or_default();
+    models.sort();
+    if models.is_empty() {
+        eprintln!("SKIPPED shipped_models_match_their_pytorch_outputs: no *.onnx in {}", dir.display());
+        return;
+    }
+    for model in &models {
+        let (p, v) = check_parity(model);
+        eprintln!("{}: parity probs {p:.2e}, votes {v:.2e}", model.display());
+    }
+}
