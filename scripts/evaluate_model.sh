@@ -1,0 +1,101 @@
+#!/usr/bin/env bash
+# Evaluates one model with the paper's protocol (drow detect + drow eval at 0.5 m and 0.3 m):
+#   (i)  on the simulator's test split, per world and all worlds together;
+#   (ii) on the real Leigh recordings ../shared/data/leigh/leigh_pos{1,2,3} (Hokuyo, persons
+#        only: the honest sim-to-real figure; wheelchair/walker rows there have no labels).
+#
+#   scripts/evaluate_model.sh MODEL.onnx OUTDIR [SIM_DATA]
+#
+# SIM_DATA (argument or env, default runs/sim) is `drow sim --split` output: WORLD/test/ for
+# each world (care/ office/ hall/), or a single dataset with test/. LEIGH_DATA (env, default
+# ../shared/data/leigh) is skipped with a message where absent. THREADS (env, default 0 =
+# all cores) is ONNX Runtime's thread count; DROW (env) the drow binary (default
+# target/release/drow, built if missing).
+#
+# Writes into OUTDIR: SET.jsonl (detections), SET.json (drow eval --json), SET.txt (its
+# table) for SET in sim-WORLD, sim-test, leigh; and evaluation.json
+# {"model", "name", "sets": {SET: eval JSON}} which scripts/model_card.py reads.
+set -euo pipefail
+usage() { echo "usage: scripts/evaluate_model.sh MODEL.onnx OUTDIR [SIM_DATA]" >&2; exit 2; }
+[ $# -ge 2 ] && [ $# -le 3 ] || usage
+model=$(realpath "$1")
+out="$2"
+cd "$(dirname "$0")/.."
+sim="${3:-${SIM_DATA:-runs/sim}}"
+leigh="${LEIGH_DATA:-../shared/data/leigh}"
+threads="${THREADS:-0}"
+[ -f "$model" ] || { echo "evaluate_model.sh: model $model does not exist" >&2; exit 1; }
+if [ -z "${DROW:-}" ]; then
+  DROW=target/release/drow
+  [ -x "$DROW" ] || cargo build --release --bin drow
+fi
+mkdir -p "$out"
+
+# detect + eval of one set: NAME DATA...
+evaluate() {
+  local name="$1"; shift
+  "$DROW" detect --model "$model" --data "$@" --out "$out/$name.jsonl" --threads "$threads"
+  "$DROW" eval --data "$@" --detections "$out/$name.jsonl" --radius 0.5 --radius 0.3 --json "$out/$name.json" \
+    | tee "$out/$name.txt"
+}
+
+sets=()
+worlds=()
+if [ -d "$sim/test" ]; then
+  worlds=("$sim/test")
+else
+  for d in "$sim"/*/test; do [ -d "$d" ] && worlds+=("$d"); done
+fi
+if [ ${#worlds[@]} -eq 0 ]; then
+  echo "evaluate_model.sh: no test split under $sim (expected WORLD/test/ or test/; set SIM_DATA)" >&2
+  exit 1
+fi
+# Worlds reuse sequence names (sim_005_... in two of them): one view of every test sequence,
+# linked as WORLD-NAME.*, so the network runs once and every name is unique.
+view="$out/sim-test-data"
+rm -rf "$view"
+mkdir -p "$view"
+for w in "${worlds[@]}"; do
+  world=$(basename "$(dirname "$(realpath "$w")")")
+  for f in "$w"/*; do ln -s "$(realpath "$f")" "$view/$world-$(basename "$f")"; done
+done
+echo "== sim test split, all worlds: ${worlds[*]}"
+evaluate sim-test "$view"
+sets+=(sim-test)
+if [ ${#worlds[@]} -gt 1 ]; then
+  for w in "${worlds[@]}"; do
+    world=$(basename "$(dirname "$(realpath "$w")")")
+    echo "== sim test split, $world"
+    grep -F "\"sequence\":\"$world-" "$out/sim-test.jsonl" > "$out/sim-$world.jsonl" || true
+    "$DROW" eval --data "$view/$world"-*.csv --detections "$out/sim-$world.jsonl" --radius 0.5 --radius 0.3 \
+      --json "$out/sim-$world.json" | tee "$out/sim-$world.txt"
+    sets+=("sim-$world")
+  done
+fi
+
+if [ -f "$leigh/leigh_pos1.csv" ]; then
+  echo "== real: $leigh/leigh_pos{1,2,3}"
+  evaluate leigh "$leigh/leigh_pos1" "$leigh/leigh_pos2" "$leigh/leigh_pos3"
+  sets+=(leigh)
+else
+  echo "evaluate_model.sh: SKIPPED the real-data evaluation: $leigh/leigh_pos1.csv is absent" >&2
+fi
+
+python3 - "$model" "$out" "${sets[@]}" <<'EOF'
+"""Collects the eval JSONs into evaluation.json and prints the summary table."""
+import json, os, sys
+model, out, sets = sys.argv[1], sys.argv[2], sys.argv[3:]
+name = os.path.basename(model)[: -len(".onnx")] if model.endswith(".onnx") else os.path.basename(model)
+evals = {s: json.load(open(os.path.join(out, s + ".json"))) for s in sets}
+json.dump({"model": model, "name": name, "sets": evals}, open(os.path.join(out, "evaluation.json"), "w"), indent=2)
+pct = lambda v: "-" if v is None else f"{100 * v:.1f}"
+print(f"\n{name}: AUC / peak-F1 / EER in percent")
+print(f"{'set':<12} {'radius':>6} {'class':<11} {'labels':>7} {'AUC':>6} {'peak-F1':>8} {'EER':>6}")
+for s, e in evals.items():
+    for r in e["results"]:
+        for c in ("wheelchair", "walker", "person", "agnostic"):
+            m = r["classes"][c]
+            if m["labels"]:
+                print(f"{s:<12} {r['radius']:>6} {c:<11} {m['labels']:>7} {pct(m['auc']):>6} {pct(m['peak_f1']):>8} {pct(m['eer']):>6}")
+print(f"wrote {os.path.join(out, 'evaluation.json')}")
+EOF
