@@ -14,7 +14,7 @@
 #
 # Writes into OUTDIR: SET.jsonl (detections), SET.json (drow eval --json), SET.txt (its
 # table) for SET in sim-WORLD, sim-test, leigh; and evaluation.json
-# {"model", "name", "sets": {SET: eval JSON}} which scripts/model_card.py reads.
+# {"model", "name", "meta" (its drow metadata), "sets": {SET: eval JSON}} which scripts/model_card.py reads.
 set -euo pipefail
 usage() { echo "usage: scripts/evaluate_model.sh MODEL.onnx OUTDIR [SIM_DATA]" >&2; exit 2; }
 [ $# -ge 2 ] && [ $# -le 3 ] || usage
@@ -81,13 +81,21 @@ else
   echo "evaluate_model.sh: SKIPPED the real-data evaluation: $leigh/leigh_pos1.csv is absent" >&2
 fi
 
-python3 - "$model" "$out" "${sets[@]}" <<'EOF'
+# The venv's Python (with the onnx package) also records the model's `drow` metadata.
+py=python3; [ -x .venv/bin/python ] && py=.venv/bin/python
+"$py" - "$model" "$out" "${sets[@]}" <<'EOF'
 """Collects the eval JSONs into evaluation.json and prints the summary table."""
 import json, os, sys
 model, out, sets = sys.argv[1], sys.argv[2], sys.argv[3:]
 name = os.path.basename(model)[: -len(".onnx")] if model.endswith(".onnx") else os.path.basename(model)
 evals = {s: json.load(open(os.path.join(out, s + ".json"))) for s in sets}
-json.dump({"model": model, "name": name, "sets": evals}, open(os.path.join(out, "evaluation.json"), "w"), indent=2)
+try:
+    import onnx
+    meta = json.loads({p.key: p.value for p in onnx.load(model, load_external_data=False).metadata_props}["drow"])
+except Exception as err:  # no onnx package: the card falls back to the model name
+    print(f"evaluate_model.sh: model metadata not recorded ({err})", file=sys.stderr)
+    meta = None
+json.dump({"model": model, "name": name, "meta": meta, "sets": evals}, open(os.path.join(out, "evaluation.json"), "w"), indent=2)
 pct = lambda v: "-" if v is None else f"{100 * v:.1f}"
 print(f"\n{name}: AUC / peak-F1 / EER in percent")
 print(f"{'set':<12} {'radius':>6} {'class':<11} {'labels':>7} {'AUC':>6} {'peak-F1':>8} {'EER':>6}")

@@ -133,6 +133,22 @@ impl<'a> FrameCache<'a> {
     }
 }
 
+/// Gives sequences that share a name (e.g. `sim_004_sick-s300` in two worlds' `val/`) their
+/// full prefix as name, so that their detections can be told apart in evaluation; returns
+/// how many were renamed.
+pub fn disambiguate_names(sequences: &mut [Sequence]) -> usize {
+    let mut count = std::collections::HashMap::new();
+    for s in sequences.iter() {
+        *count.entry(s.name.clone()).or_insert(0usize) += 1;
+    }
+    let mut renamed = 0;
+    for s in sequences.iter_mut().filter(|s| count[&s.name] > 1) {
+        s.name = s.prefix.display().to_string();
+        renamed += 1;
+    }
+    renamed
+}
+
 /// Per-class AUCs at one radius and their sum over the classes with labels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Score {
@@ -442,6 +458,19 @@ mod tests {
         assert_eq!(again.start.score, a.best.score);
         let summary = a.best.score.summary();
         assert!(summary.contains("walker") && summary.contains("person") && !summary.contains("wheelchair"), "{summary}");
+    }
+
+    #[test]
+    fn shared_names_become_prefixes() {
+        let (mut seqs, _) = case();
+        seqs.push(seqs[0].clone());
+        seqs[1].prefix = "other/t".into();
+        let mut third = seqs[0].clone();
+        third.name = "u".into();
+        seqs.push(third);
+        assert_eq!(disambiguate_names(&mut seqs), 2);
+        let names: Vec<&str> = seqs.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["t", "other/t", "u"]);
     }
 
     #[test]

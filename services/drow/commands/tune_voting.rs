@@ -9,7 +9,7 @@ use drow::model::{resolve_model_path, DrowModel, METADATA_KEY};
 use drow::onnx_props::{read_metadata, rewrite_metadata};
 use drow::runtime::{Device, RuntimeOptions};
 use drow::sensor::SensorProfile;
-use drow::tune::{tune, FrameCache, SearchOptions, Trial};
+use drow::tune::{disambiguate_names, tune, FrameCache, SearchOptions, Trial};
 use drow::voting::VotingParams;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -62,7 +62,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Fail on unwritable targets before minutes of search.
     let others: Vec<(PathBuf, String)> = args.also.iter().map(|p| Ok((p.clone(), drow_metadata(p)?))).collect::<anyhow::Result<_>>()?;
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
-    let sequences = load_sequences(&args.data, sensor.as_ref())?;
+    let mut sequences = load_sequences(&args.data, sensor.as_ref())?;
+    disambiguate_names(&mut sequences);
     let threads = if args.threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { args.threads };
     let opts = RuntimeOptions { threads, device: args.device, ..Default::default() };
     let model = DrowModel::load(&model_path, &opts)?;

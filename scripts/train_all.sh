@@ -1,0 +1,112 @@
+#!/usr/bin/env bash
+# The recipe that produced the shipped models, end to end:
+#   1. simulated data: three worlds with disjoint train/ val/ test/ splits, every sensor profile;
+#   2. training shards of Rust-built cutouts (drow dataset export), T=1 and T=5;
+#   3. training + ONNX export (fp32 and int8) with scripts/train/train.py;
+#   4. voting tuned on the validation split (drow tune-voting), written into both models;
+#   5. evaluation on the test split and the real Leigh recordings (scripts/evaluate_model.sh);
+#   6. the models, parity files and reports copied into models/ (with --install).
+#
+#   scripts/train_all.sh [--gpu] [--runs DIR] [--models a,b] [--install] [--skip-sim]
+#
+#   --gpu        train on CUDA, with longer runs (GPU_STEPS, default 20000) and bigger data
+#   --runs DIR   work directory (default runs/); data in DIR/sim, shards in DIR/shards-*,
+#                models in DIR/MODEL/, evaluations in DIR/MODEL/eval[-int8]/
+#   --models L   comma list among drow3-t1, drow3-lf-t5, drow3-ef-t5 (default: drow3-t1,drow3-lf-t5)
+#   --install    copy the results into models/ (the lead commits them)
+#   --skip-sim   reuse DIR/sim and the shards if they exist
+#
+# Every size is an environment variable (defaults = the CPU recipe of the shipped models):
+#   SEQ_CARE=16 SEQ_OFFICE=6 SEQ_HALL=6 FRAMES=1500 LABEL_EVERY=5 NEGATIVES=200
+#   STEPS=2000 (CPU) / GPU_STEPS=20000, TUNE_TRIALS=200, THREADS=0 (all cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+gpu=0; runs=runs; models=drow3-t1,drow3-lf-t5; install=0; skip_sim=0
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --gpu) gpu=1 ;;
+    --runs) runs="$2"; shift ;;
+    --models) models="$2"; shift ;;
+    --install) install=1 ;;
+    --skip-sim) skip_sim=1 ;;
+    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
+    *) echo "train_all.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
+  esac
+  shift
+done
+
+scale=1; [ "$gpu" = 1 ] && scale="${GPU_DATA_SCALE:-2}"
+seq_care=$(( ${SEQ_CARE:-16} * scale )); seq_office=$(( ${SEQ_OFFICE:-6} * scale )); seq_hall=$(( ${SEQ_HALL:-6} * scale ))
+frames="${FRAMES:-1500}"; label_every="${LABEL_EVERY:-5}"; negatives="${NEGATIVES:-200}"
+threads="${THREADS:-0}"; trials="${TUNE_TRIALS:-200}"
+if [ "$gpu" = 1 ]; then steps="${GPU_STEPS:-20000}"; device=cuda; else steps="${STEPS:-2000}"; device=cpu; fi
+py=.venv/bin/python
+[ -x "$py" ] || { echo "train_all.sh: $py is missing: run scripts/setup.sh --train" >&2; exit 1; }
+cargo build --release --bin drow
+drow=target/release/drow
+sim="$runs/sim"
+say() { echo "[train_all $(date +%H:%M:%S)] $*" >&2; }
+
+# 1. Simulated data: the care-home aisle (seed 1) has most sequences; office (2) and the open
+#    hall (3) add other layouts. Labelled every LABEL_EVERY-th frame, all sensor profiles mixed.
+if [ "$skip_sim" = 0 ] || [ ! -d "$sim/care" ]; then
+  rm -rf "$sim"
+  say "simulating into $sim"
+  "$drow" sim --out "$sim/care" --world care-home-aisle --split --sequences "$seq_care" --frames "$frames" --seed 1 \
+    --profile mix --label-every "$label_every"
+  "$drow" sim --out "$sim/office" --world office --split --sequences "$seq_office" --frames "$frames" --seed 2 \
+    --profile mix --label-every "$label_every"
+  "$drow" sim --out "$sim/hall" --world open-hall --split --sequences "$seq_hall" --frames "$frames" --seed 3 \
+    --profile mix --label-every "$label_every"
+fi
+"$drow" sim --stats "$sim/care/train" >&2
+
+# 2. Shards: T and cutout flags per model.
+shards_for() { # NAME -> shard dir, exporting it first if missing
+  local t=1 flags=()
+  case "$1" in
+    drow3-t1) ;;
+    drow3-lf-t5|drow3-ef-t5) t=5; flags=(--time-steps 5 --odometry rotation) ;;
+    *) echo "train_all.sh: unknown model '$1' (drow3-t1, drow3-lf-t5, drow3-ef-t5)" >&2; exit 2 ;;
+  esac
+  local dir="$runs/shards-t$t"
+  if [ "$skip_sim" = 0 ] || [ ! -f "$dir/manifest.json" ]; then
+    rm -rf "$dir"
+    say "exporting $dir"
+    "$drow" dataset export --data "$sim" --out "$dir" --negatives-per-frame "$negatives" --seed 1 "${flags[@]}" >&2
+  fi
+  echo "$dir"
+}
+
+IFS=, read -r -a names <<< "$models"
+for name in "${names[@]}"; do
+  shards=$(shards_for "$name")
+  fusion=none
+  case "$name" in *-lf-*) fusion=late ;; *-ef-*) fusion=early ;; esac
+  dir="$runs/$name"
+
+  # 3. Training and export.
+  say "training $name ($fusion fusion, $steps steps on $device)"
+  "$py" scripts/train/train.py --shards "$shards" --out "$dir" --name "$name" --fusion "$fusion" \
+    --steps "$steps" --device "$device" --seed 0
+
+  # 4. Voting tuned on the validation split (fp32 outputs), copied into the int8 model.
+  say "tuning the voting of $name"
+  "$drow" tune-voting --model "$dir/$name.onnx" --data "$sim"/*/val --trials "$trials" --seed 0 \
+    --threads "$threads" --in-place --also "$dir/$name-int8.onnx" | tee "$dir/tune-voting.txt"
+
+  # 5. Evaluation, fp32 and int8.
+  THREADS="$threads" DROW="$drow" scripts/evaluate_model.sh "$dir/$name.onnx" "$dir/eval" "$sim"
+  THREADS="$threads" DROW="$drow" scripts/evaluate_model.sh "$dir/$name-int8.onnx" "$dir/eval-int8" "$sim"
+
+  # 6. Into models/.
+  if [ "$install" = 1 ]; then
+    cp "$dir/$name.onnx" "$dir/$name-int8.onnx" "$dir/$name".parity-*.npy "$dir/$name-int8".parity-*.npy \
+       "$dir/$name.report.json" models/
+    cp "$dir/eval/evaluation.json" "models/$name.evaluation.json"
+    cp "$dir/eval-int8/evaluation.json" "models/$name-int8.evaluation.json"
+    say "installed $name into models/"
+  fi
+done
+say "done; model cards: python3 scripts/model_card.py --report DIR/NAME.report.json --eval DIR/eval --eval-int8 DIR/eval-int8"
