@@ -1,0 +1,45 @@
+"""scripts/model_card.py: cards and the Table II layout from evaluation JSONs."""
+
+import importlib.util
+import json
+import os
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+spec = importlib.util.spec_from_file_location("model_card", os.path.join(ROOT, "scripts", "model_card.py"))
+model_card = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(model_card)
+
+
+def eval_json(auc):
+    classes = {c: {"labels": 10, "auc": auc, "peak_f1": auc, "eer": auc} for c in model_card.CLASSES}
+    classes["wheelchair"] = {"labels": 0, "auc": None, "peak_f1": None, "eer": None}
+    return {"labelled_frames": 5, "results": [{"radius": 0.5, "classes": classes}, {"radius": 0.3, "classes": classes}]}
+
+
+def write_eval(tmp_path, name, fusion, t, odometry, auc):
+    d = tmp_path / name
+    d.mkdir()
+    meta = {"fusion": fusion, "cutout": {"time_steps": t, "variant": "fixed", "odometry": odometry}, "metrics": {}}
+    (d / "evaluation.json").write_text(json.dumps({"name": name, "meta": meta, "sets": {"sim-test": eval_json(auc)}}))
+    return str(d)
+
+
+def test_table2_orders_rows_and_skips_int8(tmp_path):
+    dirs = [write_eval(tmp_path, "drow3-lf-t5", "late", 5, "rotation", 0.7),
+            write_eval(tmp_path, "drow3-t1", "none", 1, "none", 0.5),
+            write_eval(tmp_path, "drow3-t1-int8", "none", 1, "none", 0.4)]
+    _, text = model_card.table2(dirs)
+    rows = [line for line in text.splitlines() if line.startswith("| none") or line.startswith("| late")]
+    assert rows[0].startswith("| none | 1 | - | `drow3-t1` | – | 50.0")
+    assert rows[1].startswith("| late | 5 | odometry | `drow3-lf-t5`")
+    assert "int8" not in text
+
+
+def test_readme_section_is_replaced_not_duplicated(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("# Models\n")
+    model_card.update_readme(str(readme), "drow3-t1", "first")
+    model_card.update_readme(str(readme), "drow3-t1", "second")
+    text = readme.read_text()
+    assert text.count("<!-- model-card: drow3-t1 -->") == 1
+    assert "second" in text and "first" not in text and text.startswith("# Models\n")
