@@ -5,8 +5,8 @@
 //! post-processing steps and evaluation. Services and the `drow` command are thin binaries
 //! over it.
 
-pub mod contract;
 pub mod config;
+pub mod contract;
 pub mod cutout;
 pub mod dataset;
 pub mod detections;
