@@ -36,10 +36,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("DROW_LOG").unwrap_or_else(|_| "info,ort=warn".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    drow::logging::init();
     let cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command {
         Command::Sensors(a) => commands::sensors::run(a),

@@ -3,6 +3,7 @@
 //!
 //! `scan-ingest --prefix front --sequence ../shared/data/leigh/leigh_pos1 --loop`
 //! `scan-ingest --prefix front --bag x.bag --topic /scan --mode lossless --fast`
+//! `scan-ingest --prefix demo --source sim --world office --profile sick-s300 --seed 1`
 //!
 //! Exits on SIGINT/SIGTERM or when the source ends, printing a one-line summary.
 
@@ -16,6 +17,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["sequence", "bag", "source"])))]
 #[command(name = "scan-ingest", version, about = "Publish laser scans from a recording or ROS1 bag on drow/<prefix>/scans")]
 struct Args {
     /// Service prefix: services are drow/<prefix>/scans, .../cutouts, ...
@@ -25,11 +27,23 @@ struct Args {
     #[arg(long, default_value = "realtime")]
     mode: Mode,
     /// Replay a DROW-format sequence (prefix or .csv).
-    #[arg(long, conflicts_with = "bag", required_unless_present = "bag")]
+    #[arg(long, conflicts_with_all = ["bag", "source"])]
     sequence: Option<PathBuf>,
     /// Replay a ROS1 bag (needs --topic).
-    #[arg(long, requires = "topic")]
+    #[arg(long, requires = "topic", conflicts_with = "source")]
     bag: Option<PathBuf>,
+    /// A live source instead of a recording: `sim` (the scan simulator, at the sensor's rate).
+    #[arg(long, value_parser = ["sim"])]
+    source: Option<String>,
+    /// Simulator: world preset (care-home-aisle, office, open-hall) or world TOML.
+    #[arg(long, requires = "source")]
+    world: Option<String>,
+    /// Simulator: sensor profile (default: --sensor).
+    #[arg(long, requires = "source")]
+    profile: Option<String>,
+    /// Simulator: seed.
+    #[arg(long, requires = "source")]
+    seed: Option<u64>,
     /// The bag's sensor_msgs/LaserScan topic.
     #[arg(long)]
     topic: Option<String>,
@@ -60,9 +74,17 @@ struct Args {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
+    let kind = match (&args.bag, &args.source) {
+        (Some(_), _) => SourceKind::Bag,
+        (None, Some(_)) => SourceKind::Sim,
+        (None, None) => SourceKind::Sequence,
+    };
     let source = SourceConfig {
-        kind: if args.bag.is_some() { SourceKind::Bag } else { SourceKind::Sequence },
-        path: args.bag.clone().or(args.sequence.clone()).expect("clap requires one"),
+        kind,
+        path: args.bag.clone().or(args.sequence.clone()).unwrap_or_default(),
+        world: args.world.clone(),
+        profile: args.profile.clone(),
+        seed: args.seed,
         topic: args.topic.clone(),
         odom_topic: args.odom_topic.clone(),
         speed: args.speed,
@@ -89,15 +111,6 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("DROW_LOG").unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .init();
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("scan-ingest: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    drow::logging::init();
+    drow::logging::exit("scan-ingest", run(Args::parse()))
 }

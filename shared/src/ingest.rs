@@ -1,9 +1,11 @@
 //! Scan sources and the replay loop of the `scan-ingest` service: the entry of the pipeline
 //! (paper Sec. "Deep Person Detection": the network consumes one laser scan at a time).
 //!
-//! Sources: a DROW-format sequence ([`SequenceSource`]) and a ROS1 bag ([`BagSource`],
-//! `sensor_msgs/LaserScan` plus `nav_msgs/Odometry` when the bag has it). Either is replayed at
-//! its recorded pace (optionally sped up) or as fast as the pipeline takes it, optionally looping.
+//! Sources: a DROW-format sequence ([`SequenceSource`]), a ROS1 bag ([`BagSource`],
+//! `sensor_msgs/LaserScan` plus `nav_msgs/Odometry` when the bag has it) and the live scan
+//! simulator ([`SimSource`], endless, with its drifting odometry). Each is replayed at its
+//! recorded pace — for the simulator, the sensor's rate — (optionally sped up) or as fast as the
+//! pipeline takes it; recordings optionally loop.
 //!
 //! **Beam-count changes.** The first scan fixes the stream's geometry. A later scan with another
 //! beam count (or a bag message that does not decode) is *skipped*: logged with where it was,
@@ -201,15 +203,67 @@ impl ScanSource for BagSource {
     }
 }
 
+/// The live scan simulator ([`crate::sim::Simulator`]) as an endless source; its scan times
+/// advance by one sensor period per scan, so the recorded pacing runs it at the sensor's rate.
+pub struct SimSource {
+    world: crate::sim::WorldConfig,
+    profile: SensorProfile,
+    seed: u64,
+    sim: crate::sim::Simulator,
+    geometry: SensorGeometry,
+}
+
+impl SimSource {
+    /// A simulation of `world` scanned by `profile`, seeded.
+    pub fn new(world: crate::sim::WorldConfig, profile: SensorProfile, seed: u64) -> Self {
+        let sim = crate::sim::Simulator::new(&world, profile.clone(), seed);
+        let geometry = SensorGeometry::from_profile(&profile);
+        SimSource { world, profile, seed, sim, geometry }
+    }
+}
+
+impl ScanSource for SimSource {
+    fn describe(&self) -> String {
+        format!("simulator (world {}, sensor {}, seed {})", self.world.name, self.profile.name, self.seed)
+    }
+
+    fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>> {
+        let f = self.sim.step();
+        Ok(Some(Ok(SourceScan {
+            seq: f.seq,
+            time_s: f.time,
+            ranges: f.ranges,
+            geometry: self.geometry,
+            odom: Some((f.odom.x, f.odom.y, f.odom.phi)),
+        })))
+    }
+
+    fn rewind(&mut self) -> Result<()> {
+        self.sim = crate::sim::Simulator::new(&self.world, self.profile.clone(), self.seed);
+        Ok(())
+    }
+}
+
 /// Which source to replay and how — the `[source]` table of a launch config and the
 /// source options of `scan-ingest`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
-    /// `sequence` (a DROW-format recording) or `bag` (ROS1 bag).
+    /// `sequence` (a DROW-format recording), `bag` (ROS1 bag) or `sim` (live simulator).
     pub kind: SourceKind,
     /// Sequence prefix (or its `.csv`) or bag file; relative to the working directory.
+    /// Not used by `sim`.
+    #[serde(default)]
     pub path: PathBuf,
+    /// Sim: world preset or TOML file (default care-home-aisle).
+    #[serde(default)]
+    pub world: Option<String>,
+    /// Sim: sensor profile name or TOML file (default: the config's sensor).
+    #[serde(default)]
+    pub profile: Option<String>,
+    /// Sim: seed (default 0).
+    #[serde(default)]
+    pub seed: Option<u64>,
     /// Bag: the `sensor_msgs/LaserScan` topic.
     #[serde(default)]
     pub topic: Option<String>,
@@ -235,6 +289,8 @@ pub enum SourceKind {
     Sequence,
     /// A ROS1 bag.
     Bag,
+    /// The live scan simulator.
+    Sim,
 }
 
 impl SourceConfig {
@@ -245,6 +301,16 @@ impl SourceConfig {
         }
         if self.kind == SourceKind::Sequence && (self.topic.is_some() || self.odom_topic.is_some()) {
             return Err(Error::config(what, "source: topic/odom_topic apply to kind = \"bag\" only"));
+        }
+        let sim_only = self.world.is_some() || self.profile.is_some() || self.seed.is_some();
+        if self.kind != SourceKind::Sim && sim_only {
+            return Err(Error::config(what, "source: world/profile/seed apply to kind = \"sim\" only"));
+        }
+        if self.kind == SourceKind::Sim && (self.topic.is_some() || self.odom_topic.is_some() || self.looping) {
+            return Err(Error::config(what, "source: kind = \"sim\" is endless and takes no topic, odom_topic or loop"));
+        }
+        if self.kind != SourceKind::Sim && self.path.as_os_str().is_empty() {
+            return Err(Error::config(what, "source: path = \"...\" is missing"));
         }
         if let Some(s) = self.speed {
             if !(s.is_finite() && s > 0.0) {
@@ -268,7 +334,16 @@ impl SourceConfig {
         let mut a = match self.kind {
             SourceKind::Sequence => vec!["--sequence".to_string(), self.path.display().to_string()],
             SourceKind::Bag => vec!["--bag".to_string(), self.path.display().to_string()],
+            SourceKind::Sim => vec!["--source".to_string(), "sim".to_string()],
         };
+        for (flag, value) in [("--world", &self.world), ("--profile", &self.profile)] {
+            if let Some(v) = value {
+                a.extend([flag.to_string(), v.clone()]);
+            }
+        }
+        if let Some(seed) = self.seed {
+            a.extend(["--seed".to_string(), seed.to_string()]);
+        }
         if let Some(t) = &self.topic {
             a.extend(["--topic".to_string(), t.clone()]);
         }
@@ -287,8 +362,9 @@ impl SourceConfig {
         a
     }
 
-    /// Opens the source; `sensor` is the geometry of a sequence without `.sensor.json` and the
-    /// rate assumed for bag scans without `scan_time`.
+    /// Opens the source; `sensor` is the geometry of a sequence without `.sensor.json`, the
+    /// rate assumed for bag scans without `scan_time`, and the simulated scanner unless
+    /// `profile` names another.
     pub fn open(&self, sensor: &SensorProfile) -> Result<Box<dyn ScanSource>> {
         Ok(match self.kind {
             SourceKind::Sequence => Box::new(SequenceSource::open(&self.path, Some(sensor))?),
@@ -298,6 +374,14 @@ impl SourceConfig {
                 self.odom_topic.as_deref(),
                 sensor.rate_hz,
             )?),
+            SourceKind::Sim => {
+                let world = crate::sim::WorldConfig::load(self.world.as_deref().unwrap_or("care-home-aisle"))?;
+                let profile = match &self.profile {
+                    Some(p) => SensorProfile::load(p)?,
+                    None => sensor.clone(),
+                };
+                Box::new(SimSource::new(world, profile, self.seed.unwrap_or(0)))
+            }
         })
     }
 }
@@ -525,5 +609,26 @@ mod tests {
         assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("needs topic"));
         let e = toml::from_str::<SourceConfig>("kind = \"sequence\"\npath = \"x\"\nbogus = 1").unwrap_err().to_string();
         assert!(e.contains("bogus"), "{e}");
+        let c: SourceConfig = toml::from_str("kind = \"sim\"\nworld = \"office\"\nseed = 3").unwrap();
+        c.validate(Path::new("l.toml")).unwrap();
+        assert_eq!(c.to_args(), ["--source", "sim", "--world", "office", "--seed", "3"]);
+        let c: SourceConfig = toml::from_str("kind = \"sim\"\nloop = true").unwrap();
+        assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("endless"));
+        let c: SourceConfig = toml::from_str("kind = \"sequence\"\nseed = 1\npath = \"x\"").unwrap();
+        assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("sim"));
+    }
+
+    #[test]
+    fn sim_source_is_endless_with_odometry_and_sensor_time() {
+        let c: SourceConfig = toml::from_str("kind = \"sim\"\nprofile = \"sick-s300\"").unwrap();
+        let mut src = c.open(&SensorProfile::load("hokuyo-leigh").unwrap()).unwrap();
+        assert!(src.describe().contains("sick-s300"), "{}", src.describe());
+        let a = src.next_scan().unwrap().unwrap().unwrap();
+        let b = src.next_scan().unwrap().unwrap().unwrap();
+        assert_eq!((a.ranges.len(), a.geometry.n_beams), (450, 450));
+        assert!(a.odom.is_some());
+        assert!((b.time_s - a.time_s - 1.0 / 12.5).abs() < 1e-9, "one sensor period apart");
+        src.rewind().unwrap();
+        assert_eq!(src.next_scan().unwrap().unwrap().unwrap(), a, "seeded: a rewind repeats the scans");
     }
 }

@@ -179,3 +179,14 @@ pub fn write_scan_bag(path: &Path, beams: &[usize]) -> Vec<u8> {
     std::fs::write(path, &bytes).expect("bag written");
     bytes
 }
+
+/// The model the service tests run (`models/drow3-t1.onnx`), or `None` (after saying so).
+pub fn model_path() -> Option<PathBuf> {
+    let p = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/models/drow3-t1.onnx"));
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("SKIPPED: {} is absent (the trained model)", p.display());
+        None
+    }
+}

@@ -6,5 +6,6 @@ mod common;
 mod contract;
 mod launch;
 mod malformed;
+mod pipeline;
 mod rejoin;
 mod replay;

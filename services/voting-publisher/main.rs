@@ -1,0 +1,82 @@
+//! `voting-publisher`: the last DROW service. Joint voting of each frame's predictions from
+//! `drow/<prefix>/predictions` (with the scan from `drow/<prefix>/scans`) into detections on
+//! `drow/<prefix>/detections`, plus optional JSON-lines and UDP sinks (see
+//! `drow::stages::voting`).
+//!
+//! `voting-publisher --prefix front --model models/drow3-t1.onnx --jsonl dets.jsonl --sequence-name leigh_pos1`
+//! `voting-publisher --prefix front --voting config/voting.toml --udp 127.0.0.1:5600`
+//!
+//! Exits on SIGINT/SIGTERM (or at the end of a lossless replay), printing a one-line summary
+//! (to stderr when the JSON lines go to stdout).
+
+use anyhow::Context;
+use clap::Parser;
+use drow::contract::{Detections, Predictions, Stage};
+use drow::model::{resolve_model_path, DrowModel};
+use drow::runtime::RuntimeOptions;
+use drow::stages::voting::{Sinks, UdpSink};
+use drow::stages::StageArgs;
+use drow::transport::StageNode;
+use drow::voting::{Voter, VotingParams};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(group(clap::ArgGroup::new("params").required(true).multiple(true).args(["model", "voting"])))]
+#[command(name = "voting-publisher", version, about = "Joint voting of drow/<prefix>/predictions into drow/<prefix>/detections")]
+struct Args {
+    #[command(flatten)]
+    stage: StageArgs,
+    /// The model whose metadata holds the tuned voting parameters.
+    #[arg(long, value_name = "M.onnx")]
+    model: Option<String>,
+    /// Voting parameters (TOML) instead of the model's.
+    #[arg(long, value_name = "FILE")]
+    voting: Option<PathBuf>,
+    /// Also write detections as JSON lines (`drow eval`'s format) to this file, `-` for stdout.
+    #[arg(long, value_name = "FILE")]
+    jsonl: Option<PathBuf>,
+    /// Sequence name written into the JSON lines [default: the prefix].
+    #[arg(long)]
+    sequence_name: Option<String>,
+    /// Also send one JSON datagram per frame to HOST:PORT.
+    #[arg(long, value_name = "HOST:PORT")]
+    udp: Option<String>,
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let params = match (&args.voting, &args.model) {
+        (Some(file), _) => VotingParams::load(file)?,
+        (None, Some(m)) => DrowModel::load(&resolve_model_path(m), &RuntimeOptions { threads: 1, ..Default::default() })?.meta().voting.clone(),
+        (None, None) => unreachable!("clap requires --model or --voting"),
+    };
+    let voter = Voter::new(params)?;
+    let to_stdout = args.jsonl.as_ref().is_some_and(|p| p.as_os_str() == "-");
+    let jsonl: Option<Box<dyn Write + Send>> = match &args.jsonl {
+        None => None,
+        Some(_) if to_stdout => Some(Box::new(std::io::stdout())),
+        Some(p) => Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?))),
+    };
+    let sinks = Sinks {
+        jsonl,
+        sequence_name: args.sequence_name.clone().unwrap_or_else(|| args.stage.prefix.clone()),
+        udp: args.udp.as_deref().map(|t| UdpSink::new(t, &args.stage.prefix)).transpose()?,
+    };
+    let node = StageNode::new(Stage::VotingPublisher, &args.stage.prefix, args.stage.transport())?;
+    let mut input = node.input::<Predictions>()?;
+    let mut output = node.output::<Detections>(64)?;
+    tracing::info!("{} -> {} ({} mode)", input.name(), output.name(), args.stage.mode);
+    let summary = drow::stages::voting::run(&mut input, &args.stage.prefix, args.stage.transport(), &mut output, voter, sinks, args.stage.mode)?;
+    if to_stdout {
+        eprintln!("{summary}");
+    } else {
+        println!("{summary}");
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    drow::logging::init();
+    drow::logging::exit("voting-publisher", run(Args::parse()))
+}

@@ -1,0 +1,140 @@
+//! The four services launched together (`drow launch`) over real iceoryx2 shared memory: a
+//! lossless replay gives exactly the offline detector's detections; a killed inference worker
+//! is restarted by the launcher while the others run on, the gap counted as drops.
+
+use crate::common::*;
+use drow::contract::{Detections, Mode, Stage};
+use drow::dataset::Sequence;
+use drow::detections::{read_jsonl, Detection};
+use drow::detector::Detector;
+use drow::model::DrowModel;
+use drow::runtime::RuntimeOptions;
+use drow::transport::{Next, StageNode, TransportOptions};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// Rows of leigh_pos1 replayed: inference takes ~0.2-0.4 s per 768-beam scan on a loaded machine.
+const ROWS: usize = 20;
+
+/// The first `rows` scans of leigh_pos1 saved as a sequence of the same name under `dir`.
+fn leigh_slice(dir: &Path, rows: usize) -> Option<(Sequence, PathBuf)> {
+    let leigh = leigh_dir("leigh_slice")?;
+    let mut seq = Sequence::load(leigh.join("leigh_pos1"), None).expect("leigh_pos1 loads");
+    seq.scans.truncate(rows);
+    let last = seq.scans.last().expect("scans").seq;
+    seq.labels.retain(|&s, _| s <= last);
+    let prefix = dir.join("leigh_pos1");
+    seq.save(&prefix).expect("slice saved");
+    Some((Sequence::load(&prefix, None).expect("slice loads"), prefix))
+}
+
+/// A launch config of the four services.
+fn launch_config(dir: &Path, prefix: &str, mode: Mode, source: &str, voting_args: &str) -> PathBuf {
+    let path = dir.join("pipeline.toml");
+    let ingest_extra = if mode == Mode::Lossless { r#", "--min-subscribers", "2""# } else { "" };
+    std::fs::write(
+        &path,
+        format!(
+            r#"prefix = "{prefix}"
+sensor = "hokuyo-leigh"
+mode = "{mode}"
+model = "{model}"
+threads = 1
+stop_timeout_ms = 3000
+[source]
+{source}
+[restart]
+initial_backoff_ms = 100
+max_backoff_ms = 1000
+when = "on-failure"
+[[stage]]
+binary = "scan-ingest"
+args = ["{{source}}", "--sensor", "{{sensor}}"{ingest_extra}]
+[[stage]]
+binary = "cutout-builder"
+args = ["--model", "{{model}}"]
+[[stage]]
+binary = "inference-worker"
+args = ["--model", "{{model}}", "--threads", "{{threads}}"]
+[[stage]]
+binary = "voting-publisher"
+args = ["--model", "{{model}}"{voting_args}]
+"#,
+            model = model_path().unwrap().display()
+        ),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn a_lossless_launched_replay_detects_exactly_what_drow_detect_does() {
+    let Some(model) = model_path() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let Some((seq, seq_prefix)) = leigh_slice(dir.path(), ROWS) else { return };
+    let prefix = unique_prefix("pipeline");
+    let jsonl = dir.path().join("dets.jsonl");
+    let config = launch_config(
+        dir.path(),
+        &prefix,
+        Mode::Lossless,
+        &format!("kind = \"sequence\"\npath = \"{}\"\nfast = true", seq_prefix.display()),
+        &format!(r#", "--jsonl", "{}", "--sequence-name", "leigh_pos1""#, jsonl.display()),
+    );
+    // An outside consumer of the detections topic sees every frame, in order, with all stamps.
+    let node = StageNode::new(Stage::External, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
+    let mut detections = node.input::<Detections>().unwrap();
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow")).args(["launch", "--config", config.to_str().unwrap()]).spawn().unwrap();
+
+    // `drow detect --all-frames` on the same rows, meanwhile (the consumer must keep polling:
+    // iceoryx2 holds a lossless publisher only for subscribers that are receiving).
+    let offline = {
+        let seq = seq.clone();
+        std::thread::spawn(move || {
+            let model = DrowModel::load(&model, &RuntimeOptions { threads: 1, ..Default::default() }).unwrap();
+            Detector::new(model, None).unwrap().detect_rows(&seq, &(0..ROWS).collect::<Vec<_>>()).unwrap()
+        })
+    };
+
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let (mut frames, mut end) = (Vec::new(), None);
+    while end.is_none() && Instant::now() < deadline {
+        match detections.next(Duration::from_millis(100)).unwrap() {
+            Next::Frame(f) => frames.push((*f.header(), f.payload().to_vec())),
+            Next::EndOfStream(h) => end = Some(h),
+            _ => {}
+        }
+    }
+    let expected = offline.join().unwrap();
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(10)).expect("the launched set finishes with the replay");
+    assert!(status.success(), "drow launch failed");
+    let end = end.expect("end-of-stream reaches the consumer");
+    assert_eq!(end.frame, ROWS as u64);
+    assert_eq!(frames.len(), ROWS, "one detections sample per frame");
+    for (k, (h, records)) in frames.iter().enumerate() {
+        assert_eq!((h.frame, h.seq), (k as u64, seq.scans[k].seq), "in order");
+        assert_eq!(h.total_dropped(), 0, "lossless: nothing dropped anywhere");
+        for stage in Stage::PIPELINE {
+            let r = h.stage(stage).unwrap();
+            assert!(r.received_ns > 0 && r.published_ns >= r.received_ns, "{stage:?} stamped: {r:?}");
+        }
+        let of_frame: Vec<&Detection> = expected.iter().filter(|d| d.seq == h.seq).collect();
+        assert_eq!(records.len(), of_frame.len(), "frame {k}: detection count");
+        for (r, d) in records.iter().zip(&of_frame) {
+            assert!((r.x as f64 - d.x).abs() < 1e-5 && (r.y as f64 - d.y).abs() < 1e-5, "frame {k}: {r:?} vs {d:?}");
+            assert!((r.x_ros - r.y).abs() < 1e-6 && (r.y_ros + r.x).abs() < 1e-6, "ROS frame");
+        }
+    }
+
+    let got = read_jsonl(&jsonl).unwrap();
+    assert!(!expected.is_empty(), "the model detects something on leigh_pos1");
+    assert_eq!(got.len(), expected.len(), "JSON-lines sink: same detections as drow detect");
+    for (g, e) in got.iter().zip(&expected) {
+        assert_eq!((g.sequence.as_str(), g.seq, g.votes), (e.sequence.as_str(), e.seq, e.votes));
+        assert!((g.x - e.x).abs() < 1e-6 && (g.y - e.y).abs() < 1e-6, "{g:?} vs {e:?}");
+        for c in 0..4 {
+            assert!((g.probs[c] - e.probs[c]).abs() < 1e-6, "{g:?} vs {e:?}");
+        }
+    }
+}
