@@ -33,6 +33,10 @@ enum Command {
     Render(commands::render::Args),
     /// Start and supervise the service set of a launch config.
     Launch(commands::launch::Args),
+    /// Run the whole service set on the live simulator and the shipped model, printing detections.
+    Demo(commands::demo::Args),
+    /// Measure a running service set: per stage and end to end latency, throughput, drops.
+    Profile(commands::profile::Args),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +51,8 @@ fn main() -> ExitCode {
         Command::Sim(a) => commands::sim::run(a),
         Command::Render(a) => commands::render::run(a),
         Command::Launch(a) => commands::launch::run(a),
+        Command::Demo(a) => commands::demo::run(a),
+        Command::Profile(a) => commands::profile::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,9 +2,11 @@
 pub mod cutout_args;
 pub mod cutouts;
 pub mod dataset;
+pub mod demo;
 pub mod detect;
 pub mod eval;
 pub mod launch;
+pub mod profile;
 pub mod render;
 pub mod sensors;
 pub mod sim;

@@ -1,0 +1,123 @@
+//! `drow demo`: the whole service set on the live simulator and the shipped model, through the
+//! launcher — no sensor, dataset or arguments needed. Prints one line per frame with the persons'
+//! ROS x/y and, at the end, the latency table (per stage and end to end), throughput and drops.
+
+use anyhow::Context;
+use drow::contract::{Mode, Stage};
+use drow::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
+use drow::model::resolve_model_path;
+use drow::profile::{spawn_collectors, Profiler};
+use drow::transport::shutdown_requested;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// The embedded service set (`config/demo.toml`).
+const DEMO_CONFIG: &str = include_str!("../../../config/demo.toml");
+/// The model shipped for the demo.
+const DEMO_MODEL: &str = "drow3-t1";
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// How long to run, seconds (Ctrl-C ends early).
+    #[arg(long, default_value_t = 15.0)]
+    duration: f64,
+    /// Model instead of the shipped models/drow3-t1.onnx.
+    #[arg(long, value_name = "M.onnx")]
+    model: Option<String>,
+    /// World preset of the simulator (care-home-aisle, office, open-hall).
+    #[arg(long)]
+    world: Option<String>,
+    /// Directory of the service binaries (default: next to this `drow`).
+    #[arg(long)]
+    bin_dir: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.duration.is_finite() && args.duration > 0.0, "--duration {}: need seconds > 0", args.duration);
+    let mut config = LaunchConfig::from_toml(DEMO_CONFIG, Path::new("config/demo.toml (embedded)"))?;
+    config.prefix = format!("demo-{}", std::process::id());
+    if let Some(w) = &args.world {
+        config.source.world = Some(w.clone());
+    }
+    let model = resolve_model_path(args.model.as_deref().unwrap_or(DEMO_MODEL));
+    let with_model = model.exists();
+    if with_model {
+        config.model = Some(model.clone());
+    } else {
+        // Without a model the demo still shows the live transport: the simulator's scans only.
+        eprintln!(
+            "drow demo: model {} not found (the trained model is committed as models/drow3-t1.onnx; or pass --model); \
+             running the scan stage alone — no detections",
+            model.display()
+        );
+        config.stages.retain(|s| s.binary == "scan-ingest");
+    }
+    let bin_dir = match args.bin_dir {
+        Some(d) => d,
+        None => sibling_dir()?,
+    };
+    let config_path = Path::new("config/demo.toml");
+    let mut plans = plan(&config, config_path, &bin_dir)?;
+    check_binaries(&plans, config_path)?;
+    // The services' own logs would drown the demo's lines; warnings and errors still show.
+    if std::env::var_os("DROW_LOG").is_none() {
+        for p in &mut plans {
+            p.env.push(("DROW_LOG".into(), "warn".into()));
+        }
+    }
+    drow::transport::install_signal_handler();
+    let topics: &[Stage] = if with_model { &Stage::PIPELINE } else { &[Stage::ScanIngest] };
+    let (collectors, rx) = spawn_collectors(&config.prefix, Mode::Realtime, topics)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let supervisor = {
+        let (stop, policy, timeout) = (stop.clone(), config.restart.clone(), Duration::from_millis(config.stop_timeout_ms));
+        std::thread::spawn(move || supervise(plans, &policy, timeout, move || stop.load(Ordering::Relaxed) || shutdown_requested()))
+    };
+    println!(
+        "drow demo: simulator ({}, {}) -> {} on drow/{}/*, for {:.0} s",
+        config.source.world.as_deref().unwrap_or("care-home-aisle"),
+        config.sensor,
+        if with_model { model.display().to_string() } else { "no model".into() },
+        config.prefix,
+        args.duration
+    );
+    let mut profiler = Profiler::new(false);
+    let end = Instant::now() + Duration::from_secs_f64(args.duration);
+    while Instant::now() < end && !shutdown_requested() && !supervisor.is_finished() {
+        let Ok(obs) = rx.recv_timeout(Duration::from_millis(50)) else { continue };
+        profiler.observe(&obs);
+        let h = &obs.header;
+        if h.is_end_of_stream() {
+            continue;
+        }
+        match obs.stage {
+            Stage::VotingPublisher => {
+                let persons: Vec<String> = obs
+                    .detections
+                    .iter()
+                    .filter(|d| d.class == 3 && d.confidence >= 0.5)
+                    .map(|d| format!("({:+.2}, {:+.2})", d.x_ros, d.y_ros))
+                    .collect();
+                let e2e = h.latency_to(Stage::VotingPublisher).map_or(0.0, |ns| ns as f64 * 1e-6);
+                println!("frame {:>4} seq {:>4}  {:>3} detections, persons (ROS x, y m): {}  [{e2e:.0} ms]", h.frame, h.seq, obs.detections.len(), if persons.is_empty() { "-".into() } else { persons.join(" ") });
+            }
+            Stage::ScanIngest if !with_model && h.frame % 10 == 0 => {
+                println!("frame {:>4} seq {:>4}  scan of {} beams", h.frame, h.seq, h.sensor.n_beams);
+            }
+            _ => {}
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    let summary = supervisor.join().map_err(|_| anyhow::anyhow!("the supervisor thread panicked"))?.context("supervising the demo set")?;
+    collectors.stop()?;
+    println!();
+    print!("{}", profiler.report());
+    for (label, restarts, _) in &summary.processes {
+        if *restarts > 0 {
+            println!("{label}: restarted {restarts} time(s)");
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,50 @@
+//! `drow profile`: subscribe alongside a running service set (to every topic) and print per
+//! stage and end to end latency percentiles, throughput and drops from the header stamps;
+//! `--trace` writes a Chrome/Perfetto trace.
+
+use drow::contract::{Mode, Stage};
+use drow::profile::{spawn_collectors, Profiler};
+use drow::transport::shutdown_requested;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Service prefix of the running set.
+    #[arg(long, default_value = "default")]
+    prefix: String,
+    /// The set's mode (realtime or lossless); opening the other is refused.
+    #[arg(long, default_value = "realtime")]
+    mode: Mode,
+    /// How long to listen, seconds (Ctrl-C ends early).
+    #[arg(long, default_value_t = 10.0)]
+    duration: f64,
+    /// Also write a Chrome/Perfetto trace (JSON trace events) here.
+    #[arg(long, value_name = "FILE.json")]
+    trace: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.duration.is_finite() && args.duration > 0.0, "--duration {}: need seconds > 0", args.duration);
+    drow::transport::install_signal_handler();
+    let (collectors, rx) = spawn_collectors(&args.prefix, args.mode, &Stage::PIPELINE)?;
+    eprintln!("drow profile: listening to drow/{}/* for {:.1} s", args.prefix, args.duration);
+    let mut profiler = Profiler::new(args.trace.is_some());
+    let end = Instant::now() + Duration::from_secs_f64(args.duration);
+    while Instant::now() < end && !shutdown_requested() {
+        if let Ok(obs) = rx.recv_timeout(Duration::from_millis(50)) {
+            profiler.observe(&obs);
+        }
+    }
+    collectors.stop()?;
+    let report = profiler.report();
+    if report.topics.is_empty() {
+        anyhow::bail!("nothing arrived on drow/{}/* within {:.1} s: is the set running, with this prefix and mode?", args.prefix, args.duration);
+    }
+    print!("{report}");
+    if let Some(path) = &args.trace {
+        profiler.write_trace(path)?;
+        eprintln!("drow profile: trace written to {} (open in ui.perfetto.dev or chrome://tracing)", path.display());
+    }
+    Ok(())
+}
