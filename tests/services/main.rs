@@ -9,3 +9,4 @@ mod malformed;
 mod pipeline;
 mod rejoin;
 mod replay;
+mod stages;

@@ -138,3 +138,79 @@ fn a_lossless_launched_replay_detects_exactly_what_drow_detect_does() {
         }
     }
 }
+
+fn pid_in(line: &str) -> u32 {
+    let at = line.find("(pid ").expect("pid in line") + 5;
+    line[at..].split(')').next().unwrap().parse().expect("pid")
+}
+
+/// The next detections header within `timeout`.
+fn next_detections(input: &mut drow::transport::Input<Detections>, timeout: Duration) -> Option<drow::contract::FrameHeader> {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if let Next::Frame(f) = input.next(Duration::from_millis(50)).unwrap() {
+            return Some(*f.header());
+        }
+    }
+    None
+}
+
+#[test]
+fn a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops() {
+    if model_path().is_none() {
+        return;
+    }
+    let Some(leigh) = leigh_dir("a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let prefix = unique_prefix("kill");
+    let source = format!("kind = \"sequence\"\npath = \"{}\"\nloop = true", leigh.join("leigh_pos1").display());
+    let config = launch_config(dir.path(), &prefix, Mode::Realtime, &source, "");
+    let node = StageNode::new(Stage::External, &prefix, TransportOptions::default()).unwrap();
+    let mut detections = node.input::<Detections>().unwrap();
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow"))
+        .args(["launch", "--config", config.to_str().unwrap()])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut launcher);
+    let mut log = Vec::new();
+    let started = loop {
+        let line = lines.recv_timeout(Duration::from_secs(10)).expect("launcher output");
+        log.push(line.clone());
+        if line.contains("started inference-worker.0 (pid ") {
+            break line;
+        }
+    };
+    let worker = pid_in(&started);
+    let mut before = next_detections(&mut detections, Duration::from_secs(15)).expect("detections flow");
+    for _ in 0..2 {
+        before = next_detections(&mut detections, Duration::from_secs(5)).expect("detections keep flowing");
+    }
+
+    let killed_ns = drow::contract::monotonic_ns();
+    signal(worker, libc::SIGKILL);
+    let killed_at = Instant::now();
+    let after = loop {
+        let h = next_detections(&mut detections, Duration::from_secs(15)).expect("detections resume after the restart");
+        // A frame the new worker took (the old one took nothing after its death).
+        if h.stages[Stage::InferenceWorker as usize].received_ns > killed_ns {
+            break h;
+        }
+        before = h;
+    };
+    let outage = killed_at.elapsed().as_secs_f64();
+    signal(launcher.id(), libc::SIGTERM);
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(8)).expect("the launcher stops on SIGTERM");
+    assert!(status.success());
+    log.extend(lines.try_iter());
+
+    assert_eq!(after.stream_id, before.stream_id, "scan-ingest was not restarted: same stream");
+    let gap = after.frame - before.frame - 1;
+    let voting = Stage::VotingPublisher as usize;
+    assert_eq!(after.stages[voting].dropped - before.stages[voting].dropped, gap, "every frame of the gap is a counted drop");
+    assert!(gap as f64 >= 0.5 * 7.5 * outage.min(1.0), "gap of {gap} frames over {outage:.1} s at 7.5 Hz");
+    let restarts: Vec<&String> = log.iter().filter(|l| l.contains("exited") && l.contains("restarting")).collect();
+    assert_eq!(restarts.len(), 1, "{restarts:?}");
+    assert!(restarts[0].contains("inference-worker.0 exited (signal 9)"), "{restarts:?}");
+    assert_eq!(log.iter().filter(|l| l.contains("started ")).count(), 5, "four starts and one restart: {log:#?}");
+}
