@@ -3,6 +3,7 @@
 //! Every test uses its own service prefix (tests run in parallel) and stays well under 10 s.
 
 mod common;
+mod consumers;
 mod contract;
 mod launch;
 mod malformed;

@@ -30,7 +30,7 @@ fn leigh_slice(dir: &Path, rows: usize) -> Option<(Sequence, PathBuf)> {
 }
 
 /// A launch config of the four services.
-fn launch_config(dir: &Path, prefix: &str, mode: Mode, source: &str, voting_args: &str) -> PathBuf {
+pub fn launch_config(dir: &Path, prefix: &str, mode: Mode, source: &str, voting_args: &str) -> PathBuf {
     let path = dir.join("pipeline.toml");
     let ingest_extra = if mode == Mode::Lossless { r#", "--min-subscribers", "2""# } else { "" };
     std::fs::write(
