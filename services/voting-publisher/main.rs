@@ -56,7 +56,12 @@ fn run(args: Args) -> anyhow::Result<()> {
     let jsonl: Option<Box<dyn Write + Send>> = match &args.jsonl {
         None => None,
         Some(_) if to_stdout => Some(Box::new(std::io::stdout())),
-        Some(p) => Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?))),
+        Some(p) => {
+            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            }
+            Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)))
+        }
     };
     let sinks = Sinks {
         jsonl,
