@@ -74,8 +74,8 @@ fn the_launcher_restarts_a_killed_child_and_stops_all_on_sigterm() {
     assert!(status.success(), "{status:?}");
     assert!(!alive(second), "the child was stopped with the launcher");
     // Its stderr was forwarded with the stage label; its exit summary was printed.
-    let rest: Vec<String> = lines.try_iter().collect();
-    assert!(rest.iter().any(|l| l.contains("scan-ingest.0: 1 restart(s)")), "{rest:?}");
+    // The forwarding thread may still be reading the launcher's last lines: wait for them.
+    assert!(wait_for_line(&lines, "scan-ingest.0: 1 restart(s)", Duration::from_secs(3)).is_some(), "exit summary printed");
 }
 
 #[test]
