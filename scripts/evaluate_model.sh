@@ -9,7 +9,8 @@
 # SIM_DATA (argument or env, default runs/sim) is `drow sim --split` output: WORLD/test/ for
 # each world (care/ office/ hall/), or a single dataset with test/. LEIGH_DATA (env, default
 # ../shared/data/leigh) is skipped with a message where absent. THREADS (env, default 0 =
-# all cores) is ONNX Runtime's thread count; DROW (env) the drow binary (default
+# all cores) is ONNX Runtime's thread count; REUSE_DETECTIONS=1 re-scores detection files
+# already in OUTDIR instead of running the network again; DROW (env) the drow binary (default
 # target/release/drow, built if missing).
 #
 # Writes into OUTDIR: SET.jsonl (detections), SET.json (drow eval --json), SET.txt (its
@@ -34,7 +35,11 @@ mkdir -p "$out"
 # detect + eval of one set: NAME DATA...
 evaluate() {
   local name="$1"; shift
-  "$DROW" detect --model "$model" --data "$@" --out "$out/$name.jsonl" --threads "$threads"
+  if [ "${REUSE_DETECTIONS:-0}" = 1 ] && [ -s "$out/$name.jsonl" ]; then
+    echo "evaluate_model.sh: re-scoring the existing $out/$name.jsonl (REUSE_DETECTIONS=1)" >&2
+  else
+    "$DROW" detect --model "$model" --data "$@" --out "$out/$name.jsonl" --threads "$threads"
+  fi
   "$DROW" eval --data "$@" --detections "$out/$name.jsonl" --radius 0.5 --radius 0.3 --json "$out/$name.json" \
     | tee "$out/$name.txt"
 }
