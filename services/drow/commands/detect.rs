@@ -25,6 +25,9 @@ pub struct Args {
     /// Detect on every frame, not only the labelled ones.
     #[arg(long)]
     all_frames: bool,
+    /// Only csv rows in this half-open range, e.g. `400..440` (with --all-frames: every row in it).
+    #[arg(long, value_name = "START..END", value_parser = parse_rows)]
+    rows: Option<std::ops::Range<usize>>,
     /// ONNX Runtime intra-op threads (0: all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -55,7 +58,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (mut frames, mut total) = (0usize, 0usize);
     let start = Instant::now();
     for seq in &sequences {
-        let rows: Vec<usize> = if args.all_frames { (0..seq.scans.len()).collect() } else { seq.labelled_rows() };
+        let mut rows: Vec<usize> = if args.all_frames { (0..seq.scans.len()).collect() } else { seq.labelled_rows() };
+        if let Some(range) = &args.rows {
+            rows.retain(|r| range.contains(r));
+        }
         let dets = detector.detect_rows(seq, &rows)?;
         drow::detections::write_jsonl(&mut sink, &dets).with_context(|| format!("writing {}", args.out.display()))?;
         frames += rows.len();
@@ -71,4 +77,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+fn parse_rows(text: &str) -> Result<std::ops::Range<usize>, String> {
+    let (a, b) = text.split_once("..").ok_or_else(|| format!("'{text}': expected START..END"))?;
+    let start = a.trim().parse::<usize>().map_err(|e| format!("'{a}': {e}"))?;
+    let end = b.trim().parse::<usize>().map_err(|e| format!("'{b}': {e}"))?;
+    if start >= end {
+        return Err(format!("'{text}': empty range"));
+    }
+    Ok(start..end)
 }
