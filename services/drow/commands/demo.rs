@@ -29,6 +29,10 @@ pub struct Args {
     /// World preset of the simulator (care-home-aisle, office, open-hall).
     #[arg(long)]
     world: Option<String>,
+    /// Person detections printed: those whose class is person and whose confidence (the
+    /// class-weighted foreground sum, so below 1 with the paper's weights) reaches this.
+    #[arg(long, default_value_t = 0.3)]
+    min_confidence: f32,
     /// Directory of the service binaries (default: next to this `drow`).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -97,7 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let persons: Vec<String> = obs
                     .detections
                     .iter()
-                    .filter(|d| d.class == 3 && d.confidence >= 0.5)
+                    .filter(|d| d.class == 3 && d.confidence >= args.min_confidence)
                     .map(|d| format!("({:+.2}, {:+.2})", d.x_ros, d.y_ros))
                     .collect();
                 let e2e = h.latency_to(Stage::VotingPublisher).map_or(0.0, |ns| ns as f64 * 1e-6);
