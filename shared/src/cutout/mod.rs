@@ -182,6 +182,8 @@ pub struct CutoutBuilder {
     order: Vec<usize>,
     /// Half-window of each beam of the current scan, in beam increments (`a_i / inc`).
     half_spans: Vec<f64>,
+    /// Odometry shift of each time step, in beam increments (`dphi / inc`).
+    shifts: Vec<f64>,
     window: Vec<f32>,
 }
 
@@ -211,6 +213,7 @@ impl CutoutBuilder {
             slots: vec![slot; t],
             order: (0..t).collect(),
             half_spans: vec![0.0; n_beams],
+            shifts: vec![0.0; t],
             window: Vec::with_capacity(max_window),
         })
     }
@@ -336,10 +339,14 @@ impl CutoutBuilder {
                 *half = half_span(half_width, r, inc);
             }
         }
-        for (k, &slot) in self.order.iter().enumerate() {
-            let scan = &self.slots[slot].padded;
-            let shift = if rotation { (self.slots[slot].heading - now.heading) / inc } else { 0.0 };
-            for i in 0..n {
+        for (shift, &slot) in self.shifts.iter_mut().zip(&self.order) {
+            *shift = if rotation { (self.slots[slot].heading - now.heading) / inc } else { 0.0 };
+        }
+        // Beam-major, like the output: the T windows of a beam share their length in the fixed
+        // variant, hence their resampling kernel.
+        for i in 0..n {
+            for (k, (&slot, &shift)) in self.order.iter().zip(&self.shifts).enumerate() {
+                let scan = &self.slots[slot].padded;
                 let (centre, half) = if naive {
                     let r = scan[m + i];
                     (r, half_span(half_width, r, inc))
@@ -377,9 +384,21 @@ fn half_span(half_width: f64, r: f32, inc: f64) -> f64 {
 /// rounded half to even, exactly like the reference's Python.
 #[inline]
 fn window_bounds(i: usize, half: f64, shift: f64) -> (i64, i64) {
-    let start = ((i as f64 - half) - shift).round_ties_even();
-    let end = ((i as f64 + half) - shift).round_ties_even();
+    let start = round_half_even((i as f64 - half) - shift);
+    let end = round_half_even((i as f64 + half) - shift);
     (start as i64, end as i64)
+}
+
+/// `x.round_ties_even()` without a libm call on x86-64 baselines without SSE4.1: adding and
+/// subtracting 1.5 * 2^52 rounds to an integer in the current (nearest-even) rounding mode.
+#[inline]
+fn round_half_even(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    if x.abs() < 2f64.powi(51) {
+        (x + MAGIC) - MAGIC
+    } else {
+        x.round_ties_even()
+    }
 }
 
 /// `window = scan[start .. start + len]`, reading `pad` outside the scan.

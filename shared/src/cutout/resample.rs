@@ -29,24 +29,87 @@ struct Tap {
 }
 
 impl Tap {
-    /// `acc = 0; acc += src[k] * w_k` in tap order, like OpenCV's accumulation.
+    /// `(index, weight)` of each tap, in OpenCV's accumulation order.
+    fn terms(&self) -> impl Iterator<Item = (u32, f32)> + '_ {
+        let mid_start = self.start + self.has_first as u32;
+        let last = mid_start + self.mid_len;
+        let first = self.has_first.then_some((self.start, self.first_weight));
+        let mid = (mid_start..last).map(|i| (i, self.mid_weight));
+        first.into_iter().chain(mid).chain(self.has_last.then_some((last, self.last_weight)))
+    }
+}
+
+/// The taps of all output samples as fixed-length runs of `taps` contiguous source samples:
+/// output `d` is `sum_j src[start[d] + j] * weight[d * taps + j]`, accumulated in order from 0.
+///
+/// Outputs with fewer taps are padded with weight-0 terms before or after their own (adding
+/// `x * 0` to a finite sum leaves it unchanged, so the result stays bit-identical), which turns
+/// every output into one branch-free, unrolled dot product — the speed of the cutouts rests
+/// on this.
+#[derive(Clone, Debug, PartialEq)]
+struct TapRuns {
+    taps: usize,
+    /// Every run `start[d] .. start[d] + taps` lies inside the window of `len` samples.
+    len: usize,
+    start: Vec<u32>,
+    weight: Vec<f32>,
+}
+
+impl TapRuns {
+    fn new(len: usize, taps: &[Tap]) -> Self {
+        let terms: Vec<Vec<(u32, f32)>> = taps.iter().map(|t| t.terms().collect()).collect();
+        let width = terms.iter().map(Vec::len).max().unwrap_or(1);
+        assert!(width <= len, "a run of {width} taps fits a window of {len}");
+        let mut start = Vec::with_capacity(taps.len());
+        let mut weight = vec![0.0; taps.len() * width];
+        for (d, list) in terms.iter().enumerate() {
+            let first = list.first().map_or(0, |t| t.0 as usize);
+            // Shift runs that would overhang the window's end to the left (leading zeros).
+            let run_start = first.min(len - width);
+            start.push(run_start as u32);
+            for &(i, w) in list {
+                weight[d * width + i as usize - run_start] = w;
+            }
+        }
+        TapRuns { taps: width, len, start, weight }
+    }
+
+    #[inline]
+    fn apply(&self, src: &[f32], out: &mut [f32]) {
+        assert!(src.len() >= self.len, "window of {} samples for taps of {}", src.len(), self.len);
+        match self.taps {
+            1 => self.apply_n::<1>(src, out),
+            2 => self.apply_n::<2>(src, out),
+            3 => self.apply_n::<3>(src, out),
+            4 => self.apply_n::<4>(src, out),
+            5 => self.apply_n::<5>(src, out),
+            6 => self.apply_n::<6>(src, out),
+            7 => self.apply_n::<7>(src, out),
+            8 => self.apply_n::<8>(src, out),
+            9 => self.apply_n::<9>(src, out),
+            10 => self.apply_n::<10>(src, out),
+            11 => self.apply_n::<11>(src, out),
+            12 => self.apply_n::<12>(src, out),
+            _ => {
+                for ((o, &s), w) in out.iter_mut().zip(&self.start).zip(self.weight.chunks_exact(self.taps)) {
+                    let run = &src[s as usize..s as usize + self.taps];
+                    *o = run.iter().zip(w).fold(0.0, |acc, (x, w)| acc + x * w);
+                }
+            }
+        }
+    }
+
     #[inline(always)]
-    fn apply(&self, src: &[f32]) -> f32 {
-        let mut j = self.start as usize;
-        let mut acc = 0.0f32;
-        if self.has_first {
-            acc += src[j] * self.first_weight;
-            j += 1;
+    fn apply_n<const N: usize>(&self, src: &[f32], out: &mut [f32]) {
+        for ((o, &s), w) in out.iter_mut().zip(&self.start).zip(self.weight.chunks_exact(N)) {
+            // SAFETY: `s + N <= self.len <= src.len()` (checked in `new` and `apply`).
+            let run = unsafe { &*(src.as_ptr().add(s as usize) as *const [f32; N]) };
+            let mut acc = 0.0f32;
+            for j in 0..N {
+                acc += run[j] * w[j];
+            }
+            *o = acc;
         }
-        let mid = &src[j..j + self.mid_len as usize];
-        for &s in mid {
-            acc += s * self.mid_weight;
-        }
-        j += self.mid_len as usize;
-        if self.has_last {
-            acc += src[j] * self.last_weight;
-        }
-        acc
     }
 }
 
@@ -54,7 +117,7 @@ impl Tap {
 #[derive(Clone, Debug, PartialEq)]
 enum Kernel {
     /// Weighted taps per output sample (linear interpolation and the general area filter).
-    Taps(Vec<Tap>),
+    Taps(TapRuns),
     /// OpenCV's fast area path for an integer factor: mean of `factor` consecutive samples,
     /// summed in groups of four as OpenCV's unrolled loop does.
     Box { factor: usize, scale: f32 },
@@ -66,17 +129,13 @@ impl Kernel {
         if k > samples {
             area_kernel(k, samples)
         } else {
-            Kernel::Taps(linear_taps(k, samples))
+            Kernel::Taps(TapRuns::new(k, &linear_taps(k, samples)))
         }
     }
 
     fn apply(&self, src: &[f32], out: &mut [f32]) {
         match self {
-            Kernel::Taps(taps) => {
-                for (o, tap) in out.iter_mut().zip(taps) {
-                    *o = tap.apply(src);
-                }
-            }
+            Kernel::Taps(lanes) => lanes.apply(src, out),
             Kernel::Box { factor, scale } => {
                 for (o, cell) in out.iter_mut().zip(src.chunks_exact(*factor)) {
                     let mut quads = cell.chunks_exact(4);
@@ -153,7 +212,7 @@ fn area_kernel(k: usize, samples: usize) -> Kernel {
             has_last,
         });
     }
-    Kernel::Taps(taps)
+    Kernel::Taps(TapRuns::new(k, &taps))
 }
 
 /// Resamples `src` (any length >= 1) to `out.len()` samples like `cv2.resize` (see the module

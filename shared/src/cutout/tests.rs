@@ -86,6 +86,9 @@ fn rounding_is_half_to_even() {
     // The shift is subtracted after the half-span: 10 - 1.25 - 0.25 = 8.5 -> 8.
     assert_eq!(window_bounds(10, 1.25, 0.25), (8, 11));
     assert_eq!(window_bounds(0, 3.2, 0.0), (-3, 3));
+    for x in [-2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 3.4999, -7.5000001, 1e15 + 0.5, 4e15 + 1.0, -0.0] {
+        assert_eq!(round_half_even(x), x.round_ties_even(), "{x}");
+    }
 }
 
 #[test]
