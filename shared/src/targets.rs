@@ -10,7 +10,7 @@
 //! Where two annotations tie, the first in wheelchair, walker, person order (and file order
 //! within a class) wins, as in the reference's `argmin`.
 
-use crate::dataset::{Class, FrameLabels};
+use crate::dataset::{Class, FrameLabels, Polar};
 use crate::error::{Error, Result};
 use crate::geometry::{global_to_win, rphi_to_xy};
 use crate::sensor::SensorProfile;
@@ -83,10 +83,9 @@ pub fn vote_targets_with(sensor: &SensorProfile, ranges: &[f32], labels: &FrameL
     if let Some(i) = ranges.iter().position(|r| !r.is_finite()) {
         return Err(Error::Invalid(format!("vote targets: beam {i} has range {}", ranges[i])));
     }
-    let objects: Vec<(Class, (f64, f64), (f64, f64))> = labels
-        .iter()
-        .map(|(class, (r, phi))| (class, (r, phi), rphi_to_xy(r, phi)))
-        .collect();
+    // (class, polar centre, cartesian centre) of every annotation, in argmin order.
+    let objects: Vec<(Class, Polar, (f64, f64))> =
+        labels.iter().map(|(class, (r, phi))| (class, (r, phi), rphi_to_xy(r, phi))).collect();
     let mut targets = VoteTargets {
         classes: vec![Class::Background; ranges.len()],
         offsets: vec![[0.0; 2]; ranges.len()],

@@ -257,7 +257,7 @@ impl CutoutBuilder {
         }
         for (k, scan) in scans.iter().enumerate() {
             let heading = if rotation { headings[k] } else { 0.0 };
-            self.prepare(k, scan, heading, &format!("scan {k} of {t}"))?;
+            self.prepare(k, scan, heading, || format!("scan {k} of {t}"))?;
         }
         for (k, slot) in self.order.iter_mut().enumerate() {
             *slot = k;
@@ -278,10 +278,14 @@ impl CutoutBuilder {
                 seq.scans.len().saturating_sub(1)
             )));
         }
-        if seq.sensor.n_beams != self.n_beams {
+        if seq.sensor.n_beams != self.n_beams || seq.sensor.angle_increment() != self.angle_increment {
             return Err(Error::Invalid(format!(
-                "{}: scans have {} beams but the cutout builder was made for {}",
-                seq.name, seq.sensor.n_beams, self.n_beams
+                "{}: scans have {} beams over {} degrees but the cutout builder was made for {} beams {} degrees apart",
+                seq.name,
+                seq.sensor.n_beams,
+                seq.sensor.fov_deg,
+                self.n_beams,
+                self.angle_increment.to_degrees()
             )));
         }
         let t = self.params.time_steps;
@@ -289,7 +293,7 @@ impl CutoutBuilder {
         for k in 0..t {
             let r = (row + k + 1).saturating_sub(t);
             let heading = if rotation { seq.pose_at(r).map_or(0.0, |p| p.2) } else { 0.0 };
-            self.prepare(k, &seq.scans[r].ranges, heading, &format!("{} row {r}", seq.name))?;
+            self.prepare(k, &seq.scans[r].ranges, heading, || format!("{} row {r}", seq.name))?;
         }
         for (k, slot) in self.order.iter_mut().enumerate() {
             *slot = k;
@@ -297,13 +301,14 @@ impl CutoutBuilder {
         self.cut(out)
     }
 
-    /// Copies `ranges` (normalised) and `heading` into slot `slot`.
-    fn prepare(&mut self, slot: usize, ranges: &[f32], heading: f64, what: &str) -> Result<()> {
+    /// Copies `ranges` (normalised) and `heading` into slot `slot`; `what` names the scan in
+    /// errors (built only on error: this runs once per scan in the hot path).
+    fn prepare(&mut self, slot: usize, ranges: &[f32], heading: f64, what: impl FnOnce() -> String) -> Result<()> {
         if ranges.len() != self.n_beams {
-            return Err(Error::Invalid(format!("cutouts: {what} has {} beams, the sensor has {}", ranges.len(), self.n_beams)));
+            return Err(Error::Invalid(format!("cutouts: {} has {} beams, the sensor has {}", what(), ranges.len(), self.n_beams)));
         }
         if !heading.is_finite() {
-            return Err(Error::Invalid(format!("cutouts: {what} has heading {heading}")));
+            return Err(Error::Invalid(format!("cutouts: {} has heading {heading}", what())));
         }
         let (m, n) = (self.margin, self.n_beams);
         let s = &mut self.slots[slot];
@@ -462,15 +467,14 @@ impl TemporalCutouts {
     /// [`Odometry::Rotation`]).
     pub fn push(&mut self, ranges: &[f32], heading: f64) -> Result<()> {
         let t = self.builder.params.time_steps;
-        let what = format!("scan {}", self.pushed);
-        self.builder.prepare(self.next, ranges, heading, &what)?;
+        let pushed = self.pushed;
+        self.builder.prepare(self.next, ranges, heading, || format!("scan {pushed}"))?;
         if self.pushed == 0 {
             let (first, rest) = self.builder.slots.split_at_mut(1);
             for slot in rest {
                 slot.padded.copy_from_slice(&first[0].padded);
                 slot.heading = first[0].heading;
             }
-            self.next = 0;
         }
         self.next = (self.next + 1) % t;
         self.pushed += 1;

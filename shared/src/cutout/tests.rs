@@ -299,4 +299,15 @@ fn wrong_inputs_are_errors() {
     let e = b.build_into(&[&scan, &scan], &[0.0, 0.0], &mut out[1..]).unwrap_err().to_string();
     assert!(e.contains("4799") && e.contains("4800"), "{e}");
     assert_eq!(b.shape(), [50, 2, 48]);
+    // A sequence of another geometry is refused, not cut with the wrong angles.
+    let other = Sequence {
+        name: "other".into(),
+        prefix: "other".into(),
+        sensor: sensor(50, 0.6),
+        scans: vec![Scan { seq: 0, time: 0.0, ranges: scan.clone() }],
+        labels: Default::default(),
+        odom: None,
+    };
+    let e = b.sequence_row_into(&other, 0, &mut out).unwrap_err().to_string();
+    assert!(e.contains("other") && e.contains("degrees"), "{e}");
 }
