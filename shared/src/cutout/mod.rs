@@ -182,6 +182,8 @@ pub struct CutoutBuilder {
     order: Vec<usize>,
     /// Half-window of each beam of the current scan, in beam increments (`a_i / inc`).
     half_spans: Vec<f64>,
+    /// Odometry shift of each time step, in beam increments (`dphi / inc`).
+    shifts: Vec<f64>,
     window: Vec<f32>,
 }
 
@@ -211,6 +213,7 @@ impl CutoutBuilder {
             slots: vec![slot; t],
             order: (0..t).collect(),
             half_spans: vec![0.0; n_beams],
+            shifts: vec![0.0; t],
             window: Vec::with_capacity(max_window),
         })
     }
@@ -254,7 +257,7 @@ impl CutoutBuilder {
         }
         for (k, scan) in scans.iter().enumerate() {
             let heading = if rotation { headings[k] } else { 0.0 };
-            self.prepare(k, scan, heading, &format!("scan {k} of {t}"))?;
+            self.prepare(k, scan, heading, || format!("scan {k} of {t}"))?;
         }
         for (k, slot) in self.order.iter_mut().enumerate() {
             *slot = k;
@@ -275,10 +278,14 @@ impl CutoutBuilder {
                 seq.scans.len().saturating_sub(1)
             )));
         }
-        if seq.sensor.n_beams != self.n_beams {
+        if seq.sensor.n_beams != self.n_beams || seq.sensor.angle_increment() != self.angle_increment {
             return Err(Error::Invalid(format!(
-                "{}: scans have {} beams but the cutout builder was made for {}",
-                seq.name, seq.sensor.n_beams, self.n_beams
+                "{}: scans have {} beams over {} degrees but the cutout builder was made for {} beams {} degrees apart",
+                seq.name,
+                seq.sensor.n_beams,
+                seq.sensor.fov_deg,
+                self.n_beams,
+                self.angle_increment.to_degrees()
             )));
         }
         let t = self.params.time_steps;
@@ -286,7 +293,7 @@ impl CutoutBuilder {
         for k in 0..t {
             let r = (row + k + 1).saturating_sub(t);
             let heading = if rotation { seq.pose_at(r).map_or(0.0, |p| p.2) } else { 0.0 };
-            self.prepare(k, &seq.scans[r].ranges, heading, &format!("{} row {r}", seq.name))?;
+            self.prepare(k, &seq.scans[r].ranges, heading, || format!("{} row {r}", seq.name))?;
         }
         for (k, slot) in self.order.iter_mut().enumerate() {
             *slot = k;
@@ -294,13 +301,14 @@ impl CutoutBuilder {
         self.cut(out)
     }
 
-    /// Copies `ranges` (normalised) and `heading` into slot `slot`.
-    fn prepare(&mut self, slot: usize, ranges: &[f32], heading: f64, what: &str) -> Result<()> {
+    /// Copies `ranges` (normalised) and `heading` into slot `slot`; `what` names the scan in
+    /// errors (built only on error: this runs once per scan in the hot path).
+    fn prepare(&mut self, slot: usize, ranges: &[f32], heading: f64, what: impl FnOnce() -> String) -> Result<()> {
         if ranges.len() != self.n_beams {
-            return Err(Error::Invalid(format!("cutouts: {what} has {} beams, the sensor has {}", ranges.len(), self.n_beams)));
+            return Err(Error::Invalid(format!("cutouts: {} has {} beams, the sensor has {}", what(), ranges.len(), self.n_beams)));
         }
         if !heading.is_finite() {
-            return Err(Error::Invalid(format!("cutouts: {what} has heading {heading}")));
+            return Err(Error::Invalid(format!("cutouts: {} has heading {heading}", what())));
         }
         let (m, n) = (self.margin, self.n_beams);
         let s = &mut self.slots[slot];
@@ -336,10 +344,14 @@ impl CutoutBuilder {
                 *half = half_span(half_width, r, inc);
             }
         }
-        for (k, &slot) in self.order.iter().enumerate() {
-            let scan = &self.slots[slot].padded;
-            let shift = if rotation { (self.slots[slot].heading - now.heading) / inc } else { 0.0 };
-            for i in 0..n {
+        for (shift, &slot) in self.shifts.iter_mut().zip(&self.order) {
+            *shift = if rotation { (self.slots[slot].heading - now.heading) / inc } else { 0.0 };
+        }
+        // Beam-major, like the output: the T windows of a beam share their length in the fixed
+        // variant, hence their resampling kernel.
+        for i in 0..n {
+            for (k, (&slot, &shift)) in self.order.iter().zip(&self.shifts).enumerate() {
+                let scan = &self.slots[slot].padded;
                 let (centre, half) = if naive {
                     let r = scan[m + i];
                     (r, half_span(half_width, r, inc))
@@ -377,9 +389,21 @@ fn half_span(half_width: f64, r: f32, inc: f64) -> f64 {
 /// rounded half to even, exactly like the reference's Python.
 #[inline]
 fn window_bounds(i: usize, half: f64, shift: f64) -> (i64, i64) {
-    let start = ((i as f64 - half) - shift).round_ties_even();
-    let end = ((i as f64 + half) - shift).round_ties_even();
+    let start = round_half_even((i as f64 - half) - shift);
+    let end = round_half_even((i as f64 + half) - shift);
     (start as i64, end as i64)
+}
+
+/// `x.round_ties_even()` without a libm call on x86-64 baselines without SSE4.1: adding and
+/// subtracting 1.5 * 2^52 rounds to an integer in the current (nearest-even) rounding mode.
+#[inline]
+fn round_half_even(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    if x.abs() < 2f64.powi(51) {
+        (x + MAGIC) - MAGIC
+    } else {
+        x.round_ties_even()
+    }
 }
 
 /// `window = scan[start .. start + len]`, reading `pad` outside the scan.
@@ -443,15 +467,14 @@ impl TemporalCutouts {
     /// [`Odometry::Rotation`]).
     pub fn push(&mut self, ranges: &[f32], heading: f64) -> Result<()> {
         let t = self.builder.params.time_steps;
-        let what = format!("scan {}", self.pushed);
-        self.builder.prepare(self.next, ranges, heading, &what)?;
+        let pushed = self.pushed;
+        self.builder.prepare(self.next, ranges, heading, || format!("scan {pushed}"))?;
         if self.pushed == 0 {
             let (first, rest) = self.builder.slots.split_at_mut(1);
             for slot in rest {
                 slot.padded.copy_from_slice(&first[0].padded);
                 slot.heading = first[0].heading;
             }
-            self.next = 0;
         }
         self.next = (self.next + 1) % t;
         self.pushed += 1;

@@ -86,6 +86,9 @@ fn rounding_is_half_to_even() {
     // The shift is subtracted after the half-span: 10 - 1.25 - 0.25 = 8.5 -> 8.
     assert_eq!(window_bounds(10, 1.25, 0.25), (8, 11));
     assert_eq!(window_bounds(0, 3.2, 0.0), (-3, 3));
+    for x in [-2.5, -1.5, -0.5, 0.5, 1.5, 2.5, 3.4999, -7.5000001, 1e15 + 0.5, 4e15 + 1.0, -0.0] {
+        assert_eq!(round_half_even(x), x.round_ties_even(), "{x}");
+    }
 }
 
 #[test]
@@ -296,4 +299,15 @@ fn wrong_inputs_are_errors() {
     let e = b.build_into(&[&scan, &scan], &[0.0, 0.0], &mut out[1..]).unwrap_err().to_string();
     assert!(e.contains("4799") && e.contains("4800"), "{e}");
     assert_eq!(b.shape(), [50, 2, 48]);
+    // A sequence of another geometry is refused, not cut with the wrong angles.
+    let other = Sequence {
+        name: "other".into(),
+        prefix: "other".into(),
+        sensor: sensor(50, 0.6),
+        scans: vec![Scan { seq: 0, time: 0.0, ranges: scan.clone() }],
+        labels: Default::default(),
+        odom: None,
+    };
+    let e = b.sequence_row_into(&other, 0, &mut out).unwrap_err().to_string();
+    assert!(e.contains("other") && e.contains("degrees"), "{e}");
 }
