@@ -6,7 +6,7 @@
 //! tensor is never built anywhere else. A new stream (restarted source) starts a fresh history;
 //! a scan whose geometry differs from its stream's first scan is refused and counted.
 
-use super::{drive, reject, Event, Flow, StageSummary};
+use super::{drive, forward_end, reject, Event, Flow, StageSummary};
 use crate::contract::{Cutouts, Mode, Scans, SensorGeometry, Stage, TensorShape};
 use crate::cutout::{CutoutParams, TemporalCutouts};
 use crate::error::Result;
@@ -27,10 +27,7 @@ pub fn run(input: &mut Input<Scans>, output: &mut Output<Cutouts>, params: &Cuto
     drive(input, &mut summary, |event, summary| {
         let frame = match event {
             Event::Frame(f) => f,
-            Event::End(h) => {
-                output.end_of_stream(&h)?;
-                return Ok(if mode == Mode::Lossless { Flow::Finish } else { Flow::Continue });
-            }
+            Event::End(h) => return forward_end(output, &h, mode),
             Event::Idle => return Ok(Flow::Continue),
         };
         let h = frame.header();

@@ -10,7 +10,7 @@
 //! "left to other replicas", not as drops). Their outputs interleave on `predictions`; the
 //! voting publisher re-orders them (lossless) or accepts them out of order (real-time).
 
-use super::{drive, reject, Event, Flow, Shard, StageSummary};
+use super::{drive, forward_end, reject, Event, Flow, Shard, StageSummary};
 use crate::contract::{Cutouts, Mode, Predictions, Stage, TensorShape};
 use crate::error::Result;
 use crate::model::DrowModel;
@@ -24,10 +24,7 @@ pub fn run(input: &mut Input<Cutouts>, output: &mut Output<Predictions>, model: 
     drive(input, &mut summary, |event, summary| {
         let frame = match event {
             Event::Frame(f) => f,
-            Event::End(h) => {
-                output.end_of_stream(&h)?;
-                return Ok(if mode == Mode::Lossless { Flow::Finish } else { Flow::Continue });
-            }
+            Event::End(h) => return forward_end(output, &h, mode),
             Event::Idle => return Ok(Flow::Continue),
         };
         let h = frame.header();

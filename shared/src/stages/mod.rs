@@ -23,7 +23,7 @@ pub mod voting;
 
 use crate::contract::{FrameHeader, Mode, Stage, Topic};
 use crate::error::{Error, Result};
-use crate::transport::{shutdown_requested, Frame, Input, InputStats, Next, TransportOptions};
+use crate::transport::{shutdown_requested, Frame, Input, InputStats, Next, Output, TransportOptions};
 use std::time::{Duration, Instant};
 
 /// How often a stage logs its counters at `debug` level.
@@ -171,6 +171,13 @@ pub(crate) enum Event<'a, T: Topic> {
     End(FrameHeader),
     /// Nothing arrived within the poll interval.
     Idle,
+}
+
+/// Passes an end-of-stream marker downstream; a lossless pipeline then finishes, a realtime
+/// one waits for the next stream.
+pub(crate) fn forward_end<T: Topic>(output: &mut Output<T>, header: &FrameHeader, mode: Mode) -> Result<Flow> {
+    output.end_of_stream(header)?;
+    Ok(if mode == Mode::Lossless { Flow::Finish } else { Flow::Continue })
 }
 
 /// The common stage loop: waits on `input`, hands every event to `handle`, logs counters
