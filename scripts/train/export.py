@@ -52,7 +52,7 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     if args.shards:
         train, val = artifacts.shards_for_model(args.shards, args.val_shards, args.val_fraction,
-                                                meta["cutout"], args.checkpoint)
+                                                meta["cutout"], args.checkpoint, args.val_max)
         parity_input = artifacts.pick_parity_input(val or train, rng)
         calibration = artifacts.pick_calibration(train, args.calibration, rng) if args.int8 else None
     else:

@@ -30,7 +30,8 @@ def main() -> None:
     from drow_train.metadata import read_metadata
 
     meta = read_metadata(args.model)
-    train, val = artifacts.shards_for_model(args.shards, args.val_shards, args.val_fraction, meta["cutout"], args.model)
+    train, val = artifacts.shards_for_model(args.shards, args.val_shards, args.val_fraction, meta["cutout"], args.model,
+                                            args.val_max)
     calibration = artifacts.pick_calibration(train, args.calibration, np.random.default_rng(args.seed))
     artifacts.quantize_and_compare(args.model, calibration, val)
 

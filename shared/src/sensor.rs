@@ -30,6 +30,9 @@ pub struct SensorProfile {
     pub range_resolution_m: f64,
     #[serde(default)]
     pub dropout: f64,
+    /// Chance that a depth edge yields a mixed pixel (a return between both surfaces).
+    #[serde(default = "default_mixed_pixel_prob")]
+    pub mixed_pixel_prob: f64,
 }
 
 fn default_max_range() -> f64 {
@@ -37,6 +40,9 @@ fn default_max_range() -> f64 {
 }
 fn default_height() -> f64 {
     0.37
+}
+fn default_mixed_pixel_prob() -> f64 {
+    0.1
 }
 
 /// Profiles shipped in `config/sensors/`, embedded so that no file is needed at run time.

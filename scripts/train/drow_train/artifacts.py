@@ -12,7 +12,7 @@ import numpy as np
 from . import DrowTrainError, evaluate
 from .onnx_export import PARITY_SAMPLES, export_fp32
 from .quantize import int8_parity, quantize_model, update_metrics
-from .shards import CLASSES, Pool, Shard, load_shards, same_cutout, split_data
+from .shards import CLASSES, Pool, Shard, load_shards, same_cutout, split_data, subsampled
 
 # Parity samples per foreground class, so the equality test exercises every head output.
 _PARITY_PER_CLASS = 12
@@ -79,7 +79,8 @@ def export_models(
     return result
 
 
-def shards_for_model(shards_dir: str, val_dir: str | None, val_fraction: float, cutout: dict, model: str):
+def shards_for_model(shards_dir: str, val_dir: str | None, val_fraction: float, cutout: dict, model: str,
+                     val_max: int = 0):
     """(training, validation) shards for re-export or quantisation of `model`, whose
     metadata `cutout` the shards must match."""
     train_set = load_shards(shards_dir)
@@ -87,4 +88,4 @@ def shards_for_model(shards_dir: str, val_dir: str | None, val_fraction: float, 
         raise DrowTrainError(f"{shards_dir}: cutout parameters {train_set.cutout} differ from {model}'s {cutout}")
     val_set = load_shards(val_dir) if val_dir else None
     train, val, _ = split_data(train_set, val_set, val_fraction)
-    return train, val
+    return train, subsampled(val, val_max)

@@ -32,6 +32,8 @@ def add_data_args(parser: argparse.ArgumentParser, calibration: int = 1024) -> N
                                              "else the last --val-fraction of every training shard)")
     parser.add_argument("--val-fraction", type=float, default=0.1,
                         help="hold-out fraction when there is no validation split (default: %(default)s)")
+    parser.add_argument("--val-max", type=int, default=100_000,
+                        help="validation cutouts evaluated at most, an even subsample (0: all; default: %(default)s)")
     parser.add_argument("--calibration", type=int, default=calibration,
                         help="training cutouts for int8 calibration (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)")

@@ -277,6 +277,17 @@ def truncated(shard: Shard, rows: int) -> Shard:
                  shard.cutouts[keep], shard.classes[keep], shard.offsets[keep])
 
 
+def subsampled(shards: Sequence[Shard], limit: int) -> list[Shard]:
+    """At most `limit` cutouts in all, every k-th of each shard (spread over its sequences
+    and profiles rather than the first rows); `limit <= 0` keeps everything."""
+    total = sum(s.count for s in shards)
+    if limit <= 0 or total <= limit:
+        return list(shards)
+    stride = -(-total // limit)
+    return [Shard(s.name, s.profile, s.split, s.cutouts[::stride], s.classes[::stride], s.offsets[::stride])
+            for s in shards]
+
+
 def split_data(train_set: ShardSet, val_set: ShardSet | None, val_fraction: float):
     """(training shards, validation shards, where validation came from)."""
     train = train_set.with_splits(("train", None))

@@ -19,7 +19,7 @@ from . import DrowTrainError, artifacts, evaluate
 from .augment import augment_batch
 from .metadata import build_metadata, default_name, load_voting
 from .model import Drow3, network_config, parameter_count
-from .shards import Pool, load_shards, split_data, truncated
+from .shards import Pool, load_shards, split_data, subsampled, truncated
 
 CHECKPOINT_FORMAT = "drow-checkpoint/1"
 # Default run lengths: about ten minutes on a 2-core CPU (0.4 s per batch of 256 at T=1,
@@ -51,6 +51,7 @@ class TrainOptions:
     flip: bool = True
     fg_fraction: float = 0.0
     val_fraction: float = 0.1
+    val_max: int = 100_000
     log_every: int = 50
     voting: str | None = None
     calibration: int = 1024
@@ -124,6 +125,7 @@ def train(options: TrainOptions) -> dict:
     train_set = load_shards(options.shards)
     val_set = load_shards(options.val_shards) if options.val_shards else None
     train_shards, val_shards, val_source = split_data(train_set, val_set, options.val_fraction)
+    val_shards = subsampled(val_shards, options.val_max)
     if options.smoke:
         train_shards = [truncated(s, SMOKE_ROWS) for s in train_shards]
         val_shards = [truncated(s, SMOKE_ROWS) for s in val_shards]

@@ -284,7 +284,7 @@ fn sample_body(cfg: &PeopleConfig, rng: &mut impl Rng) -> (Body, bool) {
     let body = if child {
         Body::Legs { along: rng.random_range(0.035..0.05), across: rng.random_range(0.03..0.045), hip: rng.random_range(0.045..0.07) }
     } else {
-        Body::Legs { along: rng.random_range(0.05..0.08), across: rng.random_range(0.045..0.07), hip: rng.random_range(0.07..0.13) }
+        Body::Legs { along: rng.random_range(0.06..0.085), across: rng.random_range(0.06..0.08), hip: rng.random_range(0.08..0.13) }
     };
     (body, child)
 }

@@ -38,7 +38,7 @@ impl NoiseModel {
             resolution_m: p.range_resolution_m,
             dropout: p.dropout,
             max_range_m: p.max_range_m.min(NO_RETURN as f64 - 0.01),
-            mixed_pixel_prob: 0.35,
+            mixed_pixel_prob: p.mixed_pixel_prob,
             edge_jump_m: 0.15,
         }
     }
@@ -65,7 +65,7 @@ impl NoiseModel {
             }
         }
         for (k, (&r, h)) in ideal.iter().zip(hits).enumerate() {
-            let grazing_drop = r > 3.0 && h.cos_incidence < 0.12 && rng.random::<f64>() < 0.5 * (1.0 - h.cos_incidence / 0.12);
+            let grazing_drop = r > 2.0 && h.cos_incidence < 0.17 && rng.random::<f64>() < 0.7 * (1.0 - h.cos_incidence / 0.17);
             let measured = if !r.is_finite() || grazing_drop || rng.random::<f64>() < self.dropout {
                 None
             } else {
@@ -111,7 +111,7 @@ mod tests {
         };
         let near = spread(1.0, &mut rng, &mut r, &mut o);
         let far = spread(20.0, &mut rng, &mut r, &mut o);
-        assert!((near - 0.012).abs() < 0.002 && (far - 0.05).abs() < 0.005, "{near} {far}");
+        assert!((near - 0.006).abs() < 0.001 && (far - 0.025).abs() < 0.003, "{near} {far}");
         assert!(r.iter().all(|&x| ((x as f64 * 1000.0) - (x as f64 * 1000.0).round()).abs() < 1e-2));
         assert!(o.iter().all(|&x| x == 1));
     }
