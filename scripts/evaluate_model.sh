@@ -55,7 +55,7 @@ if [ ${#worlds[@]} -eq 0 ]; then
   echo "evaluate_model.sh: no test split under $sim (expected WORLD/test/ or test/; set SIM_DATA)" >&2
   exit 1
 fi
-# Worlds reuse sequence names (sim_005_... in two of them): one view of every test sequence,
+# Datasets from older versions reused sequence names across worlds: one view of every test sequence,
 # linked as WORLD-NAME.*, so the network runs once and every name is unique.
 view="$out/sim-test-data"
 rm -rf "$view"

@@ -133,7 +133,7 @@ impl<'a> FrameCache<'a> {
     }
 }
 
-/// Gives sequences that share a name (e.g. `sim_004_sick-s300` in two worlds' `val/`) their
+/// Gives sequences that share a name (datasets of older versions named `sim_004_sick-s300` in every world) their
 /// full prefix as name, so that their detections can be told apart in evaluation; returns
 /// how many were renamed.
 pub fn disambiguate_names(sequences: &mut [Sequence]) -> usize {

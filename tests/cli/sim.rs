@@ -124,10 +124,10 @@ fn split_writes_disjoint_worlds_and_stats_table() {
 fn render_draws_simulated_and_real_frames() {
     let dir = tempfile::tempdir().unwrap();
     sim(dir.path(), 1, 20, &[]);
-    let prefix = dir.path().join("sim_000_sick-s300");
+    let prefix = dir.path().join("care-home-aisle_s5_000_sick-s300");
     let png = dir.path().join("f.png");
     let dets = dir.path().join("d.jsonl");
-    std::fs::write(&dets, "{\"sequence\":\"sim_000_sick-s300\",\"seq\":5,\"x\":0.5,\"y\":2.0,\"probs\":[0.1,0.1,0.1,0.7]}\n").unwrap();
+    std::fs::write(&dets, "{\"sequence\":\"care-home-aisle_s5_000_sick-s300\",\"seq\":5,\"x\":0.5,\"y\":2.0,\"probs\":[0.1,0.1,0.1,0.7]}\n").unwrap();
     drow_ok(&["render", "--data", prefix.to_str().unwrap(), "--frame", "5", "--out", png.to_str().unwrap(), "--detections", dets.to_str().unwrap()]);
     assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
 

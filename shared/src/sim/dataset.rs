@@ -113,6 +113,13 @@ pub fn split_sizes(n: usize) -> Result<[usize; 3]> {
     Ok([n - 2 * small, small, small])
 }
 
+/// `WORLD_sSEED_INDEX_PROFILE`: unique across datasets made from other worlds or seeds, so
+/// several of them can be evaluated together (`drow eval --data a/test b/test`).
+pub fn sequence_name(world: &str, seed: u64, index: usize, profile: &str) -> String {
+    let clean = |s: &str| s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '-' }).collect::<String>();
+    format!("{}_s{seed}_{index:03}_{}", clean(world), clean(profile))
+}
+
 /// Writes the dataset; returns the prefixes written, in order.
 pub fn write_dataset(spec: &DatasetSpec) -> Result<Vec<PathBuf>> {
     if spec.sequences == 0 || spec.frames == 0 {
@@ -132,7 +139,7 @@ pub fn write_dataset(spec: &DatasetSpec) -> Result<Vec<PathBuf>> {
     for (split, code, count) in splits {
         for k in 0..count {
             let profile = spec.profiles[index % spec.profiles.len()].clone();
-            let name = format!("sim_{index:03}_{}", profile.name);
+            let name = sequence_name(&spec.world.name, spec.seed, index, &profile.name);
             let dir = match split {
                 Some(s) => spec.out.join(s),
                 None => spec.out.clone(),
@@ -220,8 +227,9 @@ mod tests {
         }
         let mut other = spec(b.path(), false);
         other.seed = 8;
-        write_dataset(&other).unwrap();
-        assert_ne!(std::fs::read(with_ext(&pa[0], "csv")).unwrap(), std::fs::read(b.path().join("sim_000_sick-s300.csv")).unwrap());
+        let po = write_dataset(&other).unwrap();
+        assert_ne!(po[0].file_name(), pa[0].file_name(), "the seed is part of the name");
+        assert_ne!(std::fs::read(with_ext(&pa[0], "csv")).unwrap(), std::fs::read(with_ext(&po[0], "csv")).unwrap());
     }
 
     #[test]
