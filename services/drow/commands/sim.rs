@@ -4,7 +4,7 @@
 use anyhow::Context;
 use drow::dataset::load_sequences;
 use drow::sim::dataset::{parse_profiles, write_dataset, DatasetSpec};
-use drow::sim::stats::{dataset_stats, format_table};
+use drow::sim::stats::{dataset_stats, format_table, format_texture, scan_texture};
 use drow::sim::{LabelPolicy, WorldConfig};
 use std::path::PathBuf;
 
@@ -48,6 +48,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(dir) = &a.stats {
         let seqs = load_sequences(std::slice::from_ref(dir), None)?;
         print!("{}", format_table(&dataset_stats(&seqs)));
+        print!("\n{}", format_texture(&scan_texture(&seqs, 1)));
         return Ok(());
     }
     let out = a.out.expect("clap requires --out or --stats");

@@ -1,5 +1,7 @@
 //! Dataset statistics in the manner of the paper's Table I: sequences, scans, labelled scans
-//! and, per class, the annotations and their distance histogram (1 m bins to 15 m).
+//! and, per class, the annotations and their distance histogram (1 m bins to 15 m); and the
+//! scans' texture (noise, depth edges, mixed pixels, no-returns), measured the same way on
+//! real recordings and on simulated ones, to calibrate a sensor profile's noise model.
 
 use crate::dataset::{split_of, Class, Sequence};
 use std::fmt::Write as _;
@@ -112,6 +114,72 @@ pub fn format_table(stats: &[SplitStats]) -> String {
     s
 }
 
+/// What the scanner's noise model shapes, measured on the scans themselves.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ScanTexture {
+    /// Scans measured.
+    pub scans: usize,
+    /// Median |r[i-1] - 2 r[i] + r[i+1]| (m) over runs of three returns on one smooth surface
+    /// within 5 m: about 1.65 sigma of the within-scan range noise on flat surfaces.
+    pub roughness_m: f64,
+    /// Neighbouring returns more than 0.15 m apart in range, per scan.
+    pub edges_per_scan: f64,
+    /// Returns between two neighbours more than 0.3 m apart, at least 0.1 m from both (the
+    /// signature of a mixed pixel), per scan.
+    pub mid_edge_per_scan: f64,
+    /// Share of beams without a return.
+    pub no_return: f64,
+}
+
+/// Texture of every `every`-th scan of `seqs`.
+pub fn scan_texture(seqs: &[Sequence], every: usize) -> ScanTexture {
+    let (mut second, mut edges, mut mids, mut missing, mut beams, mut scans) = (Vec::new(), 0usize, 0usize, 0usize, 0usize, 0usize);
+    for seq in seqs {
+        for scan in seq.scans.iter().step_by(every.max(1)) {
+            let r: Vec<Option<f64>> = scan.ranges.iter().map(|&x| (x < crate::sensor::NO_RETURN).then_some(x as f64)).collect();
+            scans += 1;
+            beams += r.len();
+            missing += r.iter().filter(|x| x.is_none()).count();
+            for w in r.windows(2) {
+                if let [Some(a), Some(b)] = w {
+                    edges += usize::from((a - b).abs() > 0.15);
+                }
+            }
+            for w in r.windows(3) {
+                let [Some(a), Some(b), Some(c)] = w else { continue };
+                let (lo, hi) = (a.min(*c), a.max(*c));
+                if hi - lo > 0.3 && *b > lo + 0.1 && *b < hi - 0.1 {
+                    mids += 1;
+                }
+                if *b < 5.0 && (a - b).abs() < 0.05 && (b - c).abs() < 0.05 {
+                    second.push((a - 2.0 * b + c).abs());
+                }
+            }
+        }
+    }
+    second.sort_by(f64::total_cmp);
+    let per_scan = |n: usize| if scans > 0 { n as f64 / scans as f64 } else { 0.0 };
+    ScanTexture {
+        scans,
+        roughness_m: second.get(second.len() / 2).copied().unwrap_or(0.0),
+        edges_per_scan: per_scan(edges),
+        mid_edge_per_scan: per_scan(mids),
+        no_return: if beams > 0 { missing as f64 / beams as f64 } else { 0.0 },
+    }
+}
+
+/// The texture as one table row with its header.
+pub fn format_texture(t: &ScanTexture) -> String {
+    format!(
+        "scan texture ({} scans): roughness {:.1} mm (median 2nd difference), {:.1} depth edges/scan, {:.2} mid-edge returns/scan, {:.1}% no return\n",
+        t.scans,
+        1000.0 * t.roughness_m,
+        t.edges_per_scan,
+        t.mid_edge_per_scan,
+        100.0 * t.no_return
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -140,5 +208,21 @@ mod tests {
         assert_eq!(total.classes[1].histogram[0], 2);
         let text = format_table(&st);
         assert!(text.contains("total") && text.contains("14-15") && text.contains("15+"), "{text}");
+    }
+
+    #[test]
+    fn texture_counts_noise_edges_and_mixed_pixels() {
+        let mut s = seq("a", vec![]);
+        // A flat surface at 2 m with +-2 mm zig-zag, an edge to 4 m with one mid-edge return, a no-return.
+        let mut ranges: Vec<f32> = (0..10).map(|i| 2.0 + if i % 2 == 0 { 0.002 } else { -0.002 }).collect();
+        ranges.extend([3.0, 4.0, 4.0, crate::sensor::NO_RETURN]);
+        s.scans = vec![Scan { seq: 0, time: 0.0, ranges }];
+        let t = scan_texture(&[s], 1);
+        assert_eq!(t.scans, 1);
+        assert!((t.roughness_m - 0.008).abs() < 1e-5, "{t:?}");
+        assert_eq!(t.edges_per_scan, 2.0);
+        assert_eq!(t.mid_edge_per_scan, 1.0);
+        assert!((t.no_return - 1.0 / 14.0).abs() < 1e-12);
+        assert!(format_texture(&t).contains("8.0 mm"));
     }
 }
