@@ -9,7 +9,7 @@
 
 use crate::contract::{monotonic_ns, Cutouts, DetectionRecord, Detections, FrameHeader, Mode, Predictions, Scans, Stage, Topic, STAGE_COUNT};
 use crate::error::{Error, Result};
-use crate::transport::{shutdown_requested, Next, StageNode, TransportOptions};
+use crate::transport::{Next, StageNode, TransportOptions};
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -113,11 +113,7 @@ fn collect<T: Topic>(
         }
     };
     while !stop.load(Ordering::Relaxed) {
-        let next = match input.next(Duration::from_millis(50)) {
-            Err(_) if shutdown_requested() => break,
-            other => other?,
-        };
-        let obs = match next {
+        let obs = match input.next(Duration::from_millis(50))? {
             Next::Frame(f) => Observation { stage: T::PUBLISHER, header: *f.header(), received_ns: f.received_ns(), detections: detections(f.payload()) },
             Next::EndOfStream(h) => Observation { stage: T::PUBLISHER, header: h, received_ns: monotonic_ns(), detections: Vec::new() },
             Next::Timeout => continue,

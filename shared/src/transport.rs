@@ -52,15 +52,16 @@
 //! for its service, so the others keep running. A restarted upstream starts a new stream: the
 //! input counts a restart and estimates the frames lost meanwhile from the sensor rate.
 //!
-//! **Shutdown.** SIGINT/SIGTERM are latched ([`shutdown_requested`]); waits return
-//! [`Next::Shutdown`] or [`Error::Shutdown`] within ~50 ms.
+//! **Shutdown.** SIGINT/SIGTERM are latched ([`shutdown_requested`]); [`Input::next`] returns
+//! [`Next::Shutdown`] (also when the signal interrupts its wait), publishing returns
+//! [`Error::Shutdown`], within ~50 ms.
 
 use crate::contract::{
     flags, monotonic_ns, service_name, validate_prefix, FrameHeader, Mode, Stage, TensorShape, Topic,
     CONTRACT_ATTRIBUTE, CONTRACT_VERSION, MODE_ATTRIBUTE,
 };
 use crate::error::{Error, Result};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -749,9 +750,12 @@ impl<T: Topic> Input<T> {
                 self.last_cleanup = now;
                 self.service.try_cleanup_dead_nodes();
             }
-            self.listener
-                .timed_wait(|_| {}, (end - now).min(WAIT_SLICE))
-                .map_err(|e| transport_error(&self.name, format!("waiting for a notification failed: {e:?}")))?;
+            match self.listener.timed_wait(|_| {}, (end - now).min(WAIT_SLICE)) {
+                // A signal cut the wait short: SIGINT/SIGTERM is seen at the top of the loop
+                // (`Next::Shutdown`); any other signal only restarts the wait.
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(transport_error(&self.name, format!("waiting for a notification failed: {e:?}"))),
+            }
         }
     }
 }
@@ -852,6 +856,41 @@ mod tests {
         assert_eq!(frame.header().frame, 4, "the newest frame wins");
         assert_eq!(input.stats().dropped, 4);
         assert_eq!(frame.forward().stages[1].dropped, 4);
+    }
+
+    /// Set in the child process of [`a_signal_during_a_wait_is_a_clean_shutdown`].
+    const SIGNAL_CHILD: &str = "DROW_TEST_SIGNAL_CHILD";
+
+    /// The signal latch is process-wide, so the test re-runs itself in a child process: the
+    /// child waits in `next` while a helper thread sends SIGTERM to exactly the waiting thread
+    /// (so that the signal interrupts the listener's wait, not some other thread).
+    #[test]
+    fn a_signal_during_a_wait_is_a_clean_shutdown() {
+        if std::env::var_os(SIGNAL_CHILD).is_some() {
+            let node = StageNode::new(Stage::CutoutBuilder, &unique_prefix("sig"), TransportOptions::default()).unwrap();
+            let mut input = node.input::<Scans>().unwrap();
+            // SAFETY: pthread_self has no preconditions.
+            let waiter = unsafe { libc::pthread_self() } as usize;
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(300));
+                // SAFETY: the waiting thread lives until `next` returns, which needs this signal.
+                unsafe { libc::pthread_kill(waiter as libc::pthread_t, libc::SIGTERM) };
+            });
+            match input.next(Duration::from_secs(20)) {
+                Ok(Next::Shutdown) => println!("child: clean shutdown"),
+                Ok(Next::Timeout) => panic!("the signal did not end the wait"),
+                Ok(_) => panic!("unexpected sample"),
+                Err(e) => panic!("a signal during the wait is an error: {e}"),
+            }
+            return;
+        }
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", "transport::tests::a_signal_during_a_wait_is_a_clean_shutdown", "--nocapture", "--test-threads=1"])
+            .env(SIGNAL_CHILD, "1")
+            .output()
+            .unwrap();
+        let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success() && stdout.contains("child: clean shutdown"), "child failed:\n{stdout}\n{stderr}");
     }
 
     #[test]

@@ -23,7 +23,7 @@ pub mod voting;
 
 use crate::contract::{FrameHeader, Mode, Stage, Topic};
 use crate::error::{Error, Result};
-use crate::transport::{shutdown_requested, Frame, Input, InputStats, Next, Output, TransportOptions};
+use crate::transport::{Frame, Input, InputStats, Next, Output, TransportOptions};
 use std::time::{Duration, Instant};
 
 /// How often a stage logs its counters at `debug` level.
@@ -208,8 +208,6 @@ pub(crate) fn drive<T: Topic>(
             Ok(Next::EndOfStream(h)) => handle(Event::End(h), summary),
             Ok(Next::Timeout) => handle(Event::Idle, summary),
             Ok(Next::Shutdown) => break Ok(()),
-            // A signal can also surface as an interrupted wait inside iceoryx2.
-            Err(_) if shutdown_requested() => break Ok(()),
             Err(e) => Err(e),
         };
         match flow {
@@ -219,7 +217,6 @@ pub(crate) fn drive<T: Topic>(
                 break Ok(());
             }
             Err(Error::Shutdown) => break Ok(()),
-            Err(_) if shutdown_requested() => break Ok(()),
             Err(e) => break Err(e),
         }
     };

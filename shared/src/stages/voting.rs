@@ -108,11 +108,7 @@ fn receive_scans(mut scans: Input<Scans>, history: SharedHistory, stop: Arc<Atom
                 h = cond.wait_timeout(h, Duration::from_millis(50)).map_err(|_| Error::Invalid("scan history lock poisoned".into()))?.0;
             }
         }
-        let next = match scans.next(Duration::from_millis(50)) {
-            Err(_) if shutdown_requested() => break,
-            other => other?,
-        };
-        match next {
+        match scans.next(Duration::from_millis(50))? {
             Next::Frame(f) => {
                 let (h, ranges) = (f.header(), f.payload());
                 let mut hist = lock.lock().map_err(|_| Error::Invalid("scan history lock poisoned".into()))?;
@@ -310,7 +306,8 @@ pub fn run(
     let mut ended_streams: HashSet<u64> = HashSet::new();
     let result = drive(predictions, &mut summary, |event, summary| {
         if receiver.is_finished() {
-            return Err(Error::Invalid("the scans subscription stopped".into()));
+            // The scan thread ends on its own only at a signal (its `Next::Shutdown`).
+            return Err(if shutdown_requested() { Error::Shutdown } else { Error::Invalid("the scans subscription stopped".into()) });
         }
         if !lossless {
             match event {
