@@ -29,7 +29,7 @@ fn the_rust_and_python_consumers_receive_detections() {
     }
     let dir = tempfile::tempdir().unwrap();
     let prefix = unique_prefix("consumers");
-    let config = launch_config(dir.path(), &prefix, Mode::Realtime, "kind = \"sim\"\nprofile = \"sick-s300\"\nseed = 3", "");
+    let config = launch_config(dir.path(), &prefix, Mode::Realtime, "kind = \"sim\"\nprofile = \"sick-s300\"\nseed = 3", "", 1);
     let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
 
     let py = python().map(|py| {

@@ -1,9 +1,10 @@
 //! The four services launched together (`drow launch`) over real iceoryx2 shared memory: a
-//! lossless replay gives exactly the offline detector's detections; a killed inference worker
+//! lossless replay gives exactly the offline detector's detections, in order, with one or two
+//! inference replicas; a killed inference worker
 //! is restarted by the launcher while the others run on, the gap counted as drops.
 
 use crate::common::*;
-use drow::contract::{Detections, Mode, Stage};
+use drow::contract::{DetectionRecord, Detections, FrameHeader, Mode, Stage};
 use drow::dataset::Sequence;
 use drow::detections::{read_jsonl, Detection};
 use drow::detector::Detector;
@@ -11,7 +12,7 @@ use drow::model::DrowModel;
 use drow::runtime::RuntimeOptions;
 use drow::transport::{Next, StageNode, TransportOptions};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// Rows of leigh_pos1 replayed: inference takes ~0.2-0.4 s per 768-beam scan on a loaded machine.
@@ -29,10 +30,15 @@ fn leigh_slice(dir: &Path, rows: usize) -> Option<(Sequence, PathBuf)> {
     Some((Sequence::load(&prefix, None).expect("slice loads"), prefix))
 }
 
-/// A launch config of the four services.
-pub fn launch_config(dir: &Path, prefix: &str, mode: Mode, source: &str, voting_args: &str) -> PathBuf {
+/// A launch config of the four services, with `replicas` inference workers.
+pub fn launch_config(dir: &Path, prefix: &str, mode: Mode, source: &str, voting_args: &str, replicas: usize) -> PathBuf {
     let path = dir.join("pipeline.toml");
-    let ingest_extra = if mode == Mode::Lossless { r#", "--min-subscribers", "2""# } else { "" };
+    // Lossless: each publisher waits for all its subscribers (scans: cutout builder and voting
+    // publisher; cutouts: every replica) before the first frame.
+    let (ingest_extra, cutout_extra) = match mode {
+        Mode::Lossless => (r#", "--min-subscribers", "2""#.to_string(), format!(r#", "--min-subscribers", "{replicas}""#)),
+        Mode::Realtime => (String::new(), String::new()),
+    };
     std::fs::write(
         &path,
         format!(
@@ -53,10 +59,11 @@ binary = "scan-ingest"
 args = ["{{source}}", "--sensor", "{{sensor}}"{ingest_extra}]
 [[stage]]
 binary = "cutout-builder"
-args = ["--model", "{{model}}"]
+args = ["--model", "{{model}}"{cutout_extra}]
 [[stage]]
 binary = "inference-worker"
 args = ["--model", "{{model}}", "--threads", "{{threads}}"]
+replicas = {replicas}
 [[stage]]
 binary = "voting-publisher"
 args = ["--model", "{{model}}"{voting_args}]
@@ -68,24 +75,44 @@ args = ["--model", "{{model}}"{voting_args}]
     path
 }
 
-#[test]
-fn a_lossless_launched_replay_detects_exactly_what_drow_detect_does() {
-    let Some(model) = model_path() else { return };
+/// What a lossless launched replay of the first [`ROWS`] scans of leigh_pos1 gave, beside
+/// `drow detect --all-frames` on the same rows.
+pub struct LosslessRun {
+    pub seq: Sequence,
+    /// The detections topic as an outside consumer saw it.
+    pub frames: Vec<(FrameHeader, Vec<DetectionRecord>)>,
+    pub end: Option<FrameHeader>,
+    /// The voting publisher's JSON-lines sink.
+    pub jsonl: Vec<Detection>,
+    /// `drow detect`'s detections.
+    pub expected: Vec<Detection>,
+    /// The launcher's stdout (the stages' exit summaries).
+    pub stdout: String,
+}
+
+/// Launches the set losslessly (`replicas` inference workers, `voting_args` added to the voting
+/// publisher's) on the leigh_pos1 slice; `None` where the model or the recording is absent.
+pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str) -> Option<LosslessRun> {
+    let model = model_path()?;
     let dir = tempfile::tempdir().unwrap();
-    let Some((seq, seq_prefix)) = leigh_slice(dir.path(), ROWS) else { return };
-    let prefix = unique_prefix("pipeline");
+    let (seq, seq_prefix) = leigh_slice(dir.path(), ROWS)?;
+    let prefix = unique_prefix(tag);
     let jsonl = dir.path().join("dets.jsonl");
     let config = launch_config(
         dir.path(),
         &prefix,
         Mode::Lossless,
         &format!("kind = \"sequence\"\npath = \"{}\"\nfast = true", seq_prefix.display()),
-        &format!(r#", "--jsonl", "{}", "--sequence-name", "leigh_pos1""#, jsonl.display()),
+        &format!(r#", "--jsonl", "{}", "--sequence-name", "leigh_pos1"{voting_args}"#, jsonl.display()),
+        replicas,
     );
     // An outside consumer of the detections topic sees every frame, in order, with all stamps.
     let node = StageNode::new(Stage::External, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
     let mut detections = node.input::<Detections>().unwrap();
-    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow")).args(["launch", "--config", config.to_str().unwrap()]).spawn().unwrap();
+    let mut launcher =
+        Command::new(env!("CARGO_BIN_EXE_drow")).args(["launch", "--config", config.to_str().unwrap()]).stdout(Stdio::piped()).spawn().unwrap();
+    let stdout = launcher.stdout.take().unwrap();
+    let stdout = std::thread::spawn(move || std::io::read_to_string(stdout).unwrap_or_default());
 
     // `drow detect --all-frames` on the same rows, meanwhile (the consumer must keep polling:
     // iceoryx2 holds a lossless publisher only for subscribers that are receiving).
@@ -109,34 +136,56 @@ fn a_lossless_launched_replay_detects_exactly_what_drow_detect_does() {
     let expected = offline.join().unwrap();
     let status = wait_with_timeout(&mut launcher, Duration::from_secs(10)).expect("the launched set finishes with the replay");
     assert!(status.success(), "drow launch failed");
-    let end = end.expect("end-of-stream reaches the consumer");
+    let jsonl = read_jsonl(&jsonl).unwrap();
+    Some(LosslessRun { seq, frames, end, jsonl, expected, stdout: stdout.join().unwrap() })
+}
+
+/// Every frame in order, nothing dropped, every stage stamped, and the detections of the topic
+/// and of the JSON-lines sink equal to `drow detect`'s (order and values).
+fn assert_same_as_drow_detect(run: &LosslessRun) {
+    let end = run.end.expect("end-of-stream reaches the consumer");
     assert_eq!(end.frame, ROWS as u64);
-    assert_eq!(frames.len(), ROWS, "one detections sample per frame");
-    for (k, (h, records)) in frames.iter().enumerate() {
-        assert_eq!((h.frame, h.seq), (k as u64, seq.scans[k].seq), "in order");
+    assert_eq!(run.frames.len(), ROWS, "one detections sample per frame");
+    for (k, (h, records)) in run.frames.iter().enumerate() {
+        assert_eq!((h.frame, h.seq), (k as u64, run.seq.scans[k].seq), "in order");
         assert_eq!(h.total_dropped(), 0, "lossless: nothing dropped anywhere");
         for stage in Stage::PIPELINE {
             let r = h.stage(stage).unwrap();
             assert!(r.received_ns > 0 && r.published_ns >= r.received_ns, "{stage:?} stamped: {r:?}");
         }
-        let of_frame: Vec<&Detection> = expected.iter().filter(|d| d.seq == h.seq).collect();
+        let of_frame: Vec<&Detection> = run.expected.iter().filter(|d| d.seq == h.seq).collect();
         assert_eq!(records.len(), of_frame.len(), "frame {k}: detection count");
         for (r, d) in records.iter().zip(&of_frame) {
             assert!((r.x as f64 - d.x).abs() < 1e-5 && (r.y as f64 - d.y).abs() < 1e-5, "frame {k}: {r:?} vs {d:?}");
             assert!((r.x_ros - r.y).abs() < 1e-6 && (r.y_ros + r.x).abs() < 1e-6, "ROS frame");
         }
     }
-
-    let got = read_jsonl(&jsonl).unwrap();
-    assert!(!expected.is_empty(), "the model detects something on leigh_pos1");
-    assert_eq!(got.len(), expected.len(), "JSON-lines sink: same detections as drow detect");
-    for (g, e) in got.iter().zip(&expected) {
+    assert!(!run.expected.is_empty(), "the model detects something on leigh_pos1");
+    assert_eq!(run.jsonl.len(), run.expected.len(), "JSON-lines sink: same detections as drow detect");
+    for (g, e) in run.jsonl.iter().zip(&run.expected) {
         assert_eq!((g.sequence.as_str(), g.seq, g.votes), (e.sequence.as_str(), e.seq, e.votes));
         assert!((g.x - e.x).abs() < 1e-6 && (g.y - e.y).abs() < 1e-6, "{g:?} vs {e:?}");
         for c in 0..4 {
             assert!((g.probs[c] - e.probs[c]).abs() < 1e-6, "{g:?} vs {e:?}");
         }
     }
+}
+
+#[test]
+fn a_lossless_launched_replay_detects_exactly_what_drow_detect_does() {
+    let Some(run) = lossless_replay("pipeline", 1, "") else { return };
+    assert_same_as_drow_detect(&run);
+}
+
+#[test]
+fn two_inference_replicas_lossless_detect_exactly_what_drow_detect_does_in_order() {
+    let Some(run) = lossless_replay("replicas", 2, "") else { return };
+    assert_same_as_drow_detect(&run);
+    // Each replica inferred its half (the workers' exit summaries, on the launcher's stdout).
+    let workers: Vec<&str> = run.stdout.lines().filter(|l| l.starts_with("inference-worker: ")).collect();
+    assert_eq!(workers.len(), 2, "{}", run.stdout);
+    let half = format!("published {}", ROWS / 2);
+    assert!(workers.iter().all(|l| l.contains(&half) && l.contains(&format!("left to other replicas {}", ROWS / 2))), "{workers:#?}");
 }
 
 fn pid_in(line: &str) -> u32 {
@@ -164,7 +213,7 @@ fn a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops(
     let dir = tempfile::tempdir().unwrap();
     let prefix = unique_prefix("kill");
     let source = format!("kind = \"sequence\"\npath = \"{}\"\nloop = true", leigh.join("leigh_pos1").display());
-    let config = launch_config(dir.path(), &prefix, Mode::Realtime, &source, "");
+    let config = launch_config(dir.path(), &prefix, Mode::Realtime, &source, "", 1);
     let node = StageNode::new(Stage::External, &prefix, TransportOptions::default()).unwrap();
     let mut detections = node.input::<Detections>().unwrap();
     let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow"))

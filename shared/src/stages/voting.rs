@@ -11,7 +11,8 @@
 //! **Order.** With several inference workers predictions arrive out of order. In lossless mode
 //! the stage re-orders them: frames are processed strictly in `frame` order (a frame that never
 //! comes — refused upstream — is skipped once the end of the stream is known, or when more than
-//! [`REORDER_LIMIT`] later frames wait). In real-time mode frames are processed as they come
+//! [`REORDER_LIMIT`] later frames wait), and each frame's `dropped` stamp counts the frames given
+//! up before it rather than the out-of-order gaps its input saw. In real-time mode frames are processed as they come
 //! (at most `replicas - 1` frames out of order), which keeps latency minimal.
 //!
 //! Outputs: the `detections` topic ([`DetectionRecord`] slice, DROW and ROS positions), and
@@ -272,6 +273,28 @@ struct Reorder {
     pending: BTreeMap<u64, (FrameHeader, Vec<f32>)>,
     end: Option<FrameHeader>,
     last_progress: Option<Instant>,
+    /// Frames given up (never arrived) so far in this stream.
+    skipped: u64,
+}
+
+impl Reorder {
+    /// Votes frame `next` and moves on. Its drop count is stamped now, in frame order: the
+    /// frames given up before it. (The input's own count at receipt would also include frames
+    /// still on their way from another replica.)
+    fn process_next(&mut self, mut header: FrameHeader, payload: &[f32], state: &mut VotingState, output: &mut Output<Detections>, summary: &mut StageSummary) -> Result<()> {
+        if let Some(rec) = header.stage_mut(Stage::VotingPublisher) {
+            rec.dropped = self.skipped;
+        }
+        state.process(header, payload, output, summary)?;
+        self.next += 1;
+        Ok(())
+    }
+
+    /// Gives up the frames from `next` to `to` (exclusive).
+    fn skip_to(&mut self, to: u64) {
+        self.skipped += to.saturating_sub(self.next);
+        self.next = self.next.max(to);
+    }
 }
 
 /// Runs the stage until a signal (or, in lossless mode, the end of the stream). The scans are
@@ -331,8 +354,7 @@ pub fn run(
                 }
                 order.last_progress = Some(Instant::now());
                 if h.frame == order.next {
-                    state.process(f.forward(), f.payload(), output, summary)?;
-                    order.next += 1;
+                    order.process_next(f.forward(), f.payload(), &mut state, output, summary)?;
                 } else if h.frame > order.next {
                     order.pending.insert(h.frame, (f.forward(), f.payload().to_vec()));
                 } else {
@@ -358,9 +380,13 @@ pub fn run(
         if order.next < end.frame && stalled {
             tracing::warn!("stream ended with frames {}..{} missing; finishing without them", order.next, end.frame);
             flush(&mut order, &mut state, output, summary)?;
-            order.next = end.frame;
+            order.skip_to(end.frame);
         }
         if order.next >= end.frame && order.pending.is_empty() {
+            let mut end = end;
+            if let Some(rec) = end.stage_mut(Stage::VotingPublisher) {
+                rec.dropped = order.skipped;
+            }
             output.end_of_stream(&end)?;
             return Ok(Flow::Finish);
         }
@@ -419,15 +445,14 @@ fn spawn_scan_receiver(prefix: &str, mut options: TransportOptions, history: Sha
 
 fn drain_in_order(order: &mut Reorder, state: &mut VotingState, output: &mut Output<Detections>, summary: &mut StageSummary) -> Result<()> {
     while let Some((header, data)) = order.pending.remove(&order.next) {
-        state.process(header, &data, output, summary)?;
-        order.next += 1;
+        order.process_next(header, &data, state, output, summary)?;
     }
     Ok(())
 }
 
 fn skip_to_first_pending(order: &mut Reorder, state: &mut VotingState, output: &mut Output<Detections>, summary: &mut StageSummary) -> Result<()> {
     if let Some(&first) = order.pending.keys().next() {
-        order.next = first;
+        order.skip_to(first);
     }
     drain_in_order(order, state, output, summary)
 }
