@@ -481,8 +481,10 @@ impl FrameHeader {
 
 /// One detection after joint voting (paper Sec. "Voting"), in the scanner's frame.
 ///
-/// `confidence` is the *foreground sum* `wc + wa + wp = 1 - bg` of the class distribution, i.e.
-/// the probability that something of interest is there; `class` is the most probable foreground
+/// `confidence` is the *foreground sum* `wc + wa + wp` of the class distribution, i.e. how
+/// likely something of interest is there. Voting scales the foreground classes by the model's
+/// class weights, so `probs` need not sum to 1 and `confidence` is not `1 - bg`; it is what
+/// thresholds (`drow demo --min-confidence`) compare. `class` is the most probable foreground
 /// class (1 wheelchair, 2 walker, 3 person), so `probs[class]` is that class's own score.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("drow::DetectionRecord")]
@@ -498,7 +500,7 @@ pub struct DetectionRecord {
     pub y_ros: f32,
     /// Class distribution `[background, wheelchair, walker, person]`.
     pub probs: [f32; 4],
-    /// Foreground sum `1 - probs[0]`.
+    /// Foreground sum `probs[1] + probs[2] + probs[3]`.
     pub confidence: f32,
     /// Number of votes that formed the detection.
     pub votes: u32,

@@ -1,5 +1,6 @@
 //! The services as separate processes over real iceoryx2 shared memory: scan-ingest replays,
-//! contract refusal, rejoining after a crash, the launcher's supervision, malformed input.
+//! contract refusal, rejoining after a crash, the launcher's supervision, malformed input, the
+//! voting publisher's sinks.
 //! Every test uses its own service prefix (tests run in parallel) and stays well under 10 s.
 
 mod common;
@@ -10,4 +11,5 @@ mod malformed;
 mod pipeline;
 mod rejoin;
 mod replay;
+mod sinks;
 mod stages;

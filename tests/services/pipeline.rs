@@ -16,7 +16,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// Rows of leigh_pos1 replayed: inference takes ~0.2-0.4 s per 768-beam scan on a loaded machine.
-const ROWS: usize = 20;
+pub const ROWS: usize = 20;
 
 /// The first `rows` scans of leigh_pos1 saved as a sequence of the same name under `dir`.
 fn leigh_slice(dir: &Path, rows: usize) -> Option<(Sequence, PathBuf)> {
@@ -78,6 +78,7 @@ args = ["--model", "{{model}}"{voting_args}]
 /// What a lossless launched replay of the first [`ROWS`] scans of leigh_pos1 gave, beside
 /// `drow detect --all-frames` on the same rows.
 pub struct LosslessRun {
+    pub prefix: String,
     pub seq: Sequence,
     /// The detections topic as an outside consumer saw it.
     pub frames: Vec<(FrameHeader, Vec<DetectionRecord>)>,
@@ -137,7 +138,7 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str) -> Option<
     let status = wait_with_timeout(&mut launcher, Duration::from_secs(10)).expect("the launched set finishes with the replay");
     assert!(status.success(), "drow launch failed");
     let jsonl = read_jsonl(&jsonl).unwrap();
-    Some(LosslessRun { seq, frames, end, jsonl, expected, stdout: stdout.join().unwrap() })
+    Some(LosslessRun { prefix, seq, frames, end, jsonl, expected, stdout: stdout.join().unwrap() })
 }
 
 /// Every frame in order, nothing dropped, every stage stamped, and the detections of the topic
