@@ -41,7 +41,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         }
         model.meta().cutout.clone()
     };
-    let node = StageNode::new(Stage::CutoutBuilder, &args.stage.prefix, args.stage.transport())?;
+    let node = StageNode::new(Stage::CutoutBuilder, &args.stage.prefix, args.stage.transport()?)?;
     let mut input = node.input::<Scans>()?;
     let mut output = node.output::<Cutouts>(params.len(768))?;
     tracing::info!("{} -> {} ({} mode), cutouts {}", input.name(), output.name(), args.stage.mode, params.to_json());

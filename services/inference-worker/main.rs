@@ -45,7 +45,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     };
     let path = resolve_model_path(&args.model);
     let mut model = DrowModel::load(&path, &RuntimeOptions { threads: args.threads, device: args.device, ..Default::default() })?;
-    let node = StageNode::new(Stage::InferenceWorker, &args.stage.prefix, args.stage.transport())?;
+    let node = StageNode::new(Stage::InferenceWorker, &args.stage.prefix, args.stage.transport()?)?;
     let mut input = node.input::<Cutouts>()?;
     let mut output = node.output::<Predictions>(768 * 6)?;
     tracing::info!(

@@ -68,11 +68,11 @@ fn run(args: Args) -> anyhow::Result<()> {
         sequence_name: args.sequence_name.clone().unwrap_or_else(|| args.stage.prefix.clone()),
         udp: args.udp.as_deref().map(|t| UdpSink::new(t, &args.stage.prefix)).transpose()?,
     };
-    let node = StageNode::new(Stage::VotingPublisher, &args.stage.prefix, args.stage.transport())?;
+    let node = StageNode::new(Stage::VotingPublisher, &args.stage.prefix, args.stage.transport()?)?;
     let mut input = node.input::<Predictions>()?;
     let mut output = node.output::<Detections>(64)?;
     tracing::info!("{} -> {} ({} mode)", input.name(), output.name(), args.stage.mode);
-    let summary = drow::stages::voting::run(&mut input, &args.stage.prefix, args.stage.transport(), &mut output, voter, sinks, args.stage.mode)?;
+    let summary = drow::stages::voting::run(&mut input, &args.stage.prefix, args.stage.transport()?, &mut output, voter, sinks, args.stage.mode)?;
     if to_stdout {
         eprintln!("{summary}");
     } else {

@@ -10,6 +10,7 @@
 //! model = "models/drow3.onnx"   # for {model}
 //! threads = 2                   # for {threads}
 //! stop_timeout_ms = 3000        # SIGTERM, then SIGKILL after this long
+//! spin_us = 0                   # low-latency wait of the stages' inputs (--spin-us), us
 //!
 //! [source]                      # what scan-ingest replays ({source})
 //! kind = "sequence"             # or "bag" (with topic = "/scan", odom_topic = ...)
@@ -34,9 +35,9 @@
 //! **The stage contract.** Every stage binary accepts `--prefix P --mode M`, which the launcher
 //! puts first. `args` may use the placeholders `{prefix} {mode} {sensor} {model} {threads}
 //! {replica} {replicas}`; an argument that is exactly `{source}` expands to the source's
-//! `scan-ingest` options. Children also get `DROW_PREFIX`, `DROW_MODE`, `DROW_REPLICA` (0-based)
-//! and `DROW_REPLICAS` in their environment: replicas of one stage shard frames by
-//! `frame % replicas == replica`. Binaries are looked up next to the running `drow` executable
+//! `scan-ingest` options. Children also get `DROW_PREFIX`, `DROW_MODE`, `DROW_REPLICA` (0-based),
+//! `DROW_REPLICAS` and `DROW_SPIN_US` (`spin_us`) in their environment: replicas of one stage
+//! shard frames by `frame % replicas == replica`. Binaries are looked up next to the running `drow` executable
 //! unless `binary` contains a `/`. Relative paths (source, model) are relative to the working
 //! directory. Each child's stderr is forwarded line by line, prefixed with `[stage.replica]`.
 
@@ -74,6 +75,9 @@ pub struct LaunchConfig {
     /// How long stopping children may take before they are killed, ms.
     #[serde(default = "default_stop_timeout")]
     pub stop_timeout_ms: u64,
+    /// Low-latency wait of every stage's inputs, us (`--spin-us`; 0: always sleep).
+    #[serde(default)]
+    pub spin_us: u64,
     /// The stages, in start order.
     #[serde(rename = "stage", default)]
     pub stages: Vec<StageConfig>,
@@ -295,6 +299,7 @@ pub fn plan(config: &LaunchConfig, config_path: &Path, bin_dir: &Path) -> Result
                     ("DROW_MODE".into(), config.mode.to_string()),
                     ("DROW_REPLICA".into(), replica.to_string()),
                     ("DROW_REPLICAS".into(), stage.replicas.to_string()),
+                    (crate::stages::SPIN_ENV.into(), config.spin_us.to_string()),
                 ],
                 when: stage.restart.unwrap_or(config.restart.when),
             });
@@ -552,6 +557,14 @@ loop = true
             .unwrap()
             .unwrap_err();
         assert!(e.contains("no model"), "{e}");
+    }
+
+    #[test]
+    fn spin_us_reaches_every_child() {
+        let c = LaunchConfig::from_toml(&format!("spin_us = 300\n{BASE}[[stage]]\nbinary = \"a\"\n[[stage]]\nbinary = \"b\"\nreplicas = 2\n"), Path::new("l.toml")).unwrap();
+        let plans = plan(&c, Path::new("l.toml"), Path::new("/bin")).unwrap();
+        assert_eq!(plans.len(), 3);
+        assert!(plans.iter().all(|p| p.env.contains(&("DROW_SPIN_US".to_string(), "300".to_string()))), "{plans:#?}");
     }
 
     #[test]

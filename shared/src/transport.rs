@@ -45,7 +45,10 @@
 //!
 //! **Waiting.** Each publish-subscribe service has an event service of the same name; publishers
 //! notify it after each send and [`Input::next`] sleeps on its listener, so there is no busy
-//! spinning (see the `transport` bench for the hop latency).
+//! spinning (see the `transport` bench for the hop latency). The low-latency wait
+//! ([`TransportOptions::spin`], `--spin-us`, the launch config's `spin_us`) polls, yielding the
+//! core, for a short window around the moment the next frame is due: no wake-up on the hop, for
+//! about `2 * spin / period` of a core.
 //!
 //! **Rejoining.** A stage restarted after a crash opens the same services again; [`StageNode::new`]
 //! first reclaims the resources of dead nodes, and an input that hears nothing for a second does so
@@ -152,6 +155,10 @@ pub struct TransportOptions {
     pub stall_timeout: Duration,
     /// Subscriber buffer; default 1 (real-time, latest wins) or [`LOSSLESS_BUFFER`].
     pub buffer: Option<usize>,
+    /// Low-latency wait: how long an input polls (yielding the core between polls) on either
+    /// side of the moment its next frame is due, instead of sleeping on the event listener
+    /// ([`Duration::ZERO`], the default: always sleep). See [`Input::next`].
+    pub spin: Duration,
 }
 
 impl Default for TransportOptions {
@@ -162,6 +169,7 @@ impl Default for TransportOptions {
             min_subscribers: 1,
             stall_timeout: Duration::from_secs(5),
             buffer: None,
+            spin: Duration::ZERO,
         }
     }
 }
@@ -254,6 +262,7 @@ impl StageNode {
             gaps: GapTracker::default(),
             last_activity: Instant::now(),
             last_cleanup: Instant::now(),
+            pace: Pace::new(self.options.spin),
         })
     }
 
@@ -686,6 +695,64 @@ pub struct Input<T: Topic> {
     gaps: GapTracker,
     last_activity: Instant,
     last_cleanup: Instant,
+    pace: Pace,
+}
+
+/// When the next frame of an input is due, for the low-latency wait: frames of a sensor stream
+/// come periodically, so the input sleeps until shortly before the next one is due and polls
+/// through a window of `spin` either side of it. Waking from the listener costs a scheduler
+/// round trip (tens of us idle, milliseconds on a loaded machine); a polling thread is already
+/// running when the sample lands. A frame outside the window still wakes the listener.
+#[derive(Clone, Debug)]
+struct Pace {
+    spin: Duration,
+    last: Option<Instant>,
+    /// Smoothed time between frames.
+    period: Option<Duration>,
+    /// The window around the current due time passed without a frame: sleep until one comes.
+    missed: bool,
+}
+
+impl Pace {
+    fn new(spin: Duration) -> Self {
+        Pace { spin, last: None, period: None, missed: false }
+    }
+
+    fn arrived(&mut self, now: Instant) {
+        if let Some(last) = self.last {
+            let dt = now - last;
+            // 1/8 smoothing: follows a changed rate within a few frames, ignores one late frame.
+            self.period = Some(self.period.map_or(dt, |p| (p * 7 + dt) / 8));
+        }
+        self.last = Some(now);
+        self.missed = false;
+    }
+
+    /// What to do at `now`.
+    fn plan(&mut self, now: Instant) -> Wait {
+        if self.spin.is_zero() || self.missed {
+            return Wait::Sleep(None);
+        }
+        let (Some(last), Some(period)) = (self.last, self.period) else { return Wait::Sleep(None) };
+        let due = last + period;
+        let (open, close) = (due.checked_sub(self.spin).unwrap_or(due), due + self.spin);
+        if now < open {
+            Wait::Sleep(Some(open))
+        } else if now < close {
+            Wait::Poll
+        } else {
+            self.missed = true;
+            Wait::Sleep(None)
+        }
+    }
+}
+
+/// One step of [`Input::next`]'s wait.
+enum Wait {
+    /// Sleep on the listener, at most until the instant given (the next window opens).
+    Sleep(Option<Instant>),
+    /// Poll the subscriber again (inside the window).
+    Poll,
 }
 
 impl<T: Topic> Input<T> {
@@ -706,6 +773,9 @@ impl<T: Topic> Input<T> {
 
     /// The next frame, sleeping until one arrives, the timeout passes or a signal comes.
     /// A header of another contract version or a payload that contradicts its shape is an error.
+    ///
+    /// With [`TransportOptions::spin`] set, the wait polls instead of sleeping within `spin` of
+    /// the moment the next frame is due (the last arrival plus the smoothed period).
     pub fn next(&mut self, timeout: Duration) -> Result<Next<T>> {
         let end = Instant::now().checked_add(timeout).unwrap_or_else(|| Instant::now() + Duration::from_secs(86_400 * 365));
         loop {
@@ -719,6 +789,7 @@ impl<T: Topic> Input<T> {
             if let Some(sample) = received {
                 let received_ns = monotonic_ns();
                 self.last_activity = Instant::now();
+                self.pace.arrived(self.last_activity);
                 let header = *sample.user_header();
                 check_header(&self.name, &header, self.contract_version)?;
                 self.gaps.observe(&header, received_ns);
@@ -750,7 +821,17 @@ impl<T: Topic> Input<T> {
                 self.last_cleanup = now;
                 self.service.try_cleanup_dead_nodes();
             }
-            match self.listener.timed_wait(|_| {}, (end - now).min(WAIT_SLICE)) {
+            let mut slice = (end - now).min(WAIT_SLICE);
+            match self.pace.plan(now) {
+                Wait::Poll => {
+                    // Other runnable threads (the upstream stage, on few cores) go first.
+                    std::thread::yield_now();
+                    continue;
+                }
+                Wait::Sleep(Some(open)) => slice = slice.min(open - now),
+                Wait::Sleep(None) => {}
+            }
+            match self.listener.timed_wait(|_| {}, slice) {
                 // A signal cut the wait short: SIGINT/SIGTERM is seen at the top of the loop
                 // (`Next::Shutdown`); any other signal only restarts the wait.
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
@@ -891,6 +972,29 @@ mod tests {
             .unwrap();
         let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
         assert!(out.status.success() && stdout.contains("child: clean shutdown"), "child failed:\n{stdout}\n{stderr}");
+    }
+
+    #[test]
+    fn the_low_latency_wait_polls_only_around_the_due_time() {
+        let ms = Duration::from_millis;
+        let t0 = Instant::now();
+        let mut never = Pace::new(Duration::ZERO);
+        never.arrived(t0);
+        never.arrived(t0 + ms(10));
+        assert!(matches!(never.plan(t0 + ms(20)), Wait::Sleep(None)), "spin 0: always sleep");
+
+        let mut p = Pace::new(ms(1));
+        p.arrived(t0);
+        assert!(matches!(p.plan(t0 + ms(1)), Wait::Sleep(None)), "no period known yet");
+        p.arrived(t0 + ms(10));
+        assert!(matches!(p.plan(t0 + ms(12)), Wait::Sleep(Some(open)) if open == t0 + ms(19)), "sleep until the window opens");
+        assert!(matches!(p.plan(t0 + ms(19)), Wait::Poll));
+        assert!(matches!(p.plan(t0 + ms(20) + Duration::from_micros(900)), Wait::Poll));
+        assert!(matches!(p.plan(t0 + ms(21)), Wait::Sleep(None)), "window passed");
+        assert!(matches!(p.plan(t0 + ms(20)), Wait::Sleep(None)), "a missed window stays missed");
+        p.arrived(t0 + ms(26));
+        // Period smoothed: (10 * 7 + 16) / 8 = 10.75 ms, so the next frame is due at 36.75 ms.
+        assert!(matches!(p.plan(t0 + ms(36)), Wait::Poll), "a new frame opens a new window");
     }
 
     #[test]

@@ -18,10 +18,16 @@ pub struct Args {
     /// Print the command lines and exit without starting anything.
     #[arg(long)]
     dry_run: bool,
+    /// Low-latency wait of every stage's inputs, us (overrides the config's spin_us).
+    #[arg(long, value_name = "US")]
+    spin_us: Option<u64>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let config = LaunchConfig::load(&args.config)?;
+    let mut config = LaunchConfig::load(&args.config)?;
+    if let Some(us) = args.spin_us {
+        config.spin_us = us;
+    }
     let bin_dir = match args.bin_dir {
         Some(d) => d,
         None => sibling_dir()?,

@@ -57,13 +57,7 @@ impl Shard {
 
     /// From `DROW_REPLICA` / `DROW_REPLICAS` (set by the launcher); one replica when unset.
     pub fn from_env() -> Result<Self> {
-        let read = |name: &str, default: usize| -> Result<usize> {
-            match std::env::var(name) {
-                Ok(v) => v.trim().parse().map_err(|_| Error::Invalid(format!("environment {name}={v:?} is not a number"))),
-                Err(_) => Ok(default),
-            }
-        };
-        Self::new(read("DROW_REPLICA", 0)?, read("DROW_REPLICAS", 1)?)
+        Self::new(env_number("DROW_REPLICA", 0)?, env_number("DROW_REPLICAS", 1)?)
     }
 
     /// True if this replica processes `frame`.
@@ -86,12 +80,37 @@ pub struct StageArgs {
     /// (e.g. the number of inference replicas, for the cutout builder).
     #[arg(long, default_value_t = 1)]
     pub min_subscribers: usize,
+    /// Low-latency wait: poll the input for this many microseconds either side of the moment
+    /// the next frame is due instead of sleeping (costs about 2 * spin / period of a core;
+    /// 0 always sleeps) [default: $DROW_SPIN_US (the launch config's spin_us) or 0].
+    #[arg(long, value_name = "US")]
+    pub spin_us: Option<u64>,
+}
+
+/// The environment variable the launcher sets from the launch config's `spin_us`.
+pub const SPIN_ENV: &str = "DROW_SPIN_US";
+
+/// A number from the environment (set by the launcher), `default` when unset.
+fn env_number<N: std::str::FromStr>(name: &str, default: N) -> Result<N> {
+    match std::env::var(name) {
+        Ok(v) => v.trim().parse().map_err(|_| Error::Invalid(format!("environment {name}={v:?} is not a number"))),
+        Err(_) => Ok(default),
+    }
 }
 
 impl StageArgs {
-    /// The transport options these arguments ask for.
-    pub fn transport(&self) -> TransportOptions {
-        TransportOptions { min_subscribers: self.min_subscribers, ..TransportOptions::with_mode(self.mode) }
+    /// The transport options these arguments ask for; `--spin-us` falls back to
+    /// `$DROW_SPIN_US`, which must then be a number.
+    pub fn transport(&self) -> Result<TransportOptions> {
+        let spin_us = match self.spin_us {
+            Some(us) => us,
+            None => env_number(SPIN_ENV, 0)?,
+        };
+        Ok(TransportOptions {
+            min_subscribers: self.min_subscribers,
+            spin: Duration::from_micros(spin_us),
+            ..TransportOptions::with_mode(self.mode)
+        })
     }
 }
 
