@@ -13,7 +13,7 @@ use crate::transport::{Next, StageNode, TransportOptions};
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc;
+use crossbeam::channel::{self, Receiver, Sender};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -58,12 +58,14 @@ impl Drop for Collectors {
 }
 
 /// Subscribes to `topics` (publishing stages) of `prefix` in `mode` as an outside consumer and
-/// sends every sample's header to the returned channel. Returns once all are subscribed.
-pub fn spawn_collectors(prefix: &str, mode: Mode, topics: &[Stage]) -> Result<(Collectors, mpsc::Receiver<Observation>)> {
-    let (tx, rx) = mpsc::channel();
+/// sends every sample's header to the returned channel (one sender per collector thread,
+/// unbounded: a slow reader must not hold back a lossless pipeline). Returns once all are
+/// subscribed.
+pub fn spawn_collectors(prefix: &str, mode: Mode, topics: &[Stage]) -> Result<(Collectors, Receiver<Observation>)> {
+    let (tx, rx) = channel::unbounded();
     let stop = Arc::new(AtomicBool::new(false));
     let mut threads = Vec::new();
-    let (ready_tx, ready_rx) = mpsc::channel::<Result<()>>();
+    let (ready_tx, ready_rx) = channel::bounded::<Result<()>>(topics.len());
     for &stage in topics {
         let (tx, stop, ready, prefix) = (tx.clone(), stop.clone(), ready_tx.clone(), prefix.to_string());
         let thread = move || match stage {
@@ -94,9 +96,9 @@ pub fn spawn_collectors(prefix: &str, mode: Mode, topics: &[Stage]) -> Result<(C
 fn collect<T: Topic>(
     prefix: &str,
     mode: Mode,
-    tx: mpsc::Sender<Observation>,
+    tx: Sender<Observation>,
     stop: Arc<AtomicBool>,
-    ready: mpsc::Sender<Result<()>>,
+    ready: Sender<Result<()>>,
     detections: impl Fn(&[T::Item]) -> Vec<DetectionRecord>,
 ) -> Result<()> {
     // Node and port live on this thread (iceoryx2 ports stay with their node's thread).

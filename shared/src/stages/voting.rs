@@ -417,7 +417,7 @@ fn spawn_scan_receiver(prefix: &str, mut options: TransportOptions, history: Sha
         Mode::Lossless => LOSSLESS_BUFFER,
     });
     let prefix = prefix.to_string();
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<()>>();
+    let (ready_tx, ready_rx) = crossbeam::channel::bounded::<Result<()>>(1);
     let handle = std::thread::Builder::new()
         .name("scans".into())
         .spawn(move || {
