@@ -45,22 +45,26 @@
 //!
 //! **Waiting.** Each publish-subscribe service has an event service of the same name; publishers
 //! notify it after each send and [`Input::next`] sleeps on its listener, so there is no busy
-//! spinning (see the `transport` bench for the hop latency).
+//! spinning (see the `transport` bench for the hop latency). The low-latency wait
+//! ([`TransportOptions::spin`], `--spin-us`, the launch config's `spin_us`) polls, yielding the
+//! core, for a short window around the moment the next frame is due: no wake-up on the hop, for
+//! about `2 * spin / period` of a core.
 //!
 //! **Rejoining.** A stage restarted after a crash opens the same services again; [`StageNode::new`]
 //! first reclaims the resources of dead nodes, and an input that hears nothing for a second does so
 //! for its service, so the others keep running. A restarted upstream starts a new stream: the
 //! input counts a restart and estimates the frames lost meanwhile from the sensor rate.
 //!
-//! **Shutdown.** SIGINT/SIGTERM are latched ([`shutdown_requested`]); waits return
-//! [`Next::Shutdown`] or [`Error::Shutdown`] within ~50 ms.
+//! **Shutdown.** SIGINT/SIGTERM are latched ([`shutdown_requested`]); [`Input::next`] returns
+//! [`Next::Shutdown`] (also when the signal interrupts its wait), publishing returns
+//! [`Error::Shutdown`], within ~50 ms.
 
 use crate::contract::{
     flags, monotonic_ns, service_name, validate_prefix, FrameHeader, Mode, Stage, TensorShape, Topic,
     CONTRACT_ATTRIBUTE, CONTRACT_VERSION, MODE_ATTRIBUTE,
 };
 use crate::error::{Error, Result};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -151,6 +155,10 @@ pub struct TransportOptions {
     pub stall_timeout: Duration,
     /// Subscriber buffer; default 1 (real-time, latest wins) or [`LOSSLESS_BUFFER`].
     pub buffer: Option<usize>,
+    /// Low-latency wait: how long an input polls (yielding the core between polls) on either
+    /// side of the moment its next frame is due, instead of sleeping on the event listener
+    /// ([`Duration::ZERO`], the default: always sleep). See [`Input::next`].
+    pub spin: Duration,
 }
 
 impl Default for TransportOptions {
@@ -161,6 +169,7 @@ impl Default for TransportOptions {
             min_subscribers: 1,
             stall_timeout: Duration::from_secs(5),
             buffer: None,
+            spin: Duration::ZERO,
         }
     }
 }
@@ -253,6 +262,7 @@ impl StageNode {
             gaps: GapTracker::default(),
             last_activity: Instant::now(),
             last_cleanup: Instant::now(),
+            pace: Pace::new(self.options.spin),
         })
     }
 
@@ -685,6 +695,64 @@ pub struct Input<T: Topic> {
     gaps: GapTracker,
     last_activity: Instant,
     last_cleanup: Instant,
+    pace: Pace,
+}
+
+/// When the next frame of an input is due, for the low-latency wait: frames of a sensor stream
+/// come periodically, so the input sleeps until shortly before the next one is due and polls
+/// through a window of `spin` either side of it. Waking from the listener costs a scheduler
+/// round trip (tens of us idle, milliseconds on a loaded machine); a polling thread is already
+/// running when the sample lands. A frame outside the window still wakes the listener.
+#[derive(Clone, Debug)]
+struct Pace {
+    spin: Duration,
+    last: Option<Instant>,
+    /// Smoothed time between frames.
+    period: Option<Duration>,
+    /// The window around the current due time passed without a frame: sleep until one comes.
+    missed: bool,
+}
+
+impl Pace {
+    fn new(spin: Duration) -> Self {
+        Pace { spin, last: None, period: None, missed: false }
+    }
+
+    fn arrived(&mut self, now: Instant) {
+        if let Some(last) = self.last {
+            let dt = now - last;
+            // 1/8 smoothing: follows a changed rate within a few frames, ignores one late frame.
+            self.period = Some(self.period.map_or(dt, |p| (p * 7 + dt) / 8));
+        }
+        self.last = Some(now);
+        self.missed = false;
+    }
+
+    /// What to do at `now`.
+    fn plan(&mut self, now: Instant) -> Wait {
+        if self.spin.is_zero() || self.missed {
+            return Wait::Sleep(None);
+        }
+        let (Some(last), Some(period)) = (self.last, self.period) else { return Wait::Sleep(None) };
+        let due = last + period;
+        let (open, close) = (due.checked_sub(self.spin).unwrap_or(due), due + self.spin);
+        if now < open {
+            Wait::Sleep(Some(open))
+        } else if now < close {
+            Wait::Poll
+        } else {
+            self.missed = true;
+            Wait::Sleep(None)
+        }
+    }
+}
+
+/// One step of [`Input::next`]'s wait.
+enum Wait {
+    /// Sleep on the listener, at most until the instant given (the next window opens).
+    Sleep(Option<Instant>),
+    /// Poll the subscriber again (inside the window).
+    Poll,
 }
 
 impl<T: Topic> Input<T> {
@@ -705,6 +773,9 @@ impl<T: Topic> Input<T> {
 
     /// The next frame, sleeping until one arrives, the timeout passes or a signal comes.
     /// A header of another contract version or a payload that contradicts its shape is an error.
+    ///
+    /// With [`TransportOptions::spin`] set, the wait polls instead of sleeping within `spin` of
+    /// the moment the next frame is due (the last arrival plus the smoothed period).
     pub fn next(&mut self, timeout: Duration) -> Result<Next<T>> {
         let end = Instant::now().checked_add(timeout).unwrap_or_else(|| Instant::now() + Duration::from_secs(86_400 * 365));
         loop {
@@ -718,6 +789,7 @@ impl<T: Topic> Input<T> {
             if let Some(sample) = received {
                 let received_ns = monotonic_ns();
                 self.last_activity = Instant::now();
+                self.pace.arrived(self.last_activity);
                 let header = *sample.user_header();
                 check_header(&self.name, &header, self.contract_version)?;
                 self.gaps.observe(&header, received_ns);
@@ -749,9 +821,22 @@ impl<T: Topic> Input<T> {
                 self.last_cleanup = now;
                 self.service.try_cleanup_dead_nodes();
             }
-            self.listener
-                .timed_wait(|_| {}, (end - now).min(WAIT_SLICE))
-                .map_err(|e| transport_error(&self.name, format!("waiting for a notification failed: {e:?}")))?;
+            let mut slice = (end - now).min(WAIT_SLICE);
+            match self.pace.plan(now) {
+                Wait::Poll => {
+                    // Other runnable threads (the upstream stage, on few cores) go first.
+                    std::thread::yield_now();
+                    continue;
+                }
+                Wait::Sleep(Some(open)) => slice = slice.min(open - now),
+                Wait::Sleep(None) => {}
+            }
+            match self.listener.timed_wait(|_| {}, slice) {
+                // A signal cut the wait short: SIGINT/SIGTERM is seen at the top of the loop
+                // (`Next::Shutdown`); any other signal only restarts the wait.
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(transport_error(&self.name, format!("waiting for a notification failed: {e:?}"))),
+            }
         }
     }
 }
@@ -852,6 +937,64 @@ mod tests {
         assert_eq!(frame.header().frame, 4, "the newest frame wins");
         assert_eq!(input.stats().dropped, 4);
         assert_eq!(frame.forward().stages[1].dropped, 4);
+    }
+
+    /// Set in the child process of [`a_signal_during_a_wait_is_a_clean_shutdown`].
+    const SIGNAL_CHILD: &str = "DROW_TEST_SIGNAL_CHILD";
+
+    /// The signal latch is process-wide, so the test re-runs itself in a child process: the
+    /// child waits in `next` while a helper thread sends SIGTERM to exactly the waiting thread
+    /// (so that the signal interrupts the listener's wait, not some other thread).
+    #[test]
+    fn a_signal_during_a_wait_is_a_clean_shutdown() {
+        if std::env::var_os(SIGNAL_CHILD).is_some() {
+            let node = StageNode::new(Stage::CutoutBuilder, &unique_prefix("sig"), TransportOptions::default()).unwrap();
+            let mut input = node.input::<Scans>().unwrap();
+            // SAFETY: pthread_self has no preconditions.
+            let waiter = unsafe { libc::pthread_self() } as usize;
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(300));
+                // SAFETY: the waiting thread lives until `next` returns, which needs this signal.
+                unsafe { libc::pthread_kill(waiter as libc::pthread_t, libc::SIGTERM) };
+            });
+            match input.next(Duration::from_secs(20)) {
+                Ok(Next::Shutdown) => println!("child: clean shutdown"),
+                Ok(Next::Timeout) => panic!("the signal did not end the wait"),
+                Ok(_) => panic!("unexpected sample"),
+                Err(e) => panic!("a signal during the wait is an error: {e}"),
+            }
+            return;
+        }
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", "transport::tests::a_signal_during_a_wait_is_a_clean_shutdown", "--nocapture", "--test-threads=1"])
+            .env(SIGNAL_CHILD, "1")
+            .output()
+            .unwrap();
+        let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success() && stdout.contains("child: clean shutdown"), "child failed:\n{stdout}\n{stderr}");
+    }
+
+    #[test]
+    fn the_low_latency_wait_polls_only_around_the_due_time() {
+        let ms = Duration::from_millis;
+        let t0 = Instant::now();
+        let mut never = Pace::new(Duration::ZERO);
+        never.arrived(t0);
+        never.arrived(t0 + ms(10));
+        assert!(matches!(never.plan(t0 + ms(20)), Wait::Sleep(None)), "spin 0: always sleep");
+
+        let mut p = Pace::new(ms(1));
+        p.arrived(t0);
+        assert!(matches!(p.plan(t0 + ms(1)), Wait::Sleep(None)), "no period known yet");
+        p.arrived(t0 + ms(10));
+        assert!(matches!(p.plan(t0 + ms(12)), Wait::Sleep(Some(open)) if open == t0 + ms(19)), "sleep until the window opens");
+        assert!(matches!(p.plan(t0 + ms(19)), Wait::Poll));
+        assert!(matches!(p.plan(t0 + ms(20) + Duration::from_micros(900)), Wait::Poll));
+        assert!(matches!(p.plan(t0 + ms(21)), Wait::Sleep(None)), "window passed");
+        assert!(matches!(p.plan(t0 + ms(20)), Wait::Sleep(None)), "a missed window stays missed");
+        p.arrived(t0 + ms(26));
+        // Period smoothed: (10 * 7 + 16) / 8 = 10.75 ms, so the next frame is due at 36.75 ms.
+        assert!(matches!(p.plan(t0 + ms(36)), Wait::Poll), "a new frame opens a new window");
     }
 
     #[test]
