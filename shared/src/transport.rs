@@ -96,7 +96,8 @@ const IDLE_CLEANUP: Duration = Duration::from_secs(1);
 /// Lossless mode: pause after new subscribers appear, so that each of them (polling in
 /// [`Input::next`], at most [`WAIT_SLICE`] apart) attaches before samples are sent — iceoryx2
 /// discards rather than blocks for a subscriber that has not attached yet.
-const ATTACH_GRACE: Duration = Duration::from_millis(120);
+/// Generous: on a loaded 2-core machine a freshly started process can go unscheduled that long.
+const ATTACH_GRACE: Duration = Duration::from_millis(400);
 /// Frames an out-of-order sample may lag and still count as "late" rather than a new stream.
 const REORDER_WINDOW: u64 = 64;
 

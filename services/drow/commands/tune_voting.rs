@@ -134,10 +134,32 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rewrite_metadata(&source, &dest, METADATA_KEY, Some(&text))?;
         // The written file must load and carry exactly the tuned parameters.
         let written = DrowModel::load(&dest, &opts)?;
-        anyhow::ensure!(written.meta().voting == outcome.best.params, "{}: voting parameters did not round-trip", dest.display());
+        anyhow::ensure!(
+            same_params(&written.meta().voting, &outcome.best.params),
+            "{}: voting parameters did not round-trip (wrote {}, read back {})",
+            dest.display(),
+            outcome.best.params.to_json(),
+            written.meta().voting.to_json()
+        );
         println!("wrote {}", dest.display());
     }
     Ok(())
+}
+
+/// Equal up to the last bits a decimal JSON float may lose (serde_json parses fast, not
+/// always to the nearest double).
+fn same_params(a: &VotingParams, b: &VotingParams) -> bool {
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1.0);
+    let all_close = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(&x, &y)| close(x, y));
+    a.blur_win == b.blur_win
+        && a.mode == b.mode
+        && all_close(
+            &[a.blur_sigma, a.bin_size, a.vote_collect_radius, a.min_thresh, a.split_nms_radius],
+            &[b.blur_sigma, b.bin_size, b.vote_collect_radius, b.min_thresh, b.split_nms_radius],
+        )
+        && all_close(&a.class_weights, &b.class_weights)
+        && all_close(&a.x_range, &b.x_range)
+        && all_close(&a.y_range, &b.y_range)
 }
 
 /// The raw `drow` metadata JSON of a model file.
