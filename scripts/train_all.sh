@@ -18,7 +18,9 @@
 #
 # Every size is an environment variable (defaults = the CPU recipe of the shipped models):
 #   SEQ_CARE=16 SEQ_OFFICE=6 SEQ_HALL=6 FRAMES=1500 LABEL_EVERY=5 NEGATIVES=200
-#   STEPS=2000 (CPU) / GPU_STEPS=20000, TUNE_TRIALS=200, THREADS=0 (all cores)
+#   STEPS=2000 (CPU, T=1) / T5_STEPS=1000 (CPU, T=5) / GPU_STEPS=20000, TUNE_TRIALS=200,
+#   THREADS=0 (all cores), TUNE_T5=1 (0: keep the paper's voting for T=5 models, as shipped:
+#   tuning needs the network on every validation frame, which took too long on the CPU)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -86,15 +88,22 @@ for name in "${names[@]}"; do
   case "$name" in *-lf-*) fusion=late ;; *-ef-*) fusion=early ;; esac
   dir="$runs/$name"
 
-  # 3. Training and export.
-  say "training $name ($fusion fusion, $steps steps on $device)"
+  # 3. Training and export. A T=5 step costs ~3x a T=1 step on the CPU: fewer steps, a
+  #    gentler decay (to 1e-5) so that they all still learn, fewer validation cutouts.
+  model_steps="$steps"; extra=()
+  if [ "$fusion" != none ] && [ "$gpu" = 0 ]; then
+    model_steps="${T5_STEPS:-1000}"; extra=(--lr-final 1e-5 --val-max 30000)
+  fi
+  say "training $name ($fusion fusion, $model_steps steps on $device)"
   "$py" scripts/train/train.py --shards "$shards" --out "$dir" --name "$name" --fusion "$fusion" \
-    --steps "$steps" --device "$device" --seed 0
+    --steps "$model_steps" --device "$device" --seed 0 "${extra[@]}"
 
   # 4. Voting tuned on the validation split (fp32 outputs), copied into the int8 model.
-  say "tuning the voting of $name"
-  "$drow" tune-voting --model "$dir/$name.onnx" --data "$sim"/*/val --trials "$trials" --seed 0 \
-    --threads "$threads" --in-place --also "$dir/$name-int8.onnx" | tee "$dir/tune-voting.txt"
+  if [ "$fusion" = none ] || [ "${TUNE_T5:-1}" = 1 ]; then
+    say "tuning the voting of $name"
+    "$drow" tune-voting --model "$dir/$name.onnx" --data "$sim"/*/val --trials "$trials" --seed 0 \
+      --threads "$threads" --in-place --also "$dir/$name-int8.onnx" | tee "$dir/tune-voting.txt"
+  fi
 
   # 5. Evaluation, fp32 and int8.
   THREADS="$threads" DROW="$drow" scripts/evaluate_model.sh "$dir/$name.onnx" "$dir/eval" "$sim"
