@@ -48,7 +48,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(dir) = &a.stats {
         let seqs = load_sequences(std::slice::from_ref(dir), None)?;
         print!("{}", format_table(&dataset_stats(&seqs)));
-        print!("\n{}", format_texture(&scan_texture(&seqs, 1)));
+        print!("\n{}", format_texture(&scan_texture(&seqs)));
         return Ok(());
     }
     let out = a.out.expect("clap requires --out or --stats");

@@ -4,6 +4,7 @@
 //! real recordings and on simulated ones, to calibrate a sensor profile's noise model.
 
 use crate::dataset::{split_of, Class, Sequence};
+use crate::sensor::is_no_return;
 use std::fmt::Write as _;
 
 /// Number of 1 m distance bins; one more bin collects everything farther.
@@ -131,12 +132,12 @@ pub struct ScanTexture {
     pub no_return: f64,
 }
 
-/// Texture of every `every`-th scan of `seqs`.
-pub fn scan_texture(seqs: &[Sequence], every: usize) -> ScanTexture {
+/// Texture of the scans of `seqs`.
+pub fn scan_texture(seqs: &[Sequence]) -> ScanTexture {
     let (mut second, mut edges, mut mids, mut missing, mut beams, mut scans) = (Vec::new(), 0usize, 0usize, 0usize, 0usize, 0usize);
     for seq in seqs {
-        for scan in seq.scans.iter().step_by(every.max(1)) {
-            let r: Vec<Option<f64>> = scan.ranges.iter().map(|&x| (x < crate::sensor::NO_RETURN).then_some(x as f64)).collect();
+        for scan in &seq.scans {
+            let r: Vec<Option<f64>> = scan.ranges.iter().map(|&x| (!is_no_return(x)).then_some(x as f64)).collect();
             scans += 1;
             beams += r.len();
             missing += r.iter().filter(|x| x.is_none()).count();
@@ -168,7 +169,7 @@ pub fn scan_texture(seqs: &[Sequence], every: usize) -> ScanTexture {
     }
 }
 
-/// The texture as one table row with its header.
+/// The texture as one line of text.
 pub fn format_texture(t: &ScanTexture) -> String {
     format!(
         "scan texture ({} scans): roughness {:.1} mm (median 2nd difference), {:.1} depth edges/scan, {:.2} mid-edge returns/scan, {:.1}% no return\n",
@@ -217,7 +218,7 @@ mod tests {
         let mut ranges: Vec<f32> = (0..10).map(|i| 2.0 + if i % 2 == 0 { 0.002 } else { -0.002 }).collect();
         ranges.extend([3.0, 4.0, 4.0, crate::sensor::NO_RETURN]);
         s.scans = vec![Scan { seq: 0, time: 0.0, ranges }];
-        let t = scan_texture(&[s], 1);
+        let t = scan_texture(&[s]);
         assert_eq!(t.scans, 1);
         assert!((t.roughness_m - 0.008).abs() < 1e-5, "{t:?}");
         assert_eq!(t.edges_per_scan, 2.0);
