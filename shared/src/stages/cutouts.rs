@@ -6,7 +6,7 @@
 //! tensor is never built anywhere else. A new stream (restarted source) starts a fresh history;
 //! a scan whose geometry differs from its stream's first scan is refused and counted.
 
-use super::{drive, forward_end, reject, Event, Flow, StageSummary};
+use super::{drive_frames, reject, Flow, StageSummary};
 use crate::contract::{Cutouts, Mode, Scans, SensorGeometry, Stage, TensorShape};
 use crate::cutout::{CutoutParams, TemporalCutouts};
 use crate::error::Result;
@@ -24,12 +24,7 @@ pub fn run(input: &mut Input<Scans>, output: &mut Output<Cutouts>, params: &Cuto
     params.validate()?;
     let mut summary = StageSummary::new(Stage::CutoutBuilder);
     let mut history: Option<StreamHistory> = None;
-    drive(input, &mut summary, |event, summary| {
-        let frame = match event {
-            Event::Frame(f) => f,
-            Event::End(h) => return forward_end(output, &h, mode),
-            Event::Idle => return Ok(Flow::Continue),
-        };
+    drive_frames(input, output, mode, &mut summary, |frame, output, summary| {
         let h = frame.header();
         let ranges = frame.payload();
         if h.sensor.n_beams as usize != ranges.len() {

@@ -10,7 +10,7 @@
 //! "left to other replicas", not as drops). Their outputs interleave on `predictions`; the
 //! voting publisher re-orders them (lossless) or accepts them out of order (real-time).
 
-use super::{drive, forward_end, reject, Event, Flow, Shard, StageSummary};
+use super::{drive_frames, reject, Flow, Shard, StageSummary};
 use crate::contract::{Cutouts, Mode, Predictions, Stage, TensorShape};
 use crate::error::Result;
 use crate::model::DrowModel;
@@ -21,12 +21,7 @@ pub fn run(input: &mut Input<Cutouts>, output: &mut Output<Predictions>, model: 
     let mut summary = StageSummary::new(Stage::InferenceWorker);
     let (t, s) = (model.meta().cutout.time_steps, model.meta().cutout.samples);
     let (mut probs, mut votes) = (Vec::new(), Vec::new());
-    drive(input, &mut summary, |event, summary| {
-        let frame = match event {
-            Event::Frame(f) => f,
-            Event::End(h) => return forward_end(output, &h, mode),
-            Event::Idle => return Ok(Flow::Continue),
-        };
+    drive_frames(input, output, mode, &mut summary, |frame, output, summary| {
         let h = frame.header();
         if !shard.takes(h.frame) {
             summary.other_shards += 1;

@@ -192,11 +192,24 @@ pub(crate) enum Event<'a, T: Topic> {
     Idle,
 }
 
-/// Passes an end-of-stream marker downstream; a lossless pipeline then finishes, a realtime
-/// one waits for the next stream.
-pub(crate) fn forward_end<T: Topic>(output: &mut Output<T>, header: &FrameHeader, mode: Mode) -> Result<Flow> {
-    output.end_of_stream(header)?;
-    Ok(if mode == Mode::Lossless { Flow::Finish } else { Flow::Continue })
+/// [`drive`] for a stage with one output that only handles frames: an end-of-stream marker is
+/// passed downstream (a lossless pipeline then finishes, a realtime one waits for the next
+/// stream) and an idle poll does nothing.
+pub(crate) fn drive_frames<T: Topic, U: Topic>(
+    input: &mut Input<T>,
+    output: &mut Output<U>,
+    mode: Mode,
+    summary: &mut StageSummary,
+    mut frame: impl FnMut(&Frame<T>, &mut Output<U>, &mut StageSummary) -> Result<Flow>,
+) -> Result<()> {
+    drive(input, summary, |event, summary| match event {
+        Event::Frame(f) => frame(f, output, summary),
+        Event::End(h) => {
+            output.end_of_stream(&h)?;
+            Ok(if mode == Mode::Lossless { Flow::Finish } else { Flow::Continue })
+        }
+        Event::Idle => Ok(Flow::Continue),
+    })
 }
 
 /// The common stage loop: waits on `input`, hands every event to `handle`, logs counters
