@@ -80,6 +80,9 @@ pub struct FurnitureMix {
     pub desk: f64,
     /// Office chair: a central column.
     pub office_chair: f64,
+    /// Leg-sized posts (3-9 cm radius), one to three in a row. Off in the shipped presets: the
+    /// shipped models were trained without them.
+    pub post: f64,
 }
 
 /// People in the world.
@@ -167,6 +170,7 @@ impl Default for FurnitureMix {
             cabinet: 1.0,
             desk: 0.2,
             office_chair: 0.3,
+            post: 0.0,
         }
     }
 }
@@ -292,7 +296,7 @@ impl WorldConfig {
             }
         }
         let f = &self.furniture;
-        let mix = [f.chair, f.armchair, f.table, f.pedestal_table, f.stool, f.bin, f.plant, f.trolley, f.pole, f.cabinet, f.desk, f.office_chair];
+        let mix = [f.chair, f.armchair, f.table, f.pedestal_table, f.stool, f.bin, f.plant, f.trolley, f.pole, f.cabinet, f.desk, f.office_chair, f.post];
         if mix.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || mix.iter().sum::<f64>() <= 0.0 {
             return Err("furniture weights must be >= 0 with a positive sum".into());
         }

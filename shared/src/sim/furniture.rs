@@ -33,10 +33,13 @@ pub enum Kind {
     Desk,
     /// Swivel chair.
     OfficeChair,
+    /// Leg-sized posts, alone or in twos and threes: stanchions, bollards, sign and speaker
+    /// stands, thick bench legs. At scan height they look like human legs.
+    Post,
 }
 
 impl Kind {
-    const ALL: [Kind; 12] = [
+    const ALL: [Kind; 13] = [
         Kind::Chair,
         Kind::Armchair,
         Kind::Table,
@@ -49,6 +52,7 @@ impl Kind {
         Kind::Cabinet,
         Kind::Desk,
         Kind::OfficeChair,
+        Kind::Post,
     ];
 
     /// Draws a kind with the mix's relative frequencies.
@@ -66,6 +70,7 @@ impl Kind {
             mix.cabinet,
             mix.desk,
             mix.office_chair,
+            mix.post,
         ];
         let mut u = rng.random::<f64>() * w.iter().sum::<f64>();
         for (k, wk) in Kind::ALL.iter().zip(w) {
@@ -210,6 +215,23 @@ impl Template {
                 let r = u(0.025, 0.045);
                 (vec![circle(0.0, 0.0, r)], (0.33, 0.33))
             }
+            Kind::Post => {
+                // The radius of an adult leg and below: the case a detector gets wrong on real
+                // rooms is a lone leg-sized object, or two of them a stride apart.
+                let n = [1, 1, 1, 2, 2, 3][(u(0.0, 6.0) as usize).min(5)];
+                let (r, square, spacing) = (u(0.03, 0.09), u(0.0, 1.0) < 0.4, u(0.15, 0.6));
+                let mut parts = Vec::new();
+                for k in 0..n {
+                    let x = (k as f64 - (n - 1) as f64 / 2.0) * spacing;
+                    if square {
+                        parts.extend(box_sides(2.0 * r, 2.0 * r).iter().map(|g| transform(g, (x, 0.0), 0.0)));
+                    } else {
+                        parts.push(circle(x, 0.0, r));
+                    }
+                }
+                let reach = (n - 1) as f64 / 2.0 * spacing + if square { r * std::f64::consts::SQRT_2 } else { r };
+                (parts, (reach, reach))
+            }
         };
         Template { kind, parts, half }
     }
@@ -254,6 +276,38 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn posts_are_leg_sized_and_a_stride_apart() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut counts = [0usize; 4];
+        for _ in 0..300 {
+            let t = Template::sample(Kind::Post, &mut rng);
+            let mut centres = Vec::new();
+            let mut square_sides = Vec::new();
+            for g in &t.parts {
+                match *g {
+                    Geometry::Circle { centre, radius } => {
+                        assert!((0.03..0.09).contains(&radius), "post radius {radius}");
+                        centres.push(centre.0);
+                    }
+                    Geometry::Segment { p, q } => square_sides.push((p.0 - q.0).hypot(p.1 - q.1)),
+                    ref other => panic!("unexpected post part {other:?}"),
+                }
+            }
+            for side in &square_sides {
+                assert!((0.06..0.18).contains(side), "square post side {side}");
+            }
+            let n = if square_sides.is_empty() { centres.len() } else { square_sides.len() / 4 };
+            counts[n] += 1;
+            centres.sort_by(f64::total_cmp);
+            for w in centres.windows(2) {
+                assert!((0.15..0.6).contains(&(w[1] - w[0])), "post spacing {}", w[1] - w[0]);
+            }
+        }
+        // Mostly single posts, but pairs and rows of three too.
+        assert!(counts[1] > counts[2] && counts[2] > counts[3] && counts[3] > 0, "{counts:?}");
     }
 
     #[test]

@@ -658,6 +658,18 @@ mod tests {
     }
 
     #[test]
+    fn posts_appear_only_when_their_weight_is_set() {
+        let leg_sized = |w: &World| w.shapes.iter().filter(|s| matches!(s.geometry, Geometry::Circle { radius, .. } if (0.07..0.09).contains(&radius))).count();
+        let mut cfg = WorldConfig::load("open-hall").unwrap();
+        assert_eq!(cfg.furniture.post, 0.0, "the shipped presets leave posts off");
+        let without = World::generate(&cfg, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2));
+        cfg.furniture.post = 20.0;
+        let with = World::generate(&cfg, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2));
+        // Otherwise only the odd piece of clutter is a 7-9 cm circle.
+        assert!(leg_sized(&with) >= leg_sized(&without) + 5, "{} vs {} thick circles", leg_sized(&with), leg_sized(&without));
+    }
+
+    #[test]
     fn nav_path_is_connected_steps() {
         let w = world(9, "care-home-aisle");
         let p = w.nav.path(0, w.nav.nearest((w.main.x1, w.main.y1))).expect("corridor end reachable");
