@@ -8,13 +8,14 @@
 #
 # SIM_DATA (argument or env, default runs/sim) is `drow sim --split` output: WORLD/test/ for
 # each world (care/ office/ hall/), or a single dataset with test/. LEIGH_DATA (env, default
-# ../shared/data/leigh) is skipped with a message where absent. THREADS (env, default 0 =
+# ../shared/data/leigh) is skipped with a message where absent; LEIGH_REGION (env) is the box
+# of its labelled region (see below). THREADS (env, default 0 =
 # all cores) is ONNX Runtime's thread count; REUSE_DETECTIONS=1 re-scores detection files
 # already in OUTDIR instead of running the network again; DROW (env) the drow binary (default
 # target/release/drow, built if missing).
 #
 # Writes into OUTDIR: SET.jsonl (detections), SET.json (drow eval --json), SET.txt (its
-# table) for SET in sim-WORLD, sim-test, leigh; and evaluation.json
+# table) for SET in sim-WORLD, sim-test, leigh, leigh-region; and evaluation.json
 # {"model", "name", "meta" (its drow metadata), "sets": {SET: eval JSON}} which scripts/model_card.py reads.
 set -euo pipefail
 usage() { echo "usage: scripts/evaluate_model.sh MODEL.onnx OUTDIR [SIM_DATA]" >&2; exit 2; }
@@ -82,6 +83,14 @@ if [ -f "$leigh/leigh_pos1.csv" ]; then
   echo "== real: $leigh/leigh_pos{1,2,3}"
   evaluate leigh "$leigh/leigh_pos1" "$leigh/leigh_pos2" "$leigh/leigh_pos3"
   sets+=(leigh)
+  # Only the people inside one region of these recordings were labelled; furniture outside it
+  # counts as false positives above. The same detections scored inside the region: the box
+  # around every label, grown by the 0.5 m matching radius.
+  region="${LEIGH_REGION:--0.9,1.6,-0.3,5.5}"
+  echo "== real, labelled region only: x,x,y,y = $region"
+  "$DROW" eval --data "$leigh/leigh_pos1" "$leigh/leigh_pos2" "$leigh/leigh_pos3" --detections "$out/leigh.jsonl" \
+    --region="$region" --radius 0.5 --radius 0.3 --json "$out/leigh-region.json" | tee "$out/leigh-region.txt"
+  sets+=(leigh-region)
 else
   echo "evaluate_model.sh: SKIPPED the real-data evaluation: $leigh/leigh_pos1.csv is absent" >&2
 fi

@@ -123,6 +123,13 @@ def card(report, ev, ev8):
             p5, p3 = radius_result(leigh, 0.5), radius_result(leigh, 0.3)
             lines += ["", f"Real scans (Leigh, Hokuyo, persons only; sim-to-real): person AUC "
                           f"{pct(p5['person']['auc'])} at 0.5 m, {pct(p3['person']['auc']) if p3 else '–'} at 0.3 m."]
+        region = ev["sets"].get("leigh-region")
+        if region:
+            r5, r3 = radius_result(region, 0.5), radius_result(region, 0.3)
+            lines += ["", f"Inside the Leigh recordings' labelled region (`leigh-region`: only the people there were "
+                          f"labelled, so the whole-scan figure counts the static furniture elsewhere as false positives): "
+                          f"person AUC {pct(r5['person']['auc'])} at 0.5 m, "
+                          f"{pct(r3['person']['auc']) if r3 else '–'} at 0.3 m, peak-F1 {pct(r5['person']['peak_f1'])}."]
     if ev and ev8:
         lines += ["", "int8 vs fp32 (AUC at 0.5 m):", "", int8_table(ev, ev8)]
     lines += ["", "- **Limits**: trained on simulated scans only (three worlds, the built-in sensor profiles at leg "
@@ -143,16 +150,16 @@ def table2(dirs):
         rows[(fusion, t, cut)] = ev
     order = {"none": 0, "early": 1, "late": 2}
     cuts = {"-": 0, "naive": 1, "fixed": 2, "odometry": 3}
-    out = ["| fusion | T | cutouts | model | wc AUC | wa AUC | wp AUC | agnostic AUC | Leigh wp AUC |",
-           "|---|---|---|---|---|---|---|---|---|"]
+    out = ["| fusion | T | cutouts | model | wc AUC | wa AUC | wp AUC | agnostic AUC | Leigh wp AUC | Leigh region wp AUC |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for key in sorted(rows, key=lambda k: (order.get(k[0], 9), k[1], cuts.get(k[2], 9))):
         ev = rows[key]
         sim = ev["sets"].get("sim-test")
         r = radius_result(sim, 0.5) if sim else None
         auc = [pct(r[c]["auc"]) if r and r[c]["labels"] else "–" for c in CLASSES]
-        leigh = ev["sets"].get("leigh")
-        lp = radius_result(leigh, 0.5)["person"]["auc"] if leigh else None
-        out.append(f"| {key[0]} | {key[1]} | {key[2]} | `{ev['name']}` | " + " | ".join(auc) + f" | {pct(lp)} |")
+        real = [ev["sets"].get(s) for s in ("leigh", "leigh-region")]
+        lp = [pct(radius_result(r, 0.5)["person"]["auc"]) if r else "–" for r in real]
+        out.append(f"| {key[0]} | {key[1]} | {key[2]} | `{ev['name']}` | " + " | ".join(auc + lp) + " |")
     text = ("Table II layout (simulator test split, 0.5 m; the paper's rows where a model exists):\n\n"
             + "\n".join(out))
     return "table-2", text

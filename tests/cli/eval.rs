@@ -81,6 +81,19 @@ fn perfect_and_perturbed_detections_on_leigh_pos1() {
     let (auc_05, auc_03) = (cell("0.5", "person", 0), cell("0.3", "person", 0));
     assert!(auc_03 < auc_05 && auc_05 < 90.0 && auc_03 > 20.0, "AUC {auc_05} at 0.5 m, {auc_03} at 0.3 m:\n{out}");
     assert!(cell("0.5", "person", 1) < 100.0 && cell("0.3", "person", 1) < cell("0.5", "person", 1), "{out}");
+
+    // The false positives lie off to the right of the labelled region: --region leaves them out.
+    let inside = |x: f64, y: f64| (-2.0..=2.0).contains(&x) && (0.0..=8.0).contains(&y);
+    let labels_out = seq.labels.values().flat_map(|l| &l.persons).filter(|&&(r, phi)| !inside(rphi_to_xy(r, phi).0, rphi_to_xy(r, phi).1)).count();
+    let dets_out = dets.iter().filter(|d| !inside(d.x, d.y)).count();
+    assert!(dets_out >= dets.len() / 6, "{dets_out} of {} detections outside", dets.len());
+    let out_region = drow_ok(&["eval", "--data", data, "--detections", perturbed.to_str().unwrap(), "--region", "-2,2,0,8"]);
+    let note = format!("left out {labels_out} labels and {dets_out} detections outside it");
+    assert!(out_region.starts_with("region x [-2.0, 2.0] y [0.0, 8.0] m: ") && out_region.contains(&note), "{out_region}");
+    let auc_region: f64 = row(&out_region, "0.5", "person")[0].parse().unwrap();
+    assert!(auc_region > auc_05 + 5.0, "AUC {auc_region} in the region, {auc_05} on the whole scan");
+    let bad = drow(&["eval", "--data", data, "--detections", perturbed.to_str().unwrap(), "--region", "2,-2,0,8"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("region '2,-2,0,8'"));
 }
 
 #[test]

@@ -16,22 +16,26 @@ def eval_json(auc):
     return {"labelled_frames": 5, "results": [{"radius": 0.5, "classes": classes}, {"radius": 0.3, "classes": classes}]}
 
 
-def write_eval(tmp_path, name, fusion, t, odometry, auc):
+def write_eval(tmp_path, name, fusion, t, odometry, auc, real=None):
     d = tmp_path / name
     d.mkdir()
     meta = {"fusion": fusion, "cutout": {"time_steps": t, "variant": "fixed", "odometry": odometry}, "metrics": {}}
-    (d / "evaluation.json").write_text(json.dumps({"name": name, "meta": meta, "sets": {"sim-test": eval_json(auc)}}))
+    sets = {"sim-test": eval_json(auc)}
+    if real is not None:
+        sets["leigh"], sets["leigh-region"] = eval_json(real[0]), eval_json(real[1])
+    (d / "evaluation.json").write_text(json.dumps({"name": name, "meta": meta, "sets": sets}))
     return str(d)
 
 
 def test_table2_orders_rows_and_skips_int8(tmp_path):
     dirs = [write_eval(tmp_path, "drow3-lf-t5", "late", 5, "rotation", 0.7),
-            write_eval(tmp_path, "drow3-t1", "none", 1, "none", 0.5),
+            write_eval(tmp_path, "drow3-t1", "none", 1, "none", 0.5, real=(0.3, 0.8)),
             write_eval(tmp_path, "drow3-t1-int8", "none", 1, "none", 0.4)]
     _, text = model_card.table2(dirs)
     rows = [line for line in text.splitlines() if line.startswith("| none") or line.startswith("| late")]
     assert rows[0].startswith("| none | 1 | - | `drow3-t1` | – | 50.0")
-    assert rows[1].startswith("| late | 5 | odometry | `drow3-lf-t5`")
+    assert rows[0].endswith("| 30.0 | 80.0 |"), "Leigh whole scan, then its labelled region"
+    assert rows[1].startswith("| late | 5 | odometry | `drow3-lf-t5`") and rows[1].endswith("| – | – |")
     assert "int8" not in text
 
 

@@ -2,7 +2,7 @@
 //! per-class and class-agnostic precision-recall, AUC, peak-F1 and EER (the paper's protocol).
 
 use anyhow::Context;
-use drow::eval::{evaluate, plot::plot_pr};
+use drow::eval::{evaluate, plot::plot_pr, Region};
 use drow::sensor::SensorProfile;
 use std::path::PathBuf;
 
@@ -29,12 +29,22 @@ pub struct Args {
     /// Sensor geometry for sequences without a `.sensor.json` (built-in name or TOML file).
     #[arg(long)]
     sensor: Option<String>,
+    /// Score only inside this box of the sensor frame (`XMIN,XMAX,YMIN,YMAX`, metres, x right,
+    /// y forward), for recordings labelled in one region only: labels and detections outside
+    /// it are left out.
+    #[arg(long, allow_hyphen_values = true)]
+    region: Option<String>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let sensor = a.sensor.as_deref().map(SensorProfile::load).transpose()?;
-    let sequences = drow::dataset::load_sequences(&a.data, sensor.as_ref())?;
-    let detections = drow::detections::read_jsonl(&a.detections)?;
+    let mut sequences = drow::dataset::load_sequences(&a.data, sensor.as_ref())?;
+    let mut detections = drow::detections::read_jsonl(&a.detections)?;
+    if let Some(text) = &a.region {
+        let region = Region::parse(text)?;
+        let (labels, dets) = region.restrict(&mut sequences, &mut detections);
+        println!("region x {:?} y {:?} m: left out {labels} labels and {dets} detections outside it", region.x, region.y);
+    }
     let report = evaluate(&sequences, &detections, &a.radius).with_context(|| format!("scoring {}", a.detections.display()))?;
     print!("{}", report.table());
     if let Some(path) = &a.curves {

@@ -24,6 +24,53 @@ use crate::geometry::rphi_to_xy;
 use std::collections::HashMap;
 use std::io::Write;
 
+/// A box in the DROW frame (x right, y forward, metres) that limits scoring to the part of a
+/// recording that was labelled. Some recordings label only one region (the Leigh files: only
+/// the people inside it were extracted), so everything outside would count as false positives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Region {
+    pub x: [f64; 2],
+    pub y: [f64; 2],
+}
+
+impl Region {
+    /// Parses `XMIN,XMAX,YMIN,YMAX`.
+    pub fn parse(text: &str) -> Result<Region> {
+        let bad = |why: &str| Error::Invalid(format!("region '{text}': {why} (expected XMIN,XMAX,YMIN,YMAX in metres)"));
+        let v = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<std::result::Result<Vec<f64>, _>>().map_err(|_| bad("not four numbers"))?;
+        let [x0, x1, y0, y1] = v[..] else { return Err(bad("not four numbers")) };
+        if !(x0.is_finite() && x1.is_finite() && y0.is_finite() && y1.is_finite()) || x0 >= x1 || y0 >= y1 {
+            return Err(bad("need finite XMIN < XMAX and YMIN < YMAX"));
+        }
+        Ok(Region { x: [x0, x1], y: [y0, y1] })
+    }
+
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        x >= self.x[0] && x <= self.x[1] && y >= self.y[0] && y <= self.y[1]
+    }
+
+    /// Drops the labels and the detections outside the region; returns how many of each.
+    pub fn restrict(&self, sequences: &mut [Sequence], detections: &mut Vec<Detection>) -> (usize, usize) {
+        let mut labels_out = 0;
+        for s in sequences.iter_mut() {
+            for frame in s.labels.values_mut() {
+                for class in Class::FOREGROUND {
+                    let kept = frame.of_mut(class);
+                    let before = kept.len();
+                    kept.retain(|&(r, phi)| {
+                        let (x, y) = rphi_to_xy(r, phi);
+                        self.contains(x, y)
+                    });
+                    labels_out += before - kept.len();
+                }
+            }
+        }
+        let before = detections.len();
+        detections.retain(|d| self.contains(d.x, d.y));
+        (labels_out, before - detections.len())
+    }
+}
+
 /// What a curve is computed for: one class, or all classes jointly.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Scope {
@@ -267,6 +314,25 @@ mod tests {
     fn det(sequence: &str, seq: u64, (r, phi): (f64, f64), probs: [f64; 4]) -> Detection {
         let (x, y) = rphi_to_xy(r, phi);
         Detection { sequence: sequence.into(), seq, x, y, probs, votes: None }
+    }
+
+    #[test]
+    fn region_drops_what_lies_outside_it() {
+        assert!(Region::parse("1,2,3").is_err() && Region::parse("2,1,0,1").is_err() && Region::parse("0,1,0,nan").is_err());
+        let region = Region::parse("-1, 1, 1.5, 2.5").unwrap();
+        let mut seqs = [sequence("a")];
+        let mut dets = vec![
+            det("a", 1, (2.0, 0.0), [0.1, 0.0, 0.1, 0.8]), // the person, inside
+            det("a", 1, (3.0, 0.5), [0.3, 0.0, 0.6, 0.1]), // the walker, outside
+            det("a", 1, (2.0, 1.2), [0.3, 0.0, 0.0, 0.7]), // a static object off to the side
+        ];
+        let before = evaluate(&seqs, &dets, &[0.5]).unwrap();
+        assert_eq!(region.restrict(&mut seqs, &mut dets), (1, 2));
+        assert_eq!(seqs[0].labels[&1].walkers, vec![]);
+        let after = evaluate(&seqs, &dets, &[0.5]).unwrap();
+        let person = |r: &EvalReport| r.radii[0].scopes[2].curve.precision.clone();
+        assert_eq!(person(&before), vec![1.0, 0.5, 1.0 / 3.0]);
+        assert_eq!(person(&after), vec![1.0]);
     }
 
     #[test]
