@@ -19,8 +19,8 @@
 # Every size is an environment variable (defaults = the CPU recipe of the shipped models):
 #   SEQ_CARE=16 SEQ_OFFICE=6 SEQ_HALL=6 FRAMES=1500 LABEL_EVERY=5 NEGATIVES=200
 #   STEPS=2000 (CPU, T=1) / T5_STEPS=1000 (CPU, T=5) / GPU_STEPS=20000, TUNE_TRIALS=200,
-#   THREADS=0 (all cores), TUNE_T5=1 (0: keep the paper's voting for T=5 models, as shipped:
-#   tuning needs the network on every validation frame, which took too long on the CPU)
+#   THREADS=0 (all cores), TUNE_T5=1 (0: keep the paper's voting for T=5 models; tuning runs
+#   the T=5 network on every validation frame, ~20 minutes on 2 CPU cores)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
