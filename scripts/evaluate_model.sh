@@ -81,14 +81,15 @@ fi
 
 if [ -f "$leigh/leigh_pos1.csv" ]; then
   echo "== real: $leigh/leigh_pos{1,2,3}"
-  evaluate leigh "$leigh/leigh_pos1" "$leigh/leigh_pos2" "$leigh/leigh_pos3"
+  real=("$leigh/leigh_pos1" "$leigh/leigh_pos2" "$leigh/leigh_pos3")
+  evaluate leigh "${real[@]}"
   sets+=(leigh)
   # Only the people inside one region of these recordings were labelled; furniture outside it
   # counts as false positives above. The same detections scored inside the region: the box
   # around every label, grown by the 0.5 m matching radius.
   region="${LEIGH_REGION:--0.9,1.6,-0.3,5.5}"
   echo "== real, labelled region only: x,x,y,y = $region"
-  "$DROW" eval --data "$leigh/leigh_pos1" "$leigh/leigh_pos2" "$leigh/leigh_pos3" --detections "$out/leigh.jsonl" \
+  "$DROW" eval --data "${real[@]}" --detections "$out/leigh.jsonl" \
     --region="$region" --radius 0.5 --radius 0.3 --json "$out/leigh-region.json" | tee "$out/leigh-region.txt"
   sets+=(leigh-region)
 else

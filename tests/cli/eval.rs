@@ -84,7 +84,7 @@ fn perfect_and_perturbed_detections_on_leigh_pos1() {
 
     // The false positives lie off to the right of the labelled region: --region leaves them out.
     let inside = |x: f64, y: f64| (-2.0..=2.0).contains(&x) && (0.0..=8.0).contains(&y);
-    let labels_out = seq.labels.values().flat_map(|l| &l.persons).filter(|&&(r, phi)| !inside(rphi_to_xy(r, phi).0, rphi_to_xy(r, phi).1)).count();
+    let labels_out = seq.labels.values().flat_map(|l| &l.persons).map(|&(r, phi)| rphi_to_xy(r, phi)).filter(|&(x, y)| !inside(x, y)).count();
     let dets_out = dets.iter().filter(|d| !inside(d.x, d.y)).count();
     assert!(dets_out >= dets.len() / 6, "{dets_out} of {} detections outside", dets.len());
     let out_region = drow_ok(&["eval", "--data", data, "--detections", perturbed.to_str().unwrap(), "--region", "-2,2,0,8"]);

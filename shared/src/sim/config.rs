@@ -155,6 +155,27 @@ impl Default for WorldConfig {
     }
 }
 
+impl FurnitureMix {
+    /// The weights in the order of the fields (and of `furniture::Kind`).
+    pub fn weights(&self) -> [f64; 13] {
+        [
+            self.chair,
+            self.armchair,
+            self.table,
+            self.pedestal_table,
+            self.stool,
+            self.bin,
+            self.plant,
+            self.trolley,
+            self.pole,
+            self.cabinet,
+            self.desk,
+            self.office_chair,
+            self.post,
+        ]
+    }
+}
+
 impl Default for FurnitureMix {
     fn default() -> Self {
         FurnitureMix {
@@ -296,7 +317,7 @@ impl WorldConfig {
             }
         }
         let f = &self.furniture;
-        let mix = [f.chair, f.armchair, f.table, f.pedestal_table, f.stool, f.bin, f.plant, f.trolley, f.pole, f.cabinet, f.desk, f.office_chair, f.post];
+        let mix = f.weights();
         if mix.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || mix.iter().sum::<f64>() <= 0.0 {
             return Err("furniture weights must be >= 0 with a positive sum".into());
         }

@@ -57,21 +57,7 @@ impl Kind {
 
     /// Draws a kind with the mix's relative frequencies.
     pub fn sample(mix: &FurnitureMix, rng: &mut impl Rng) -> Kind {
-        let w = [
-            mix.chair,
-            mix.armchair,
-            mix.table,
-            mix.pedestal_table,
-            mix.stool,
-            mix.bin,
-            mix.plant,
-            mix.trolley,
-            mix.pole,
-            mix.cabinet,
-            mix.desk,
-            mix.office_chair,
-            mix.post,
-        ];
+        let w = mix.weights();
         let mut u = rng.random::<f64>() * w.iter().sum::<f64>();
         for (k, wk) in Kind::ALL.iter().zip(w) {
             if u < wk {
