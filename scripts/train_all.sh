@@ -18,7 +18,7 @@
 #
 # Every size is an environment variable (defaults = the CPU recipe of the shipped models):
 #   SEQ_CARE=16 SEQ_OFFICE=6 SEQ_HALL=6 FRAMES=1500 LABEL_EVERY=5 NEGATIVES=200
-#   STEPS=2000 (CPU, T=1) / T5_STEPS=1000 (CPU, T=5) / GPU_STEPS=20000, TUNE_TRIALS=200,
+#   STEPS=2000 (CPU, T=1) / T5_STEPS=2500 (CPU, T=5) / GPU_STEPS=20000, TUNE_TRIALS=200,
 #   THREADS=0 (all cores), TUNE_T5=1 (0: keep the paper's voting for T=5 models; tuning runs
 #   the T=5 network on every validation frame, ~20 minutes on 2 CPU cores)
 set -euo pipefail
@@ -88,11 +88,12 @@ for name in "${names[@]}"; do
   case "$name" in *-lf-*) fusion=late ;; *-ef-*) fusion=early ;; esac
   dir="$runs/$name"
 
-  # 3. Training and export. A T=5 step costs ~3x a T=1 step on the CPU: fewer steps, a
-  #    gentler decay (to 1e-5) so that they all still learn, fewer validation cutouts.
+  # 3. Training and export. A late-fusion T=5 step costs ~3x a T=1 step on the CPU (0.8 s vs
+  #    0.27 s), but 1000 steps left drow3-lf-t5 behind drow3-t1 on persons and 2500 put it ahead
+  #    on every class (34 min). A gentler decay (to 1e-5), fewer validation cutouts.
   model_steps="$steps"; extra=()
   if [ "$fusion" != none ] && [ "$gpu" = 0 ]; then
-    model_steps="${T5_STEPS:-1000}"; extra=(--lr-final 1e-5 --val-max 30000)
+    model_steps="${T5_STEPS:-2500}"; extra=(--lr-final 1e-5 --val-max 30000)
   fi
   say "training $name ($fusion fusion, $model_steps steps on $device)"
   "$py" scripts/train/train.py --shards "$shards" --out "$dir" --name "$name" --fusion "$fusion" \
