@@ -1,6 +1,7 @@
 //! World presets (`config/worlds/*.toml`) and the annotation policy.
 
 use crate::config::Presets;
+use super::furniture::Kind;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -156,23 +157,23 @@ impl Default for WorldConfig {
 }
 
 impl FurnitureMix {
-    /// The weights in the order of the fields (and of `furniture::Kind`).
-    pub fn weights(&self) -> [f64; 13] {
-        [
-            self.chair,
-            self.armchair,
-            self.table,
-            self.pedestal_table,
-            self.stool,
-            self.bin,
-            self.plant,
-            self.trolley,
-            self.pole,
-            self.cabinet,
-            self.desk,
-            self.office_chair,
-            self.post,
-        ]
+    /// The relative frequency of one kind; the exhaustive match makes a new kind need a weight.
+    pub fn weight(&self, kind: Kind) -> f64 {
+        match kind {
+            Kind::Chair => self.chair,
+            Kind::Armchair => self.armchair,
+            Kind::Table => self.table,
+            Kind::PedestalTable => self.pedestal_table,
+            Kind::Stool => self.stool,
+            Kind::Bin => self.bin,
+            Kind::Plant => self.plant,
+            Kind::Trolley => self.trolley,
+            Kind::Pole => self.pole,
+            Kind::Cabinet => self.cabinet,
+            Kind::Desk => self.desk,
+            Kind::OfficeChair => self.office_chair,
+            Kind::Post => self.post,
+        }
     }
 }
 
@@ -317,7 +318,7 @@ impl WorldConfig {
             }
         }
         let f = &self.furniture;
-        let mix = f.weights();
+        let mix = Kind::ALL.map(|k| f.weight(k));
         if mix.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || mix.iter().sum::<f64>() <= 0.0 {
             return Err("furniture weights must be >= 0 with a positive sum".into());
         }

@@ -39,7 +39,8 @@ pub enum Kind {
 }
 
 impl Kind {
-    const ALL: [Kind; 13] = [
+    /// Every kind once (a test checks it), in no meaningful order.
+    pub(crate) const ALL: [Kind; 13] = [
         Kind::Chair,
         Kind::Armchair,
         Kind::Table,
@@ -57,15 +58,16 @@ impl Kind {
 
     /// Draws a kind with the mix's relative frequencies.
     pub fn sample(mix: &FurnitureMix, rng: &mut impl Rng) -> Kind {
-        let w = mix.weights();
-        let mut u = rng.random::<f64>() * w.iter().sum::<f64>();
-        for (k, wk) in Kind::ALL.iter().zip(w) {
-            if u < wk {
-                return *k;
+        let mut u = rng.random::<f64>() * Kind::ALL.iter().map(|&k| mix.weight(k)).sum::<f64>();
+        for k in Kind::ALL {
+            let w = mix.weight(k);
+            if u < w {
+                return k;
             }
-            u -= wk;
+            u -= w;
         }
-        Kind::Chair
+        // Only reached through rounding at the top end: the last kind with weight.
+        Kind::ALL.into_iter().rev().find(|&k| mix.weight(k) > 0.0).unwrap_or(Kind::Chair)
     }
 
     /// Whether a person may sit on it.
@@ -242,6 +244,37 @@ impl Template {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn all_lists_every_kind_once() {
+        for (i, a) in Kind::ALL.iter().enumerate() {
+            assert!(!Kind::ALL[i + 1..].contains(a), "{a:?} twice in Kind::ALL");
+        }
+        // Adding a variant breaks this match; add it to Kind::ALL (and grow the array) too.
+        let _ = |k: Kind| match k {
+            Kind::Chair | Kind::Armchair | Kind::Table | Kind::PedestalTable | Kind::Stool | Kind::Bin
+            | Kind::Plant | Kind::Trolley | Kind::Pole | Kind::Cabinet | Kind::Desk | Kind::OfficeChair
+            | Kind::Post => (),
+        };
+    }
+
+    #[test]
+    fn sampling_follows_the_weights() {
+        let mix = FurnitureMix { chair: 0.0, post: 1.0, ..FurnitureMix::default() };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let n = 20_000;
+        let mut posts = 0;
+        for _ in 0..n {
+            match Kind::sample(&mix, &mut rng) {
+                Kind::Chair => panic!("a chair drawn with weight 0"),
+                Kind::Post => posts += 1,
+                _ => (),
+            }
+        }
+        let total: f64 = Kind::ALL.iter().map(|&k| mix.weight(k)).sum();
+        let share = posts as f64 / n as f64;
+        assert!((share - 1.0 / total).abs() < 0.01, "posts {share:.3}, expected {:.3}", 1.0 / total);
+    }
 
     #[test]
     fn every_kind_samples_inside_its_footprint() {
