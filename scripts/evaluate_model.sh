@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # Evaluates one model with the paper's protocol (drow detect + drow eval at 0.5 m and 0.3 m):
 #   (i)  on the simulator's test split, per world and all worlds together;
+#   (i') on the test worlds re-scanned by each sensor profile, per profile (where PROFILE_DATA exists);
 #   (ii) on the real Leigh recordings ../shared/data/leigh/leigh_pos{1,2,3} (Hokuyo, persons
 #        only: the honest sim-to-real figure; wheelchair/walker rows there have no labels).
 #
 #   scripts/evaluate_model.sh MODEL.onnx OUTDIR [SIM_DATA]
 #
 # SIM_DATA (argument or env, default runs/sim) is `drow sim --split` output: WORLD/test/ for
-# each world (care/ office/ hall/), or a single dataset with test/. LEIGH_DATA (env, default
+# each world (care/ office/ hall/), or a single dataset with test/. PROFILE_DATA (env, default
+# SIM_DATA-profiles) is PROFILE/WORLD/test/ as scripts/train_all.sh makes it. LEIGH_DATA (env, default
 # ../shared/data/leigh) is skipped with a message where absent; LEIGH_REGION (env) is the box
 # of its labelled region (see below). THREADS (env, default 0 =
 # all cores) is ONNX Runtime's thread count; REUSE_DETECTIONS=1 re-scores detection files
@@ -15,7 +17,7 @@
 # target/release/drow, built if missing).
 #
 # Writes into OUTDIR: SET.jsonl (detections), SET.json (drow eval --json), SET.txt (its
-# table) for SET in sim-WORLD, sim-test, leigh, leigh-region; and evaluation.json
+# table) for SET in sim-WORLD, sim-test, profile-PROFILE, leigh, leigh-region; and evaluation.json
 # {"model", "name", "meta" (its drow metadata), "sets": {SET: eval JSON}} which scripts/model_card.py reads.
 set -euo pipefail
 usage() { echo "usage: scripts/evaluate_model.sh MODEL.onnx OUTDIR [SIM_DATA]" >&2; exit 2; }
@@ -33,16 +35,34 @@ if [ -z "${DROW:-}" ]; then
 fi
 mkdir -p "$out"
 
-# detect + eval of one set: NAME DATA...
-evaluate() {
+# The network over DATA... into NAME.jsonl (kept with REUSE_DETECTIONS=1): NAME DATA...
+detect() {
   local name="$1"; shift
   if [ "${REUSE_DETECTIONS:-0}" = 1 ] && [ -s "$out/$name.jsonl" ]; then
     echo "evaluate_model.sh: re-scoring the existing $out/$name.jsonl (REUSE_DETECTIONS=1)" >&2
   else
     "$DROW" detect --model "$model" --data "$@" --out "$out/$name.jsonl" --threads "$threads"
   fi
-  "$DROW" eval --data "$@" --detections "$out/$name.jsonl" --radius 0.5 --radius 0.3 --json "$out/$name.json" \
+}
+# drow eval of detections against DATA... into NAME.json / NAME.txt: NAME DETECTIONS DATA...
+score() {
+  local name="$1" detections="$2"; shift 2
+  "$DROW" eval --data "$@" --detections "$detections" --radius 0.5 --radius 0.3 --json "$out/$name.json" \
     | tee "$out/$name.txt"
+}
+evaluate() { detect "$@"; score "$1" "$out/$1.jsonl" "${@:2}"; }
+
+# Links every WORLD/test/ sequence of its arguments into one folder VIEW as WORLD-NAME.*, so the
+# network runs once and every name is unique (older datasets reused names across worlds): VIEW TEST...
+link_view() {
+  local view="$1"; shift
+  rm -rf "$view"
+  mkdir -p "$view"
+  for w in "$@"; do
+    local world
+    world=$(basename "$(dirname "$(realpath "$w")")")
+    for f in "$w"/*; do ln -s "$(realpath "$f")" "$view/$world-$(basename "$f")"; done
+  done
 }
 
 sets=()
@@ -56,15 +76,8 @@ if [ ${#worlds[@]} -eq 0 ]; then
   echo "evaluate_model.sh: no test split under $sim (expected WORLD/test/ or test/; set SIM_DATA)" >&2
   exit 1
 fi
-# Datasets from older versions reused sequence names across worlds: one view of every test sequence,
-# linked as WORLD-NAME.*, so the network runs once and every name is unique.
 view="$out/sim-test-data"
-rm -rf "$view"
-mkdir -p "$view"
-for w in "${worlds[@]}"; do
-  world=$(basename "$(dirname "$(realpath "$w")")")
-  for f in "$w"/*; do ln -s "$(realpath "$f")" "$view/$world-$(basename "$f")"; done
-done
+link_view "$view" "${worlds[@]}"
 echo "== sim test split, all worlds: ${worlds[*]}"
 evaluate sim-test "$view"
 sets+=(sim-test)
@@ -73,10 +86,30 @@ if [ ${#worlds[@]} -gt 1 ]; then
     world=$(basename "$(dirname "$(realpath "$w")")")
     echo "== sim test split, $world"
     grep -F "\"sequence\":\"$world-" "$out/sim-test.jsonl" > "$out/sim-$world.jsonl" || true
-    "$DROW" eval --data "$view/$world"-*.csv --detections "$out/sim-$world.jsonl" --radius 0.5 --radius 0.3 \
-      --json "$out/sim-$world.json" | tee "$out/sim-$world.txt"
+    score "sim-$world" "$out/sim-$world.jsonl" "$view/$world"-*.csv
     sets+=("sim-$world")
   done
+fi
+
+# The same test worlds scanned by each profile (scripts/train_all.sh step 1b): how one model
+# serves every scanner, compared on the same scenes.
+profile_data="${PROFILE_DATA:-$sim-profiles}"
+profile_tests=()
+for d in "$profile_data"/*/*/test; do [ -d "$d" ] && profile_tests+=("$d"); done
+if [ ${#profile_tests[@]} -gt 0 ]; then
+  pview="$out/profile-test-data"
+  link_view "$pview" "${profile_tests[@]}"
+  echo "== test worlds per sensor profile: $profile_data"
+  detect profile-test "$pview"
+  for d in "$profile_data"/*/; do
+    profile=$(basename "$d")
+    echo "== test worlds scanned by $profile"
+    grep -F "_$profile\"" "$out/profile-test.jsonl" > "$out/profile-$profile.jsonl" || true
+    score "profile-$profile" "$out/profile-$profile.jsonl" "$pview"/*_"$profile".csv
+    sets+=("profile-$profile")
+  done
+else
+  echo "evaluate_model.sh: no per-profile test data under $profile_data (scripts/train_all.sh step 1b makes it): per-profile figures skipped" >&2
 fi
 
 if [ -f "$leigh/leigh_pos1.csv" ]; then
@@ -89,8 +122,7 @@ if [ -f "$leigh/leigh_pos1.csv" ]; then
   # around every label, grown by the 0.5 m matching radius.
   region="${LEIGH_REGION:--0.9,1.6,-0.3,5.5}"
   echo "== real, labelled region only: x,x,y,y = $region"
-  "$DROW" eval --data "${real[@]}" --detections "$out/leigh.jsonl" \
-    --region="$region" --radius 0.5 --radius 0.3 --json "$out/leigh-region.json" | tee "$out/leigh-region.txt"
+  score leigh-region "$out/leigh.jsonl" "${real[@]}" --region="$region"
   sets+=(leigh-region)
 else
   echo "evaluate_model.sh: SKIPPED the real-data evaluation: $leigh/leigh_pos1.csv is absent" >&2

@@ -45,10 +45,16 @@ def radius_result(eval_json, radius):
     return None
 
 
+PROFILE_SET = "profile-"
+
+
 def metrics_table(ev):
-    """Set x radius x class rows of AUC / peak-F1 / EER (classes with labels only)."""
+    """Set x radius x class rows of AUC / peak-F1 / EER (classes with labels only; the
+    per-profile sets have their own table)."""
     rows = ["| set | radius | class | labels | AUC | peak-F1 | EER |", "|---|---|---|---|---|---|---|"]
     for name, e in ev["sets"].items():
+        if name.startswith(PROFILE_SET):
+            continue
         for r in e["results"]:
             for c in CLASSES:
                 m = r["classes"][c]
@@ -56,6 +62,27 @@ def metrics_table(ev):
                     rows.append(f"| {name} | {r['radius']} m | {c} | {m['labels']} | {pct(m['auc'])} | "
                                 f"{pct(m['peak_f1'])} | {pct(m['eer'])} |")
     return "\n".join(rows)
+
+
+def profile_table(ev):
+    """One row per sensor profile: AUC per class at 0.5 m and person peak-F1, or None."""
+    rows = ["| sensor profile | labelled frames | wc AUC | wa AUC | wp AUC | agnostic AUC | wp peak-F1 |",
+            "|---|---|---|---|---|---|---|"]
+    for name, e in ev["sets"].items():
+        if not name.startswith(PROFILE_SET):
+            continue
+        r = radius_result(e, 0.5)
+        cells = [pct(r[c]["auc"]) if r and r[c]["labels"] else "–" for c in CLASSES]
+        person_f1 = pct(r["person"]["peak_f1"]) if r and r["person"]["labels"] else "–"
+        rows.append(f"| `{name[len(PROFILE_SET):]}` | {e.get('labelled_frames', '–')} | " + " | ".join(cells) + f" | {person_f1} |")
+    return "\n".join(rows) if len(rows) > 2 else None
+
+
+def validation_per_profile(val):
+    """'profile accuracy / balanced (cutouts)' for each profile of the report's validation."""
+    per = val.get("per_profile") or {}
+    return ", ".join(f"`{p}` {100 * v['accuracy']:.1f}% / {100 * v['balanced_accuracy']:.1f}% ({v['samples']})"
+                     for p, v in per.items())
 
 
 def int8_table(fp32, int8):
@@ -105,6 +132,8 @@ def card(report, ev, ev8):
         f"balanced {100 * allv.get('balanced_accuracy', 0):.1f}%, vote error {allv.get('vote_error_m', 0):.3f} m; "
         f"{per_class}.",
     ]
+    if validation_per_profile(val):
+        lines.append(f"- **Validation per sensor profile** (accuracy / balanced, cutouts): {validation_per_profile(val)}.")
     onnx = report.get("onnx", {})
     if "int8" in onnx:
         dev = onnx["int8"].get("parity_max_abs_deviation", {})
@@ -118,6 +147,10 @@ def card(report, ev, ev8):
     if ev:
         lines += ["", "Detection quality (`drow eval` after joint voting; AUC / peak-F1 / EER in %):", "",
                   metrics_table(ev)]
+        profiles = profile_table(ev)
+        if profiles:
+            lines += ["", "Per sensor profile: the test split's worlds scanned by each built-in profile (`profile-*` sets of "
+                          "`scripts/evaluate_model.sh`, the first 500 scans of each test sequence), 0.5 m:", "", profiles]
         leigh = ev["sets"].get("leigh")
         if leigh:
             p5, p3 = radius_result(leigh, 0.5), radius_result(leigh, 0.3)

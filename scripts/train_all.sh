@@ -10,14 +10,15 @@
 #   scripts/train_all.sh [--gpu] [--runs DIR] [--models a,b] [--install] [--skip-sim]
 #
 #   --gpu        train on CUDA, with longer runs (GPU_STEPS, default 20000) and bigger data
-#   --runs DIR   work directory (default runs/); data in DIR/sim, shards in DIR/shards-*,
+#   --runs DIR   work directory (default runs/); data in DIR/sim (per-profile test data in
+#                DIR/sim-profiles), shards in DIR/shards-*,
 #                models in DIR/MODEL/, evaluations in DIR/MODEL/eval[-int8]/
 #   --models L   comma list among drow3-t1, drow3-lf-t5, drow3-ef-t5 (default: drow3-t1,drow3-lf-t5)
 #   --install    copy the results into models/ (the lead commits them)
-#   --skip-sim   reuse DIR/sim and the shards if they exist
+#   --skip-sim   reuse DIR/sim, DIR/sim-profiles and the shards if they exist
 #
 # Every size is an environment variable (defaults = the CPU recipe of the shipped models):
-#   SEQ_CARE=16 SEQ_OFFICE=6 SEQ_HALL=6 FRAMES=1500 LABEL_EVERY=5 NEGATIVES=200
+#   SEQ_CARE=16 SEQ_OFFICE=6 SEQ_HALL=6 FRAMES=1500 PROFILE_FRAMES=500 LABEL_EVERY=5 NEGATIVES=200
 #   STEPS=2000 (CPU, T=1) / T5_STEPS=2500 (CPU, T=5) / GPU_STEPS=20000, TUNE_TRIALS=200,
 #   THREADS=0 (all cores), TUNE_T5=1 (0: keep the paper's voting for T=5 models; tuning runs
 #   the T=5 network on every validation frame, ~20 minutes on 2 CPU cores)
@@ -52,15 +53,29 @@ say() { echo "[train_all $(date +%H:%M:%S)] $*" >&2; }
 
 # 1. Simulated data: the care-home aisle (seed 1) has most sequences; office (2) and the open
 #    hall (3) add other layouts. Labelled every LABEL_EVERY-th frame, all sensor profiles mixed.
+worlds=("care care-home-aisle 1 $seq_care" "office office 2 $seq_office" "hall open-hall 3 $seq_hall")
 if [ "$skip_sim" = 0 ] || [ ! -d "$sim/care" ]; then
   rm -rf "$sim"
   say "simulating into $sim"
-  "$drow" sim --out "$sim/care" --world care-home-aisle --split --sequences "$seq_care" --frames "$frames" --seed 1 \
-    --profile mix --label-every "$label_every"
-  "$drow" sim --out "$sim/office" --world office --split --sequences "$seq_office" --frames "$frames" --seed 2 \
-    --profile mix --label-every "$label_every"
-  "$drow" sim --out "$sim/hall" --world open-hall --split --sequences "$seq_hall" --frames "$frames" --seed 3 \
-    --profile mix --label-every "$label_every"
+  for w in "${worlds[@]}"; do
+    read -r dir world seed sequences <<< "$w"
+    "$drow" sim --out "$sim/$dir" --world "$world" --split --sequences "$sequences" --frames "$frames" --seed "$seed" \
+      --profile mix --label-every "$label_every"
+  done
+fi
+# 1b. The same test worlds re-scanned by each built-in profile (PROFILE_FRAMES scans each), so the
+#     per-profile figures of the model cards compare the sensors on the same scenes.
+profile_data="$runs/sim-profiles"
+if [ "$skip_sim" = 0 ] || [ ! -d "$profile_data" ]; then
+  rm -rf "$profile_data"
+  say "re-scanning the test worlds per sensor profile into $profile_data"
+  for profile in $("$drow" sensors | awk 'NR > 1 { print $1 }'); do
+    for w in "${worlds[@]}"; do
+      read -r dir world seed sequences <<< "$w"
+      "$drow" sim --out "$profile_data/$profile/$dir" --world "$world" --split --only-split test --sequences "$sequences" \
+        --frames "${PROFILE_FRAMES:-500}" --seed "$seed" --profile "$profile" --label-every "$label_every" >&2
+    done
+  done
 fi
 "$drow" sim --stats "$sim/care/train" >&2
 
@@ -107,8 +122,9 @@ for name in "${names[@]}"; do
   fi
 
   # 5. Evaluation, fp32 and int8.
-  THREADS="$threads" DROW="$drow" scripts/evaluate_model.sh "$dir/$name.onnx" "$dir/eval" "$sim"
-  THREADS="$threads" DROW="$drow" scripts/evaluate_model.sh "$dir/$name-int8.onnx" "$dir/eval-int8" "$sim"
+  export THREADS="$threads" DROW="$drow" PROFILE_DATA="$profile_data"
+  scripts/evaluate_model.sh "$dir/$name.onnx" "$dir/eval" "$sim"
+  scripts/evaluate_model.sh "$dir/$name-int8.onnx" "$dir/eval-int8" "$sim"
 
   # 6. Into models/.
   if [ "$install" = 1 ]; then

@@ -47,3 +47,22 @@ def test_readme_section_is_replaced_not_duplicated(tmp_path):
     text = readme.read_text()
     assert text.count("<!-- model-card: drow3-t1 -->") == 1
     assert "second" in text and "first" not in text and text.startswith("# Models\n")
+
+
+def test_profile_sets_get_their_own_table(tmp_path):
+    ev = {"name": "drow3-t1", "meta": None,
+          "sets": {"sim-test": eval_json(0.5), "profile-sick-s300": eval_json(0.6), "profile-generic-360": eval_json(0.4)}}
+    long_rows = model_card.metrics_table(ev)
+    assert "profile-" not in long_rows and "| sim-test | 0.5 m | person |" in long_rows
+    rows = model_card.profile_table(ev).splitlines()[2:]
+    assert rows == ["| `sick-s300` | 5 | – | 60.0 | 60.0 | 60.0 | 60.0 |",
+                    "| `generic-360` | 5 | – | 40.0 | 40.0 | 40.0 | 40.0 |"]
+    assert model_card.profile_table({"sets": {"sim-test": eval_json(0.5)}}) is None
+
+
+def test_card_lists_validation_per_profile():
+    per = {"sick-s300": {"samples": 10, "accuracy": 0.9, "balanced_accuracy": 0.75},
+           "hokuyo-leigh": {"samples": 4, "accuracy": 0.5, "balanced_accuracy": 0.5}}
+    report = {"name": "drow3-t1", "validation": {"source": "manifest split 'val'", "all": {}, "per_profile": per}}
+    _, text = model_card.card(report, None, None)
+    assert "`sick-s300` 90.0% / 75.0% (10), `hokuyo-leigh` 50.0% / 50.0% (4)" in text

@@ -35,6 +35,10 @@ pub struct Args {
     /// Write train/ val/ test/ with disjoint worlds.
     #[arg(long)]
     split: bool,
+    /// With --split, write only this split (train, val or test): the same worlds and sequence
+    /// indices, e.g. to re-scan the test split with another --profile.
+    #[arg(long, requires = "split")]
+    only_split: Option<String>,
     /// Label every Nth frame of every batch (1: every frame) instead of the DROW protocol
     /// (every 5th frame of every 4th batch of 100, i.e. 5%).
     #[arg(long)]
@@ -64,6 +68,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         profiles: parse_profiles(&a.profile)?,
         world: WorldConfig::load(&a.world)?,
         split: a.split,
+        only_split: a.only_split,
         policy,
     };
     let prefixes = write_dataset(&spec).with_context(|| format!("simulating into {}", out.display()))?;

@@ -26,6 +26,9 @@ pub struct DatasetSpec {
     pub world: WorldConfig,
     /// Write `train/ val/ test/` (disjoint worlds) instead of a flat directory.
     pub split: bool,
+    /// With `split`, write only this split (`train`, `val` or `test`): the same worlds and
+    /// sequence indices as the full split, so it re-scans a split with other sensor profiles.
+    pub only_split: Option<String>,
     /// Annotation policy.
     pub policy: LabelPolicy,
 }
@@ -128,6 +131,14 @@ pub fn write_dataset(spec: &DatasetSpec) -> Result<Vec<PathBuf>> {
     if spec.profiles.is_empty() {
         return Err(Error::Invalid("no sensor profile given".into()));
     }
+    if let Some(only) = &spec.only_split {
+        if !spec.split {
+            return Err(Error::Invalid(format!("only split '{only}' needs a split dataset (--split)")));
+        }
+        if !["train", "val", "test"].contains(&only.as_str()) {
+            return Err(Error::Invalid(format!("only split '{only}': need train, val or test")));
+        }
+    }
     let mut jobs = Vec::with_capacity(spec.sequences);
     let splits: Vec<(Option<&'static str>, u64, usize)> = if spec.split {
         let [tr, va, te] = split_sizes(spec.sequences)?;
@@ -144,7 +155,10 @@ pub fn write_dataset(spec: &DatasetSpec) -> Result<Vec<PathBuf>> {
                 Some(s) => spec.out.join(s),
                 None => spec.out.clone(),
             };
-            jobs.push(Job { prefix: dir.join(name), split, seed: sequence_seed(spec.seed, code, k as u64), profile });
+            // Skipped splits still take their indices: names and profiles stay those of the full split.
+            if spec.only_split.as_deref().is_none_or(|only| split == Some(only)) {
+                jobs.push(Job { prefix: dir.join(name), split, seed: sequence_seed(spec.seed, code, k as u64), profile });
+            }
             index += 1;
         }
     }
@@ -209,6 +223,7 @@ mod tests {
             profiles: parse_profiles("sick-s300,hokuyo-leigh").unwrap(),
             world: WorldConfig::care_home(),
             split,
+            only_split: None,
             policy: LabelPolicy::default(),
         }
     }
@@ -266,6 +281,37 @@ mod tests {
         unique.dedup();
         assert_eq!(unique.len(), all.len(), "every sequence has its own world");
         assert!(split_sizes(2).is_err());
+    }
+
+    #[test]
+    fn one_split_rescanned_with_another_profile_keeps_its_worlds() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let mut full = spec(a.path(), true);
+        full.sequences = 5;
+        full.frames = 5;
+        let all = write_dataset(&full).unwrap();
+        let mut rescan = DatasetSpec {
+            out: b.path().to_path_buf(),
+            profiles: parse_profiles("generic-360").unwrap(),
+            only_split: Some("test".into()),
+            ..full
+        };
+        let test = write_dataset(&rescan).unwrap();
+        let full_test: Vec<&PathBuf> = all.iter().filter(|p| split_of(p) == Some("test")).collect();
+        assert_eq!(test.len(), full_test.len());
+        assert_eq!(resolve_prefixes(&[b.path().to_path_buf()]).unwrap(), test, "nothing but the test split written");
+        for (p, q) in test.iter().zip(full_test) {
+            let (new, old) = (read_sim_info(p).unwrap(), read_sim_info(q).unwrap());
+            assert_eq!((new.world_seed, new.split.as_deref()), (old.world_seed, Some("test")));
+            assert_eq!(new.profile, "generic-360");
+            let stem = |p: &Path| p.file_name().unwrap().to_string_lossy().rsplit_once('_').unwrap().0.to_string();
+            assert_eq!(stem(p), stem(q), "same world and index in the name");
+        }
+        rescan.only_split = Some("tset".into());
+        assert!(write_dataset(&rescan).unwrap_err().to_string().contains("tset"));
+        rescan.only_split = Some("test".into());
+        rescan.split = false;
+        assert!(write_dataset(&rescan).unwrap_err().to_string().contains("--split"));
     }
 
     #[test]
