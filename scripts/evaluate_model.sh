@@ -51,6 +51,14 @@ score() {
     | tee "$out/$name.txt"
 }
 evaluate() { detect "$@"; score "$1" "$out/$1.jsonl" "${@:2}"; }
+# The detections of ALL.jsonl whose line contains PATTERN, scored against DATA...: NAME PATTERN ALL DATA...
+score_part() {
+  local name="$1" pattern="$2" all="$3"; shift 3
+  grep -F "$pattern" "$all" > "$out/$name.jsonl" || true
+  score "$name" "$out/$name.jsonl" "$@"
+}
+# WORLD of a WORLD/test/ folder.
+world_of() { basename "$(dirname "$(realpath "$1")")"; }
 
 # Links every WORLD/test/ sequence of its arguments into one folder VIEW as WORLD-NAME.*, so the
 # network runs once and every name is unique (older datasets reused names across worlds): VIEW TEST...
@@ -60,7 +68,7 @@ link_view() {
   mkdir -p "$view"
   for w in "$@"; do
     local world
-    world=$(basename "$(dirname "$(realpath "$w")")")
+    world=$(world_of "$w")
     for f in "$w"/*; do ln -s "$(realpath "$f")" "$view/$world-$(basename "$f")"; done
   done
 }
@@ -83,10 +91,9 @@ evaluate sim-test "$view"
 sets+=(sim-test)
 if [ ${#worlds[@]} -gt 1 ]; then
   for w in "${worlds[@]}"; do
-    world=$(basename "$(dirname "$(realpath "$w")")")
+    world=$(world_of "$w")
     echo "== sim test split, $world"
-    grep -F "\"sequence\":\"$world-" "$out/sim-test.jsonl" > "$out/sim-$world.jsonl" || true
-    score "sim-$world" "$out/sim-$world.jsonl" "$view/$world"-*.csv
+    score_part "sim-$world" "\"sequence\":\"$world-" "$out/sim-test.jsonl" "$view/$world"-*.csv
     sets+=("sim-$world")
   done
 fi
@@ -104,8 +111,7 @@ if [ ${#profile_tests[@]} -gt 0 ]; then
   for d in "$profile_data"/*/; do
     profile=$(basename "$d")
     echo "== test worlds scanned by $profile"
-    grep -F "_$profile\"" "$out/profile-test.jsonl" > "$out/profile-$profile.jsonl" || true
-    score "profile-$profile" "$out/profile-$profile.jsonl" "$pview"/*_"$profile".csv
+    score_part "profile-$profile" "_$profile\"" "$out/profile-test.jsonl" "$pview"/*_"$profile".csv
     sets+=("profile-$profile")
   done
 else

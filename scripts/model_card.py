@@ -132,8 +132,9 @@ def card(report, ev, ev8):
         f"balanced {100 * allv.get('balanced_accuracy', 0):.1f}%, vote error {allv.get('vote_error_m', 0):.3f} m; "
         f"{per_class}.",
     ]
-    if validation_per_profile(val):
-        lines.append(f"- **Validation per sensor profile** (accuracy / balanced, cutouts): {validation_per_profile(val)}.")
+    val_profiles = validation_per_profile(val)
+    if val_profiles:
+        lines.append(f"- **Validation per sensor profile** (accuracy / balanced, cutouts): {val_profiles}.")
     onnx = report.get("onnx", {})
     if "int8" in onnx:
         dev = onnx["int8"].get("parity_max_abs_deviation", {})
@@ -150,7 +151,8 @@ def card(report, ev, ev8):
         profiles = profile_table(ev)
         if profiles:
             lines += ["", "Per sensor profile: the test split's worlds scanned by each built-in profile (`profile-*` sets of "
-                          "`scripts/evaluate_model.sh`, the first 500 scans of each test sequence), 0.5 m:", "", profiles]
+                          "`scripts/evaluate_model.sh`, the first `PROFILE_FRAMES` scans of each test sequence, 500 in "
+                          "`scripts/train_all.sh`), 0.5 m:", "", profiles]
         leigh = ev["sets"].get("leigh")
         if leigh:
             p5, p3 = radius_result(leigh, 0.5), radius_result(leigh, 0.3)

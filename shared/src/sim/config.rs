@@ -175,6 +175,11 @@ impl FurnitureMix {
             Kind::Post => self.post,
         }
     }
+
+    /// Every kind's weight, in the order of `Kind::ALL`.
+    pub fn weights(&self) -> [f64; 13] {
+        Kind::ALL.map(|k| self.weight(k))
+    }
 }
 
 impl Default for FurnitureMix {
@@ -318,7 +323,7 @@ impl WorldConfig {
             }
         }
         let f = &self.furniture;
-        let mix = Kind::ALL.map(|k| f.weight(k));
+        let mix = f.weights();
         if mix.iter().any(|w| !(w.is_finite() && *w >= 0.0)) || mix.iter().sum::<f64>() <= 0.0 {
             return Err("furniture weights must be >= 0 with a positive sum".into());
         }

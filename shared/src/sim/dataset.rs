@@ -131,14 +131,6 @@ pub fn write_dataset(spec: &DatasetSpec) -> Result<Vec<PathBuf>> {
     if spec.profiles.is_empty() {
         return Err(Error::Invalid("no sensor profile given".into()));
     }
-    if let Some(only) = &spec.only_split {
-        if !spec.split {
-            return Err(Error::Invalid(format!("only split '{only}' needs a split dataset (--split)")));
-        }
-        if !["train", "val", "test"].contains(&only.as_str()) {
-            return Err(Error::Invalid(format!("only split '{only}': need train, val or test")));
-        }
-    }
     let mut jobs = Vec::with_capacity(spec.sequences);
     let splits: Vec<(Option<&'static str>, u64, usize)> = if spec.split {
         let [tr, va, te] = split_sizes(spec.sequences)?;
@@ -146,6 +138,14 @@ pub fn write_dataset(spec: &DatasetSpec) -> Result<Vec<PathBuf>> {
     } else {
         vec![(None, 0, spec.sequences)]
     };
+    if let Some(only) = &spec.only_split {
+        if !spec.split {
+            return Err(Error::Invalid(format!("only split '{only}' needs a split dataset (--split)")));
+        }
+        if !splits.iter().any(|(s, _, _)| *s == Some(only.as_str())) {
+            return Err(Error::Invalid(format!("only split '{only}': need train, val or test")));
+        }
+    }
     let mut index = 0usize;
     for (split, code, count) in splits {
         for k in 0..count {

@@ -39,7 +39,8 @@ pub enum Kind {
 }
 
 impl Kind {
-    /// Every kind once (a test checks it), in no meaningful order.
+    /// Every kind once (a test checks it), in no meaningful order. A new variant fails
+    /// `FurnitureMix::weight`'s exhaustive match: add it here too.
     pub(crate) const ALL: [Kind; 13] = [
         Kind::Chair,
         Kind::Armchair,
@@ -58,16 +59,16 @@ impl Kind {
 
     /// Draws a kind with the mix's relative frequencies.
     pub fn sample(mix: &FurnitureMix, rng: &mut impl Rng) -> Kind {
-        let mut u = rng.random::<f64>() * Kind::ALL.iter().map(|&k| mix.weight(k)).sum::<f64>();
-        for k in Kind::ALL {
-            let w = mix.weight(k);
-            if u < w {
+        let w = mix.weights();
+        let mut u = rng.random::<f64>() * w.iter().sum::<f64>();
+        for (k, wk) in Kind::ALL.into_iter().zip(w) {
+            if u < wk {
                 return k;
             }
-            u -= w;
+            u -= wk;
         }
         // Only reached through rounding at the top end: the last kind with weight.
-        Kind::ALL.into_iter().rev().find(|&k| mix.weight(k) > 0.0).unwrap_or(Kind::Chair)
+        Kind::ALL.into_iter().zip(w).rev().find(|&(_, wk)| wk > 0.0).map_or(Kind::Chair, |(k, _)| k)
     }
 
     /// Whether a person may sit on it.
@@ -250,12 +251,6 @@ mod tests {
         for (i, a) in Kind::ALL.iter().enumerate() {
             assert!(!Kind::ALL[i + 1..].contains(a), "{a:?} twice in Kind::ALL");
         }
-        // Adding a variant breaks this match; add it to Kind::ALL (and grow the array) too.
-        let _ = |k: Kind| match k {
-            Kind::Chair | Kind::Armchair | Kind::Table | Kind::PedestalTable | Kind::Stool | Kind::Bin
-            | Kind::Plant | Kind::Trolley | Kind::Pole | Kind::Cabinet | Kind::Desk | Kind::OfficeChair
-            | Kind::Post => (),
-        };
     }
 
     #[test]
@@ -271,7 +266,7 @@ mod tests {
                 _ => (),
             }
         }
-        let total: f64 = Kind::ALL.iter().map(|&k| mix.weight(k)).sum();
+        let total: f64 = mix.weights().iter().sum();
         let share = posts as f64 / n as f64;
         assert!((share - 1.0 / total).abs() < 0.01, "posts {share:.3}, expected {:.3}", 1.0 / total);
     }
