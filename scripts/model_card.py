@@ -22,6 +22,13 @@ import sys
 CLASSES = ("wheelchair", "walker", "person", "agnostic")
 
 
+def objective_text(tuning: dict) -> str:
+    """What a `voting_tuning` record's `sum` adds up (earlier tunings used the paper's per-class sum)."""
+    if tuning.get("objective") == "per-class+agnostic":
+        return "per-class plus agnostic AUC sum"
+    return "per-class AUC sum"
+
+
 def load(path):
     try:
         with open(path) as f:
@@ -143,7 +150,7 @@ def card(report, ev, ev8):
     if meta and "voting_tuning" in meta.get("metrics", {}):
         vt = meta["metrics"]["voting_tuning"]
         lines.append(f"- **Voting**: tuned with `drow tune-voting` ({vt['trials']} trials, seed {vt['seed']}, "
-                     f"{vt['labelled_frames']} validation frames): per-class AUC sum {100 * vt['before']['sum']:.1f} → "
+                     f"{vt['labelled_frames']} validation frames): {objective_text(vt)} {100 * vt['before']['sum']:.1f} → "
                      f"{100 * vt['after']['sum']:.1f} at {vt['radius']} m.")
     if ev:
         lines += ["", "Detection quality (`drow eval` after joint voting; AUC / peak-F1 / EER in %):", "",

@@ -13,9 +13,17 @@
 //!    `step` 0.15 at first), a step that does not improve counts as a miss, and after
 //!    [`REFINE_PATIENCE`] misses in a row the step halves (down to 0.01).
 //!
-//! A trial's score is the sum over the classes that have labels of their AUC at the
-//! matching radius (a class with labels but no detections scores 0). Mode, split NMS radius
-//! and grid extent are kept from the starting parameters.
+//! A trial's score ([`Objective`]) is the sum over the classes that have labels of their AUC
+//! at the matching radius (a class with labels but no detections scores 0), by default plus
+//! the class-agnostic AUC: the per-class sum alone (the paper's objective) cannot see a
+//! class weight so low that it ruins the ranking across classes, and it took one model to
+//! person weight 0.06 (agnostic AUC 66 -> 55). Mode, split NMS radius and grid extent are
+//! kept from the starting parameters.
+//!
+//! The searched class weights are scaled so that the largest is 1. One common factor on all
+//! three changes no ranking (every vote, grid cell and detection score scales with it; the
+//! vote threshold is searched on its own), only the size of the published probabilities,
+//! which a consumer thresholds: the largest factor keeps them as large as they can be.
 
 use crate::dataset::{Class, Sequence};
 use crate::detections::Detection;
@@ -128,8 +136,8 @@ impl<'a> FrameCache<'a> {
     }
 
     /// The tuning objective of `params` at `radius`.
-    pub fn score(&self, params: &VotingParams, radius: f64, threads: usize) -> Result<Score> {
-        Ok(Score::of(&self.report(params, &[radius], threads)?))
+    pub fn score(&self, params: &VotingParams, objective: Objective, radius: f64, threads: usize) -> Result<Score> {
+        Ok(Score::of(&self.report(params, &[radius], threads)?, objective))
     }
 }
 
@@ -149,21 +157,46 @@ pub fn disambiguate_names(sequences: &mut [Sequence]) -> usize {
     renamed
 }
 
-/// Per-class AUCs at one radius and their sum over the classes with labels.
+/// What a trial maximises.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Objective {
+    /// The sum of the per-class AUCs (the paper's).
+    PerClass,
+    /// That sum plus the class-agnostic AUC.
+    #[default]
+    PerClassAndAgnostic,
+}
+
+impl Objective {
+    /// The name `drow tune-voting --objective` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::PerClass => "per-class",
+            Objective::PerClassAndAgnostic => "per-class+agnostic",
+        }
+    }
+}
+
+/// Per-class and agnostic AUCs at one radius and the objective's sum of them.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Score {
     /// AUC of wheelchair, walker, person (`None`: no labels, or no detections).
     pub auc: [Option<f64>; 3],
     /// Labels of each class.
     pub labels: [usize; 3],
-    /// Sum of the AUCs of the classes that have labels (missing AUC counts 0).
+    /// Class-agnostic AUC (`None`: no labels, or no detections).
+    pub agnostic: Option<f64>,
+    /// What `total` sums.
+    pub objective: Objective,
+    /// Sum of the AUCs of the classes that have labels (missing AUC counts 0), plus the
+    /// agnostic AUC where the objective includes it.
     pub total: f64,
 }
 
 impl Score {
     /// The objective from the first radius of an evaluation.
-    pub fn of(report: &EvalReport) -> Score {
-        let mut s = Score { auc: [None; 3], labels: [0; 3], total: 0.0 };
+    pub fn of(report: &EvalReport, objective: Objective) -> Score {
+        let mut s = Score { auc: [None; 3], labels: [0; 3], agnostic: None, objective, total: 0.0 };
         if let Some(r) = report.radii.first() {
             for (k, class) in FOREGROUND.iter().enumerate() {
                 if let Some(sc) = r.scopes.iter().find(|sc| sc.scope == Scope::Class(*class)) {
@@ -174,12 +207,19 @@ impl Score {
                     }
                 }
             }
+            if let Some(sc) = r.scopes.iter().find(|sc| sc.scope == Scope::Agnostic) {
+                s.agnostic = sc.metrics.auc;
+                if objective == Objective::PerClassAndAgnostic && sc.curve.n_labels > 0 {
+                    s.total += sc.metrics.auc.unwrap_or(0.0);
+                }
+            }
         }
         s
     }
 
-    /// `wheelchair 61.2 walker 70.3 person 55.0 (sum 186.5)`, in percent; classes without
-    /// labels are left out.
+    /// `wheelchair 61.2 walker 70.3 person 55.0 agnostic 60.1 (sum 246.6)`, in percent;
+    /// classes without labels are left out, and the agnostic AUC is in brackets where the
+    /// objective does not count it.
     pub fn summary(&self) -> String {
         let mut parts: Vec<String> = FOREGROUND
             .iter()
@@ -187,17 +227,25 @@ impl Score {
             .filter(|(_, (_, n))| *n > 0)
             .map(|(c, (a, _))| format!("{} {:.1}", c.name(), 100.0 * a.unwrap_or(0.0)))
             .collect();
+        let agnostic = 100.0 * self.agnostic.unwrap_or(0.0);
+        parts.push(match self.objective {
+            Objective::PerClassAndAgnostic => format!("agnostic {agnostic:.1}"),
+            Objective::PerClass => format!("[agnostic {agnostic:.1}]"),
+        });
         parts.push(format!("(sum {:.1})", 100.0 * self.total));
         parts.join(" ")
     }
 
-    /// `{"wheelchair": auc|null, ..., "sum": total}` (classes without labels: null).
+    /// `{"wheelchair": auc|null, ..., "agnostic": auc|null, "objective": name, "sum": total}`
+    /// (classes without labels: null).
     pub fn to_json(&self) -> serde_json::Value {
         let mut m = serde_json::Map::new();
         for (k, class) in FOREGROUND.iter().enumerate() {
             let v = if self.labels[k] > 0 { serde_json::json!(self.auc[k].unwrap_or(0.0)) } else { serde_json::Value::Null };
             m.insert(class.name().to_string(), v);
         }
+        m.insert("agnostic".into(), serde_json::json!(self.agnostic));
+        m.insert("objective".into(), serde_json::json!(self.objective.name()));
         m.insert("sum".into(), serde_json::json!(self.total));
         serde_json::Value::Object(m)
     }
@@ -273,17 +321,20 @@ impl SearchSpace {
         (self.blur_win[1] - self.blur_win[0]) / 2 + 1
     }
 
-    /// The parameters at unit-cube point `u`; fields the search does not touch come from `base`.
+    /// The parameters at unit-cube point `u`, class weights scaled to a largest of 1 (see the
+    /// module doc); fields the search does not touch come from `base`.
     fn params(&self, u: &[f64; DIMS], base: &VotingParams) -> VotingParams {
         let choices = self.win_choices();
         let win_index = ((u[1] * choices as f64) as usize).min(choices - 1);
+        let weights = [lin(self.class_weight, u[5]), lin(self.class_weight, u[6]), lin(self.class_weight, u[7])];
+        let largest = weights.iter().copied().fold(0.0, f64::max);
         VotingParams {
             blur_sigma: log(self.blur_sigma, u[0]),
             blur_win: self.blur_win[0] + 2 * win_index,
             bin_size: log(self.bin_size, u[2]),
             vote_collect_radius: lin(self.vote_collect_radius, u[3]),
             min_thresh: log(self.min_thresh, u[4]),
-            class_weights: [lin(self.class_weight, u[5]), lin(self.class_weight, u[6]), lin(self.class_weight, u[7])],
+            class_weights: if largest > 0.0 { weights.map(|w| w / largest) } else { weights },
             ..base.clone()
         }
     }
@@ -312,6 +363,8 @@ pub struct SearchOptions {
     pub trials: usize,
     /// Seed of every random draw.
     pub seed: u64,
+    /// What a trial maximises.
+    pub objective: Objective,
     /// Matching radius of the objective, metres.
     pub radius: f64,
     /// Share of the trials spent on random search (the rest refines), in `[0, 1]`.
@@ -324,7 +377,7 @@ pub struct SearchOptions {
 
 impl Default for SearchOptions {
     fn default() -> Self {
-        SearchOptions { trials: 200, seed: 0, radius: 0.5, random_fraction: 0.5, threads: 1, space: SearchSpace::default() }
+        SearchOptions { trials: 200, seed: 0, objective: Objective::default(), radius: 0.5, random_fraction: 0.5, threads: 1, space: SearchSpace::default() }
     }
 }
 
@@ -348,7 +401,7 @@ pub struct TuneOutcome {
     pub trials: usize,
 }
 
-/// Searches voting parameters maximising the per-class AUC sum on `cache` (see the module
+/// Searches voting parameters maximising `opts.objective` on `cache` (see the module
 /// doc). `progress(n, trial, improved)` is called after each trial.
 pub fn tune(
     cache: &FrameCache,
@@ -364,7 +417,7 @@ pub fn tune(
         return Err(Error::Invalid("no labelled frames to tune the voting parameters on".into()));
     }
     let space = &opts.space;
-    let start = Trial { score: cache.score(start, opts.radius, opts.threads)?, params: start.clone() };
+    let start = Trial { score: cache.score(start, opts.objective, opts.radius, opts.threads)?, params: start.clone() };
     let mut best = start.clone();
     let mut best_u = space.unit(&best.params);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed);
@@ -378,7 +431,7 @@ pub fn tune(
             std::array::from_fn(|k| (best_u[k] + normal.sample(&mut rng)).clamp(0.0, 1.0))
         };
         let params = space.params(&u, &best.params);
-        let trial = Trial { score: cache.score(&params, opts.radius, opts.threads)?, params };
+        let trial = Trial { score: cache.score(&params, opts.objective, opts.radius, opts.threads)?, params };
         let improved = trial.score.total > best.score.total;
         if improved {
             best = trial.clone();
@@ -461,6 +514,48 @@ mod tests {
     }
 
     #[test]
+    fn searched_class_weights_have_a_largest_of_one() {
+        let space = SearchSpace::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..100 {
+            let u: [f64; DIMS] = std::array::from_fn(|_| rng.random::<f64>());
+            let w = space.params(&u, &VotingParams::default()).class_weights;
+            assert!((w.iter().copied().fold(0.0, f64::max) - 1.0).abs() < 1e-12, "{w:?}");
+            assert!(w.iter().all(|&x| x >= space.class_weight[0] - 1e-12), "{w:?}");
+        }
+    }
+
+    #[test]
+    fn a_common_weight_factor_changes_no_auc() {
+        let (seqs, frames) = case();
+        let cache = FrameCache::from_frames(&seqs, frames).unwrap();
+        let p = VotingParams { class_weights: [0.3, 0.6, 0.9], min_thresh: 0.03, ..Default::default() };
+        let scaled = VotingParams { class_weights: [0.1, 0.2, 0.3], min_thresh: 0.01, ..p.clone() };
+        let (a, b) = (cache.score(&p, Objective::default(), 0.5, 1).unwrap(), cache.score(&scaled, Objective::default(), 0.5, 1).unwrap());
+        assert!(a.total > 1.0, "{}", a.summary());
+        for (x, y) in a.auc.iter().zip(&b.auc).chain([(&a.agnostic, &b.agnostic)]) {
+            assert_eq!(x.is_some(), y.is_some());
+            assert!((x.unwrap_or(0.0) - y.unwrap_or(0.0)).abs() < 1e-9, "{} vs {}", a.summary(), b.summary());
+        }
+    }
+
+    #[test]
+    fn the_objective_adds_the_agnostic_auc_or_not() {
+        let (seqs, frames) = case();
+        let cache = FrameCache::from_frames(&seqs, frames).unwrap();
+        let p = VotingParams { class_weights: [1.0, 0.05, 1.0], ..Default::default() };
+        let paper = cache.score(&p, Objective::PerClass, 0.5, 1).unwrap();
+        let both = cache.score(&p, Objective::PerClassAndAgnostic, 0.5, 1).unwrap();
+        let agnostic = both.agnostic.expect("labels and detections");
+        assert_eq!(paper.auc, both.auc);
+        assert!((paper.total - paper.auc[1].unwrap() - paper.auc[2].unwrap()).abs() < 1e-12);
+        assert!((both.total - paper.total - agnostic).abs() < 1e-12);
+        assert!(paper.summary().contains("[agnostic") && both.summary().contains(" agnostic "), "{} / {}", paper.summary(), both.summary());
+        assert_eq!(both.to_json()["objective"], "per-class+agnostic");
+        assert_eq!(paper.to_json()["agnostic"], serde_json::json!(agnostic));
+    }
+
+    #[test]
     fn shared_names_become_prefixes() {
         let (mut seqs, _) = case();
         seqs.push(seqs[0].clone());
@@ -476,7 +571,8 @@ mod tests {
     #[test]
     fn space_round_trips_and_validates() {
         let space = SearchSpace::default();
-        let p = VotingParams::default();
+        // The search's own points have a largest class weight of 1.
+        let p = VotingParams { class_weights: [0.4, 1.0, 0.7], ..Default::default() };
         let q = space.params(&space.unit(&p), &p);
         assert_eq!(q.blur_win, p.blur_win);
         for (a, b) in [(q.blur_sigma, p.blur_sigma), (q.bin_size, p.bin_size), (q.min_thresh, p.min_thresh), (q.class_weights[1], p.class_weights[1])] {

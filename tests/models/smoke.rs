@@ -40,6 +40,14 @@ fn smoke_trained_model_detects_scores_and_tunes() {
     let tuning = &model.meta().metrics["voting_tuning"];
     assert_eq!((tuning["trials"].as_u64(), tuning["seed"].as_u64()), (Some(8), Some(2)));
     assert!(tuning["after"]["sum"].as_f64().unwrap() >= tuning["before"]["sum"].as_f64().unwrap());
+    assert_eq!(tuning["objective"], "per-class+agnostic", "the default objective counts the agnostic AUC");
+    let agnostic = tuning["after"]["agnostic"].as_f64().expect("the agnostic AUC is recorded");
+    let per_class: f64 = ["wheelchair", "walker", "person"].iter().filter_map(|c| tuning["after"][c].as_f64()).sum();
+    assert!((tuning["after"]["sum"].as_f64().unwrap() - per_class - agnostic).abs() < 1e-9, "{tuning}");
+    if model.meta().voting != load(&s.fp32).unwrap().meta().voting {
+        let largest = model.meta().voting.class_weights.iter().copied().fold(0.0, f64::max);
+        assert!((largest - 1.0).abs() < 1e-12, "searched class weights have a largest of 1: {:?}", model.meta().voting.class_weights);
+    }
     // Everything but the voting (and its record) is the original's.
     let meta = |path| -> serde_json::Value {
         let text = read_metadata(path).unwrap().into_iter().find(|(k, _)| k == METADATA_KEY).unwrap().1;

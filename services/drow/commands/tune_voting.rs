@@ -9,7 +9,7 @@ use drow::model::{resolve_model_path, DrowModel, METADATA_KEY};
 use drow::onnx_props::{read_metadata, rewrite_metadata};
 use drow::runtime::{Device, RuntimeOptions};
 use drow::sensor::SensorProfile;
-use drow::tune::{disambiguate_names, tune, FrameCache, SearchOptions, Trial};
+use drow::tune::{disambiguate_names, tune, FrameCache, Objective, SearchOptions, Trial};
 use drow::voting::VotingParams;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -29,7 +29,12 @@ pub struct Args {
     /// Seed of the search (same seed and data: same result).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Matching radius of the objective (sum of per-class AUCs), metres.
+    /// What the search maximises: the per-class AUCs plus the class-agnostic AUC, or the
+    /// per-class AUCs alone (the paper's objective, blind to a class weight that ruins the
+    /// ranking across classes).
+    #[arg(long, value_enum, default_value_t = ObjectiveArg::PerClassAgnostic)]
+    objective: ObjectiveArg,
+    /// Matching radius of the objective, metres.
     #[arg(long, default_value_t = 0.5)]
     radius: f64,
     /// Share of the trials spent on random search before local refinement.
@@ -55,6 +60,24 @@ pub struct Args {
     /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
     #[arg(long, value_name = "PROFILE")]
     sensor: Option<String>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ObjectiveArg {
+    /// Per-class AUCs plus the class-agnostic AUC.
+    #[value(name = "per-class+agnostic")]
+    PerClassAgnostic,
+    /// The per-class AUCs alone (the paper's).
+    PerClass,
+}
+
+impl From<ObjectiveArg> for Objective {
+    fn from(a: ObjectiveArg) -> Self {
+        match a {
+            ObjectiveArg::PerClassAgnostic => Objective::PerClassAndAgnostic,
+            ObjectiveArg::PerClass => Objective::PerClass,
+        }
+    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -84,6 +107,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let search = SearchOptions {
         trials: args.trials,
         seed: args.seed,
+        objective: args.objective.into(),
         radius: args.radius,
         random_fraction: args.random_fraction,
         threads,
@@ -96,7 +120,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     })?;
     let secs = clock.elapsed().as_secs_f64();
-    println!("searched {} trials in {secs:.1} s (seed {}, radius {} m)", outcome.trials, args.seed, args.radius);
+    println!(
+        "searched {} trials in {secs:.1} s (seed {}, objective {}, radius {} m)",
+        outcome.trials,
+        args.seed,
+        Objective::from(args.objective).name(),
+        args.radius
+    );
     println!("before: {}", outcome.start.score.summary());
     println!("after:  {}", outcome.best.score.summary());
     println!("tuned voting parameters: {}", outcome.best.params.to_json());
@@ -111,7 +141,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "trials": outcome.trials,
         "seed": args.seed,
         "radius": args.radius,
-        "objective": "sum of per-class AUCs",
+        "objective": Objective::from(args.objective).name(),
         "before": outcome.start.score.to_json(),
         "after": outcome.best.score.to_json(),
         "wall_s": secs,
