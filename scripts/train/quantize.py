@@ -5,7 +5,9 @@ training shards, and compares fp32 and int8 on the validation cutouts. Needs no 
     .venv/bin/python scripts/train/quantize.py --model models/drow3-t1/drow3-t1.onnx --shards runs/shards-t1
 
 Writes NAME-int8.onnx and NAME-int8.parity-{input,probs,votes}.npy beside the model (the
-parity references are the fp32 model's PyTorch outputs).
+parity references are the fp32 model's PyTorch outputs), and updates the int8 entry of
+NAME.report.json there if it exists. The int8 model takes the fp32 model's metadata, its
+tuned voting included.
 """
 
 import os
@@ -33,7 +35,18 @@ def main() -> None:
     train, val = artifacts.shards_for_model(args.shards, args.val_shards, args.val_fraction, meta["cutout"], args.model,
                                             args.val_max)
     calibration = artifacts.pick_calibration(train, args.calibration, np.random.default_rng(args.seed))
-    artifacts.quantize_and_compare(args.model, calibration, val)
+    result = artifacts.quantize_and_compare(args.model, calibration, val)
+    report_path = args.model[:-len(".onnx")] + ".report.json" if args.model.endswith(".onnx") else None
+    if report_path and os.path.exists(report_path):
+        import json
+
+        with open(report_path, encoding="utf-8") as handle:
+            report = json.load(handle)
+        int8 = {k: v for k, v in result.items() if k != "metrics"}
+        report.setdefault("onnx", {})["int8"] = dict(int8, path=os.path.abspath(result["path"]))
+        with open(report_path, "w", encoding="utf-8") as handle:
+            json.dump(report, handle, indent=2)
+        print(f"[int8] updated {report_path}", flush=True)
 
 
 if __name__ == "__main__":

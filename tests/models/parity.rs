@@ -3,14 +3,19 @@
 //!
 //! Tolerance: fp32 models 1e-4 on probabilities and votes. int8 models are compared with the
 //! same PyTorch fp32 outputs, within the deviation their export measured with ONNX Runtime
-//! from Python (`metrics.parity_max_abs_deviation` in their metadata) plus 1e-4: the Rust
-//! side runs the same ONNX Runtime, so it may not drift further than that.
+//! from Python (`metrics.parity_max_abs_deviation` in their metadata) plus 0.01: the Rust
+//! side runs the same ONNX Runtime, whose int8 kernels differ by CPU (VNNI, AMX or neither) but
+//! add the 7-bit weights' products exactly on all of them. A model that saturates on this CPU
+//! (8-bit weights without VNNI: 0.92 against 0.41 recorded for the old `drow3-lf-t5-int8`)
+//! fails.
 
 use super::common::{load, repo};
 use drow::npy;
 use std::path::{Path, PathBuf};
 
 const FP32_TOLERANCE: f64 = 1e-4;
+/// Rounding of int8 kernels that differ between CPUs.
+const INT8_SLACK: f64 = 0.01;
 
 /// `NAME.parity-KIND.npy` beside `NAME.onnx`.
 fn parity_file(model: &Path, kind: &str) -> PathBuf {
@@ -44,7 +49,7 @@ pub fn check_parity(model: &Path) -> (f64, f64) {
             let get = |k: &str| {
                 recorded[k].as_f64().unwrap_or_else(|| panic!("{}: quantised model without metrics.parity_max_abs_deviation.{k}", model.display()))
             };
-            (get("probs") + FP32_TOLERANCE, get("votes") + FP32_TOLERANCE)
+            (get("probs") + INT8_SLACK, get("votes") + INT8_SLACK)
         }
     };
     assert!(

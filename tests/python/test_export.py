@@ -70,6 +70,26 @@ def _check_model(path, cutout, fusion, quantization, tolerance):
     return meta
 
 
+def _weight_range(path):
+    """The smallest and largest quantised weight of an int8 model (its int8 tensors of more
+    than one value; zero points are scalars)."""
+    from onnx import numpy_helper
+
+    weights = [numpy_helper.to_array(t) for t in onnx.load(path).graph.initializer
+               if t.data_type == onnx.TensorProto.INT8 and int(np.prod(t.dims)) > 1]
+    assert weights, f"{path}: no int8 weights"
+    return min(int(w.min()) for w in weights), max(int(w.max()) for w in weights)
+
+
+def test_shipped_int8_models_have_7_bit_weights():
+    """8-bit weights saturate ONNX Runtime's int8 convolutions on x86 CPUs without VNNI."""
+    models = sorted(f for f in os.listdir(os.path.join(REPO, "models")) if f.endswith("-int8.onnx"))
+    assert models, "no shipped int8 models"
+    for name in models:
+        low, high = _weight_range(os.path.join(REPO, "models", name))
+        assert -64 <= low and high <= 64, f"{name}: weights in [{low}, {high}], not 7 bits"
+
+
 @pytest.mark.parametrize("fusion,time_steps", [("none", 1), ("late", 3)])
 def test_smoke_train_and_export(tmp_path, fusion, time_steps):
     shards = write_fake_shards(str(tmp_path / "shards"), time_steps, ((600, "train", "sick-s300"),
@@ -90,6 +110,8 @@ def test_smoke_train_and_export(tmp_path, fusion, time_steps):
         {k: v for k, v in fp32.items() if k not in ("quantization", "metrics")}
     assert set(int8["metrics"]) >= {"val", "fp32_val", "parity_max_abs_deviation"}
     assert "QuantizeLinear" in {n.op_type for n in onnx.load(os.path.join(out, f"{name}-int8.onnx")).graph.node}
+    low, high = _weight_range(os.path.join(out, f"{name}-int8.onnx"))
+    assert -64 <= low and high <= 64 and high - low > 64, (low, high)
 
     with open(os.path.join(out, f"{name}.report.json")) as handle:
         report = json.load(handle)
@@ -103,6 +125,29 @@ def test_smoke_train_and_export(tmp_path, fusion, time_steps):
         reexported = os.path.join(tmp_path, "re", f"{name}.onnx")
         original_probs, _ = _run_onnx(os.path.join(out, f"{name}.onnx"), np.load(parity_paths(reexported)["input"]))
         np.testing.assert_allclose(original_probs, np.load(parity_paths(reexported)["probs"]), atol=TOLERANCE)
+        _check_requantization(os.path.join(out, f"{name}.onnx"), shards)
+
+
+def _check_requantization(fp32_path, shards):
+    """scripts/train/quantize.py on a tuned model: the int8 model takes its voting and the record
+    of the tuning, and the report's int8 entry follows."""
+    from drow_train.metadata import set_metadata
+
+    model = onnx.load(fp32_path)
+    meta = read_metadata(fp32_path)
+    meta["voting"] = dict(meta["voting"], class_weights=[1.0, 0.5, 0.75])
+    meta["metrics"] = dict(meta["metrics"], voting_tuning={"trials": 3, "objective": "per-class+agnostic"})
+    set_metadata(model, meta)
+    onnx.save(model, fp32_path)
+    done = _script("quantize.py", "--model", fp32_path, "--shards", shards)
+    assert done.returncode == 0, done.stdout + done.stderr
+    int8_path = fp32_path[:-len(".onnx")] + "-int8.onnx"
+    int8 = read_metadata(int8_path)
+    assert int8["voting"] == meta["voting"]
+    assert int8["metrics"]["voting_tuning"] == {"trials": 3, "objective": "per-class+agnostic"}
+    with open(fp32_path[:-len(".onnx")] + ".report.json") as handle:
+        report = json.load(handle)
+    assert report["onnx"]["int8"]["parity_max_abs_deviation"] == int8["metrics"]["parity_max_abs_deviation"]
 
 
 def test_early_fusion_exports_with_parity(tmp_path):

@@ -4,6 +4,11 @@ per-channel weights), calibrated on training cutouts, and its comparison with fp
 Only the convolutional trunk is quantised: the two small heads (Gemm) and the softmax stay
 in float, as they cost nothing and int8 steps on votes (metres) and probabilities (the
 voting thresholds) would show directly in the detections. Needs no PyTorch.
+
+Weights are quantised to 7 bits (`reduce_range`): on x86 CPUs without VNNI, ONNX Runtime's
+int8 convolutions add pairs of u8 x s8 products in 16 bits (VPMADDUBSW), which saturates with
+8-bit weights. Measured on such a CPU (AVX-512, no VNNI), the 8-bit `drow3-lf-t5-int8` was off
+the PyTorch fp32 probabilities by up to 0.92 (0.41 on a VNNI CPU); with 7-bit weights 0.20.
 """
 
 from __future__ import annotations
@@ -78,6 +83,7 @@ def quantize_model(fp32_path: str, calibration: np.ndarray, output_path: str | N
             quant_format=QuantFormat.QDQ,
             op_types_to_quantize=QUANTIZED_OPS,
             per_channel=True,
+            reduce_range=True,
             activation_type=QuantType.QInt8,
             weight_type=QuantType.QInt8,
             extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
@@ -104,10 +110,12 @@ def _drop_unused_opsets(model: onnx.ModelProto) -> None:
 
 
 def update_metrics(model_path: str, metrics: dict) -> None:
-    """Replaces the `metrics` of a model's `drow` metadata."""
+    """Replaces the `metrics` of a model's `drow` metadata, keeping the record of a voting
+    tuning (a re-quantised model keeps the voting it was tuned with)."""
     model = onnx.load(model_path)
     meta = get_metadata(model, model_path)
-    meta["metrics"] = metrics
+    tuning = meta.get("metrics", {}).get("voting_tuning")
+    meta["metrics"] = dict(metrics, voting_tuning=tuning) if tuning is not None else metrics
     set_metadata(model, meta)
     onnx.save(model, model_path)
 
