@@ -10,6 +10,7 @@ NAME.report.json there if it exists. The int8 model takes the fp32 model's metad
 tuned voting included.
 """
 
+import json
 import os
 import sys
 
@@ -38,8 +39,6 @@ def main() -> None:
     result = artifacts.quantize_and_compare(args.model, calibration, val)
     report_path = args.model[:-len(".onnx")] + ".report.json" if args.model.endswith(".onnx") else None
     if report_path and os.path.exists(report_path):
-        import json
-
         with open(report_path, encoding="utf-8") as handle:
             report = json.load(handle)
         int8 = {k: v for k, v in result.items() if k != "metrics"}
