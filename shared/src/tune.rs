@@ -158,17 +158,18 @@ pub fn disambiguate_names(sequences: &mut [Sequence]) -> usize {
 }
 
 /// What a trial maximises.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum Objective {
     /// The sum of the per-class AUCs (the paper's).
     PerClass,
-    /// That sum plus the class-agnostic AUC.
+    /// The sum of the per-class AUCs plus the class-agnostic AUC.
     #[default]
+    #[value(name = "per-class+agnostic")]
     PerClassAndAgnostic,
 }
 
 impl Objective {
-    /// The name `drow tune-voting --objective` takes.
+    /// The name `drow tune-voting --objective` takes (and the tuning record holds).
     pub fn name(self) -> &'static str {
         match self {
             Objective::PerClass => "per-class",
@@ -536,6 +537,14 @@ mod tests {
         for (x, y) in a.auc.iter().zip(&b.auc).chain([(&a.agnostic, &b.agnostic)]) {
             assert_eq!(x.is_some(), y.is_some());
             assert!((x.unwrap_or(0.0) - y.unwrap_or(0.0)).abs() < 1e-9, "{} vs {}", a.summary(), b.summary());
+        }
+    }
+
+    #[test]
+    fn objective_names_are_the_cli_values() {
+        use clap::ValueEnum;
+        for o in Objective::value_variants() {
+            assert_eq!(Objective::from_str(o.name(), false), Ok(*o));
         }
     }
 

@@ -32,8 +32,8 @@ pub struct Args {
     /// What the search maximises: the per-class AUCs plus the class-agnostic AUC, or the
     /// per-class AUCs alone (the paper's objective, blind to a class weight that ruins the
     /// ranking across classes).
-    #[arg(long, value_enum, default_value_t = ObjectiveArg::PerClassAgnostic)]
-    objective: ObjectiveArg,
+    #[arg(long, value_enum, default_value_t = Objective::PerClassAndAgnostic)]
+    objective: Objective,
     /// Matching radius of the objective, metres.
     #[arg(long, default_value_t = 0.5)]
     radius: f64,
@@ -60,24 +60,6 @@ pub struct Args {
     /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
     #[arg(long, value_name = "PROFILE")]
     sensor: Option<String>,
-}
-
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum ObjectiveArg {
-    /// Per-class AUCs plus the class-agnostic AUC.
-    #[value(name = "per-class+agnostic")]
-    PerClassAgnostic,
-    /// The per-class AUCs alone (the paper's).
-    PerClass,
-}
-
-impl From<ObjectiveArg> for Objective {
-    fn from(a: ObjectiveArg) -> Self {
-        match a {
-            ObjectiveArg::PerClassAgnostic => Objective::PerClassAndAgnostic,
-            ObjectiveArg::PerClass => Objective::PerClass,
-        }
-    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -107,7 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let search = SearchOptions {
         trials: args.trials,
         seed: args.seed,
-        objective: args.objective.into(),
+        objective: args.objective,
         radius: args.radius,
         random_fraction: args.random_fraction,
         threads,
@@ -124,7 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "searched {} trials in {secs:.1} s (seed {}, objective {}, radius {} m)",
         outcome.trials,
         args.seed,
-        Objective::from(args.objective).name(),
+        args.objective.name(),
         args.radius
     );
     println!("before: {}", outcome.start.score.summary());
@@ -141,7 +123,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "trials": outcome.trials,
         "seed": args.seed,
         "radius": args.radius,
-        "objective": Objective::from(args.objective).name(),
+        "objective": args.objective.name(),
         "before": outcome.start.score.to_json(),
         "after": outcome.best.score.to_json(),
         "wall_s": secs,
