@@ -19,7 +19,7 @@
 #
 # Every size is an environment variable (defaults = the CPU recipe of the shipped models):
 #   SEQ_CARE=16 SEQ_OFFICE=6 SEQ_HALL=6 FRAMES=1500 PROFILE_FRAMES=500 LABEL_EVERY=5 NEGATIVES=200
-#   STEPS=2000 (CPU, T=1) / T5_STEPS=2500 (CPU, T=5) / GPU_STEPS=20000, TUNE_TRIALS=200,
+#   STEPS=6000 (CPU, T=1) / T5_STEPS=2500 (CPU, T=5) / GPU_STEPS=20000, TUNE_TRIALS=200,
 #   THREADS=0 (all cores), TUNE_T5=1 (0: keep the paper's voting for T=5 models; tuning runs
 #   the T=5 network on every validation frame, ~20 minutes on 2 CPU cores)
 set -euo pipefail
@@ -43,7 +43,7 @@ scale=1; [ "$gpu" = 1 ] && scale="${GPU_DATA_SCALE:-2}"
 seq_care=$(( ${SEQ_CARE:-16} * scale )); seq_office=$(( ${SEQ_OFFICE:-6} * scale )); seq_hall=$(( ${SEQ_HALL:-6} * scale ))
 frames="${FRAMES:-1500}"; label_every="${LABEL_EVERY:-5}"; negatives="${NEGATIVES:-200}"
 threads="${THREADS:-0}"; trials="${TUNE_TRIALS:-200}"
-if [ "$gpu" = 1 ]; then steps="${GPU_STEPS:-20000}"; device=cuda; else steps="${STEPS:-2000}"; device=cpu; fi
+if [ "$gpu" = 1 ]; then steps="${GPU_STEPS:-20000}"; device=cuda; else steps="${STEPS:-6000}"; device=cpu; fi
 py=.venv/bin/python
 [ -x "$py" ] || { echo "train_all.sh: $py is missing: run scripts/setup.sh --train" >&2; exit 1; }
 cargo build --release --bin drow
@@ -103,9 +103,10 @@ for name in "${names[@]}"; do
   case "$name" in *-lf-*) fusion=late ;; *-ef-*) fusion=early ;; esac
   dir="$runs/$name"
 
-  # 3. Training and export. A late-fusion T=5 step costs ~3x a T=1 step on the CPU (0.8 s vs
-  #    0.27 s), but 1000 steps left drow3-lf-t5 behind drow3-t1 on persons and 2500 put it ahead
-  #    on every class (34 min). A gentler decay (to 1e-5), fewer validation cutouts.
+  # 3. Training and export. drow3-t1 gained on every class and most on the real scans from 2000
+  #    to 6000 steps (docs/sim-to-real.md). A late-fusion T=5 step costs ~3x a T=1 step on the
+  #    CPU (0.65 s vs 0.23 s); 1000 steps left drow3-lf-t5 behind a 2000-step drow3-t1, 2500 put it
+  #    ahead. A gentler decay (to 1e-5), fewer validation cutouts.
   model_steps="$steps"; extra=()
   if [ "$fusion" != none ] && [ "$gpu" = 0 ]; then
     model_steps="${T5_STEPS:-2500}"; extra=(--lr-final 1e-5 --val-max 30000)
