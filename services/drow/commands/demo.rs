@@ -15,15 +15,17 @@ use std::time::{Duration, Instant};
 
 /// The embedded service set (`config/demo.toml`).
 const DEMO_CONFIG: &str = include_str!("../../../config/demo.toml");
-/// The model shipped for the demo.
-const DEMO_MODEL: &str = "drow3-t1";
+/// The model shipped for the demo: int8 keeps up with the 12.5 Hz scanner on one inference
+/// thread (48 ms per 450-beam scan here; fp32 takes 130 ms and drops 40% of the scans), at the
+/// same detection quality (models/README.md).
+const DEMO_MODEL: &str = "drow3-t1-int8";
 
 #[derive(clap::Args)]
 pub struct Args {
     /// How long to run, seconds (Ctrl-C ends early).
     #[arg(long, default_value_t = 15.0)]
     duration: f64,
-    /// Model instead of the shipped models/drow3-t1.onnx.
+    /// Model instead of the shipped models/drow3-t1-int8.onnx.
     #[arg(long, value_name = "M.onnx")]
     model: Option<String>,
     /// World preset of the simulator (care-home-aisle, office, open-hall).
@@ -52,7 +54,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         // Without a model the demo still shows the live transport: the simulator's scans only.
         eprintln!(
-            "drow demo: model {} not found (the trained model is committed as models/drow3-t1.onnx; or pass --model); \
+            "drow demo: model {} not found (the trained model is committed as models/drow3-t1-int8.onnx; or pass --model); \
              running the scan stage alone — no detections",
             model.display()
         );
