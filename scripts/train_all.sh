@@ -105,9 +105,9 @@ for name in "${names[@]}"; do
 
   # 3. Training and export. drow3-t1 gained on every class and most on the real scans from 2000
   #    to 6000 steps; 12000 gained on the simulator only and lost on the real scans
-  #    (docs/sim-to-real.md). A late-fusion T=5 step costs ~3x a T=1 step on the
-  #    CPU (0.65 s vs 0.23 s); 1000 steps left drow3-lf-t5 behind a 2000-step drow3-t1, 2500 put it
-  #    ahead. A gentler decay (to 1e-5), fewer validation cutouts.
+  #    (docs/sim-to-real.md). A late-fusion T=5 step costs ~2.5x a T=1 step on the CPU (0.65 s
+  #    vs 0.26 s as train.py logs them on 2 VNNI cores); 1000 steps left drow3-lf-t5 behind a
+  #    2000-step drow3-t1, 2500 put it ahead. A gentler decay (to 1e-5), fewer validation cutouts.
   model_steps="$steps"; extra=()
   if [ "$fusion" != none ] && [ "$gpu" = 0 ]; then
     model_steps="${T5_STEPS:-2500}"; extra=(--lr-final 1e-5 --val-max 30000)
