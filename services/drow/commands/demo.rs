@@ -15,10 +15,6 @@ use std::time::{Duration, Instant};
 
 /// The embedded service set (`config/demo.toml`).
 const DEMO_CONFIG: &str = include_str!("../../../config/demo.toml");
-/// The model shipped for the demo: int8 keeps up with the 12.5 Hz scanner on one inference
-/// thread (48 ms per 450-beam scan here; fp32 takes 130 ms and drops 40% of the scans), at the
-/// same detection quality (models/README.md).
-const DEMO_MODEL: &str = "drow3-t1-int8";
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -47,7 +43,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(w) = &args.world {
         config.source.world = Some(w.clone());
     }
-    let model = resolve_model_path(args.model.as_deref().unwrap_or(DEMO_MODEL));
+    // The demo's model is the one config/demo.toml names, found among the shipped models by its
+    // name so the demo runs from any directory.
+    let shipped = config.model.as_deref().and_then(Path::file_stem).and_then(|s| s.to_str()).map(str::to_owned);
+    let name = args.model.or(shipped).context("config/demo.toml (embedded) names no model")?;
+    let model = resolve_model_path(&name);
     let with_model = model.exists();
     if with_model {
         config.model = Some(model.clone());
