@@ -46,7 +46,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let mut output = node.output::<Cutouts>(params.len(768))?;
     tracing::info!("{} -> {} ({} mode), cutouts {}", input.name(), output.name(), args.stage.mode, params.to_json());
     let summary = drow::stages::cutouts::run(&mut input, &mut output, &params, args.stage.mode)?;
-    println!("{summary}");
+    drow::logging::print_line(&summary.to_string());
     Ok(())
 }
 

@@ -44,6 +44,11 @@ enum Command {
 fn main() -> ExitCode {
     drow::logging::init();
     let cli = Cli::parse();
+    // The long-running commands handle a closed output themselves (they must stop their
+    // services cleanly); every other command ends silently when its reader goes away.
+    if !matches!(cli.command, Command::Launch(_) | Command::Demo(_)) {
+        drow::logging::default_sigpipe();
+    }
     let result: anyhow::Result<()> = match cli.command {
         Command::Sensors(a) => commands::sensors::run(a),
         Command::Cutouts(a) => commands::cutouts::run(a),
@@ -57,12 +62,6 @@ fn main() -> ExitCode {
         Command::Demo(a) => commands::demo::run(a),
         Command::Profile(a) => commands::profile::run(a),
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            // One clear line (with its causes), never a panic trace.
-            eprintln!("drow: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    // One clear line (with its causes), never a panic trace.
+    drow::logging::exit("drow", result)
 }

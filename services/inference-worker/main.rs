@@ -62,7 +62,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         shard.replicas
     );
     let summary = drow::stages::inference::run(&mut input, &mut output, &mut model, shard, args.stage.mode)?;
-    println!("{summary}");
+    drow::logging::print_line(&summary.to_string());
     Ok(())
 }
 

@@ -106,7 +106,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         ..Default::default()
     };
     let summary = ingest::run(scans.as_mut(), &mut output, &ingest_options).context("replay failed")?;
-    println!("scan-ingest: {summary}");
+    drow::logging::print_line(&format!("scan-ingest: {summary}"));
     Ok(())
 }
 

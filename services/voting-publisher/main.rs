@@ -74,9 +74,9 @@ fn run(args: Args) -> anyhow::Result<()> {
     tracing::info!("{} -> {} ({} mode)", input.name(), output.name(), args.stage.mode);
     let summary = drow::stages::voting::run(&mut input, &args.stage.prefix, args.stage.transport()?, &mut output, voter, sinks, args.stage.mode)?;
     if to_stdout {
-        eprintln!("{summary}");
+        drow::logging::eprint_line(&summary.to_string());
     } else {
-        println!("{summary}");
+        drow::logging::print_line(&summary.to_string());
     }
     Ok(())
 }

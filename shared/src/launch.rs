@@ -375,8 +375,10 @@ fn spawn(plan: &Planned) -> std::io::Result<Child> {
     if let Some(stderr) = child.stderr.take() {
         let label = plan.label.clone();
         std::thread::spawn(move || {
+            // Keeps draining even when the launcher's own stderr is closed: a child must never
+            // block on (or die of) a full log pipe because nobody reads the launcher's output.
             for line in std::io::BufReader::new(stderr).lines().map_while(std::result::Result::ok) {
-                eprintln!("[{label}] {line}");
+                crate::logging::eprint_line(&format!("[{label}] {line}"));
             }
         });
     }

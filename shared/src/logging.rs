@@ -13,7 +13,33 @@ pub fn init() {
         .with_writer(std::io::stderr)
         // Colours only on a terminal: launcher-forwarded and captured logs stay plain text.
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        // tracing reports a failed write with `eprintln!`, which panics on a closed stderr
+        // (`drow launch ... 2>&1 | head`): a log line that cannot be written is dropped instead.
+        .log_internal_errors(false)
         .try_init();
+}
+
+/// Writes one line to stdout, dropping it when stdout is closed (a consumer such as `| head`
+/// went away): a service's exit summary must not turn a clean stop into a panic.
+/// Returns false when the line could not be written.
+pub fn print_line(line: &str) -> bool {
+    use std::io::Write;
+    writeln!(std::io::stdout().lock(), "{line}").is_ok()
+}
+
+/// [`print_line`] for stderr.
+pub fn eprint_line(line: &str) -> bool {
+    use std::io::Write;
+    writeln!(std::io::stderr().lock(), "{line}").is_ok()
+}
+
+/// Restores the default action of SIGPIPE, which Rust's runtime ignores: a one-shot command
+/// whose reader went away (`drow sensors | head -1`) then ends as `cat` does, silently, instead
+/// of panicking in `println!`. Not for long-running commands that must outlive their readers
+/// (`drow launch`, `drow demo`).
+pub fn default_sigpipe() {
+    // SAFETY: signal(2) with SIG_DFL, before any thread that writes to a pipe starts.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
 }
 
 /// The exit of a binary: success, or the error (with its causes) on one stderr line
@@ -22,7 +48,7 @@ pub fn exit<E: std::fmt::Display>(binary: &str, result: Result<(), E>) -> std::p
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("{binary}: error: {e:#}");
+            eprint_line(&format!("{binary}: error: {e:#}"));
             std::process::ExitCode::FAILURE
         }
     }

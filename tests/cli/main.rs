@@ -3,4 +3,5 @@
 mod common;
 mod cutouts;
 mod eval;
+mod pipes;
 mod sim;

@@ -1,5 +1,9 @@
 //! Helpers: unique prefixes, spawning services, subscribing from the test process, bags.
 
+#[path = "../support/processes.rs"]
+mod processes;
+pub use processes::*;
+
 use drow::contract::{Mode, Scans, SensorGeometry, Stage};
 use drow::rosbag::{BagWriter, LaserScan, RosHeader};
 use drow::transport::{Input, Next, StageNode, TransportOptions};
@@ -103,32 +107,6 @@ pub fn replay(input: &mut Input<Scans>, args: &[&str], per_frame: Duration) -> R
     let received = collect(input, Duration::from_secs(8), per_frame);
     let status = wait_with_timeout(&mut child, Duration::from_secs(5)).expect("scan-ingest exits");
     Replay { ok: status.success(), stdout: out.join().unwrap(), stderr: err.join().unwrap(), received }
-}
-
-/// Waits for a child with a timeout; kills it on timeout.
-pub fn wait_with_timeout(child: &mut Child, timeout: Duration) -> Option<std::process::ExitStatus> {
-    let deadline = Instant::now() + timeout;
-    while Instant::now() < deadline {
-        if let Some(s) = child.try_wait().expect("wait") {
-            return Some(s);
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    None
-}
-
-/// Sends a signal to a process.
-pub fn signal(pid: u32, sig: libc::c_int) {
-    // SAFETY: kill(2) with a pid the test started.
-    unsafe { libc::kill(pid as libc::pid_t, sig) };
-}
-
-/// True if a process with this pid exists (and is not a zombie of ours).
-pub fn alive(pid: u32) -> bool {
-    // SAFETY: signal 0 only checks for existence.
-    unsafe { libc::kill(pid as libc::pid_t, 0) == 0 }
 }
 
 /// Streams a child's stderr lines into a channel (and echoes them for failing-test logs).

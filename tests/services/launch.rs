@@ -1,4 +1,6 @@
-//! `drow launch`: a killed child is restarted, SIGTERM stops everything, missing stages are named.
+//! `drow launch`: a killed child is restarted, SIGTERM stops everything, missing stages are named;
+//! a closed log pipe neither kills the launcher nor blocks its children, and a terminal's Ctrl-C
+//! (SIGINT to the whole group) stops them all.
 
 use crate::common::*;
 use drow::contract::Mode;
@@ -105,4 +107,52 @@ fn shipped_configs_parse_and_name_all_four_stages() {
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(text.contains("scan-ingest.0:") && text.contains("--prefix"), "{text}");
     }
+}
+
+#[test]
+fn the_launcher_outlives_a_closed_log_pipe_and_stops_all_on_a_group_sigint() {
+    use std::io::BufRead;
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("l.bag");
+    write_scan_bag(&bag, &[16; 40]);
+    let prefix = unique_prefix("closedlog");
+    let config = write_config(dir.path(), &prefix, &bag, "");
+    let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
+    // Its own process group, as a shell pipeline's `drow launch ... 2>&1 | head` is.
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow"))
+        .args(["launch", "--config", config.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .unwrap();
+    // Read the log up to the child's start, then close it: nobody reads the launcher any more.
+    let stderr = launcher.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        std::io::BufReader::new(stderr).lines().map_while(Result::ok).find(|l| l.contains("started scan-ingest.0 (pid ")).map(|l| pid_of(&l))
+    });
+    let first = reader.join().unwrap().expect("child started");
+    let a = next_frame(&mut input, Duration::from_secs(5)).expect("the child publishes");
+
+    // The launcher now logs the death and the restart into the closed pipe, and the new child's
+    // log lines go through its forwarding thread into the same closed pipe.
+    signal(first, libc::SIGKILL);
+    let b = loop {
+        let h = next_frame(&mut input, Duration::from_secs(5)).expect("the child is restarted and publishes");
+        if h.stream_id != a.stream_id {
+            break h;
+        }
+    };
+    assert!(alive(launcher.id()), "the launcher died of its closed log pipe");
+    let children = children_of(launcher.id());
+    assert_eq!(children.len(), 1, "one restarted child: {children:?}");
+    assert_ne!(children[0], first);
+    assert!(next_frame(&mut input, Duration::from_secs(3)).is_some_and(|h| h.stream_id == b.stream_id), "the restarted child keeps publishing");
+
+    // Ctrl-C in a terminal: SIGINT to the whole group at once.
+    // SAFETY: kill(2) on the process group the test created.
+    unsafe { libc::kill(-(launcher.id() as libc::pid_t), libc::SIGINT) };
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(5)).expect("the launcher stops on a group SIGINT");
+    assert!(status.success(), "{status:?}");
+    assert!(!alive(children[0]), "the child was stopped with the launcher");
 }

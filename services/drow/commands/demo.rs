@@ -5,6 +5,7 @@
 use anyhow::Context;
 use drow::contract::{Mode, Stage};
 use drow::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
+use drow::logging::print_line;
 use drow::model::resolve_model_path;
 use drow::profile::{spawn_collectors, Profiler};
 use drow::transport::shutdown_requested;
@@ -81,17 +82,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let (stop, policy, timeout) = (stop.clone(), config.restart.clone(), Duration::from_millis(config.stop_timeout_ms));
         std::thread::spawn(move || supervise(plans, &policy, timeout, move || stop.load(Ordering::Relaxed) || shutdown_requested()))
     };
-    println!(
+    // A closed stdout (`drow demo | head`) ends the demo as its end time would: the services
+    // are stopped and the command succeeds.
+    let mut reader_gone = !print_line(&format!(
         "drow demo: simulator ({}, {}) -> {} on drow/{}/*, for {:.0} s",
         config.source.world.as_deref().unwrap_or("care-home-aisle"),
         config.sensor,
         if with_model { model.display().to_string() } else { "no model".into() },
         config.prefix,
         args.duration
-    );
+    ));
     let mut profiler = Profiler::new(false);
     let end = Instant::now() + Duration::from_secs_f64(args.duration);
-    while Instant::now() < end && !shutdown_requested() && !supervisor.is_finished() {
+    while !reader_gone && Instant::now() < end && !shutdown_requested() && !supervisor.is_finished() {
         let Ok(obs) = rx.recv_timeout(Duration::from_millis(50)) else { continue };
         profiler.observe(&obs);
         let h = &obs.header;
@@ -107,10 +110,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     .map(|d| format!("({:+.2}, {:+.2})", d.x_ros, d.y_ros))
                     .collect();
                 let e2e = h.latency_to(Stage::VotingPublisher).map_or(0.0, |ns| ns as f64 * 1e-6);
-                println!("frame {:>4} seq {:>4}  {:>3} detections, persons (ROS x, y m): {}  [{e2e:.0} ms]", h.frame, h.seq, obs.detections.len(), if persons.is_empty() { "-".into() } else { persons.join(" ") });
+                let persons = if persons.is_empty() { "-".into() } else { persons.join(" ") };
+                reader_gone = !print_line(&format!("frame {:>4} seq {:>4}  {:>3} detections, persons (ROS x, y m): {persons}  [{e2e:.0} ms]", h.frame, h.seq, obs.detections.len()));
             }
             Stage::ScanIngest if !with_model && h.frame % 10 == 0 => {
-                println!("frame {:>4} seq {:>4}  scan of {} beams", h.frame, h.seq, h.sensor.n_beams);
+                reader_gone = !print_line(&format!("frame {:>4} seq {:>4}  scan of {} beams", h.frame, h.seq, h.sensor.n_beams));
             }
             _ => {}
         }
@@ -118,11 +122,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     stop.store(true, Ordering::Relaxed);
     let summary = supervisor.join().map_err(|_| anyhow::anyhow!("the supervisor thread panicked"))?.context("supervising the demo set")?;
     collectors.stop()?;
-    println!();
-    print!("{}", profiler.report());
+    print_line(&format!("\n{}", profiler.report().to_string().trim_end()));
     for (label, restarts, _) in &summary.processes {
         if *restarts > 0 {
-            println!("{label}: restarted {restarts} time(s)");
+            print_line(&format!("{label}: restarted {restarts} time(s)"));
         }
     }
     Ok(())

@@ -36,7 +36,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let plans = plan(&config, &args.config, &bin_dir)?;
     if args.dry_run {
         for p in &plans {
-            println!("{}: {}", p.label, p.command_line());
+            drow::logging::print_line(&format!("{}: {}", p.label, p.command_line()));
         }
     }
     check_binaries(&plans, &args.config)?;
@@ -50,7 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         drow::transport::shutdown_requested,
     )?;
     for (label, restarts, exit) in &summary.processes {
-        eprintln!("drow launch: {label}: {} restart(s), last exit: {}", restarts, exit.as_deref().unwrap_or("still running"));
+        drow::logging::eprint_line(&format!("drow launch: {label}: {} restart(s), last exit: {}", restarts, exit.as_deref().unwrap_or("still running")));
     }
     if summary.failed {
         bail!("a stage failed and was not restarted");
