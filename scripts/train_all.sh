@@ -19,7 +19,7 @@
 #
 # Every size is an environment variable (defaults = the CPU recipe of the shipped models):
 #   SEQ_CARE=16 SEQ_OFFICE=6 SEQ_HALL=6 FRAMES=1500 PROFILE_FRAMES=500 LABEL_EVERY=5 NEGATIVES=200
-#   STEPS=6000 (CPU, T=1) / T5_STEPS=2500 (CPU, T=5) / GPU_STEPS=20000, TUNE_TRIALS=200,
+#   STEPS=6000 (CPU, T=1) / T5_STEPS=5000 (CPU, T=5) / GPU_STEPS=20000, TUNE_TRIALS=200,
 #   THREADS=0 (all cores), TUNE_T5=1 (0: keep the paper's voting for T=5 models; tuning runs
 #   the T=5 network on every validation frame, ~20 minutes on 2 CPU cores)
 set -euo pipefail
@@ -105,12 +105,13 @@ for name in "${names[@]}"; do
 
   # 3. Training and export. drow3-t1 gained on every class and most on the real scans from 2000
   #    to 6000 steps; 12000 gained on the simulator only and lost on the real scans
-  #    (docs/sim-to-real.md). A late-fusion T=5 step costs ~2.5x a T=1 step on the CPU (0.65 s
-  #    vs 0.26 s as train.py logs them on 2 VNNI cores); 1000 steps left drow3-lf-t5 behind a
-  #    2000-step drow3-t1, 2500 put it ahead. A gentler decay (to 1e-5), fewer validation cutouts.
+  #    (docs/sim-to-real.md). A late-fusion T=5 step costs ~2.5x a T=1 step on the CPU (0.65-0.8 s
+  #    vs 0.26 s as train.py logs them on 2 VNNI cores; 5000 steps took 64 min); drow3-lf-t5 kept
+  #    gaining on the real scans with steps: Leigh person AUC 30.7 / 37.2 / 43.5 after
+  #    1000 / 2500 / 5000. A gentler decay (to 1e-5), fewer validation cutouts.
   model_steps="$steps"; extra=()
   if [ "$fusion" != none ] && [ "$gpu" = 0 ]; then
-    model_steps="${T5_STEPS:-2500}"; extra=(--lr-final 1e-5 --val-max 30000)
+    model_steps="${T5_STEPS:-5000}"; extra=(--lr-final 1e-5 --val-max 30000)
   fi
   say "training $name ($fusion fusion, $model_steps steps on $device)"
   "$py" scripts/train/train.py --shards "$shards" --out "$dir" --name "$name" --fusion "$fusion" \
