@@ -39,19 +39,24 @@ args = ["{{source}}", "--sensor", "{{sensor}}"]
     config
 }
 
-#[test]
-fn the_launcher_restarts_a_killed_child_and_stops_all_on_sigterm() {
+/// A launch config of one `scan-ingest` looping over a 40-scan bag, on a prefix of its own:
+/// (the folder holding both, the prefix, `drow launch` with piped stderr, not yet spawned).
+fn looping_bag_set(tag: &str) -> (tempfile::TempDir, String, Command) {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("l.bag");
     write_scan_bag(&bag, &[16; 40]);
-    let prefix = unique_prefix("launch");
+    let prefix = unique_prefix(tag);
     let config = write_config(dir.path(), &prefix, &bag, "");
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow"));
+    launcher.args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::piped());
+    (dir, prefix, launcher)
+}
+
+#[test]
+fn the_launcher_restarts_a_killed_child_and_stops_all_on_sigterm() {
+    let (_dir, prefix, mut launcher) = looping_bag_set("launch");
     let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
-    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow"))
-        .args(["launch", "--config", config.to_str().unwrap()])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut launcher = launcher.spawn().unwrap();
     let lines = stderr_lines(&mut launcher);
     let started = wait_for_line(&lines, "started scan-ingest.0 (pid ", Duration::from_secs(5)).expect("child started");
     let first = pid_of(&started);
@@ -113,19 +118,10 @@ fn shipped_configs_parse_and_name_all_four_stages() {
 fn the_launcher_outlives_a_closed_log_pipe_and_stops_all_on_a_group_sigint() {
     use std::io::BufRead;
     use std::os::unix::process::CommandExt;
-    let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("l.bag");
-    write_scan_bag(&bag, &[16; 40]);
-    let prefix = unique_prefix("closedlog");
-    let config = write_config(dir.path(), &prefix, &bag, "");
+    let (_dir, prefix, mut launcher) = looping_bag_set("closedlog");
     let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
     // Its own process group, as a shell pipeline's `drow launch ... 2>&1 | head` is.
-    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow"))
-        .args(["launch", "--config", config.to_str().unwrap()])
-        .stderr(Stdio::piped())
-        .process_group(0)
-        .spawn()
-        .unwrap();
+    let mut launcher = launcher.process_group(0).spawn().unwrap();
     // Read the log up to the child's start, then close it: nobody reads the launcher any more.
     let stderr = launcher.stderr.take().unwrap();
     let reader = std::thread::spawn(move || {
