@@ -145,9 +145,8 @@ fn the_launcher_outlives_a_closed_log_pipe_and_stops_all_on_a_group_sigint() {
     assert_ne!(children[0], first);
     assert!(next_frame(&mut input, Duration::from_secs(3)).is_some_and(|h| h.stream_id == b.stream_id), "the restarted child keeps publishing");
 
-    // Ctrl-C in a terminal: SIGINT to the whole group at once.
-    // SAFETY: kill(2) on the process group the test created.
-    unsafe { libc::kill(-(launcher.id() as libc::pid_t), libc::SIGINT) };
+    // Ctrl-C in a terminal: SIGINT to the whole group at once (the launcher leads it).
+    signal_group(launcher.id(), libc::SIGINT);
     let status = wait_with_timeout(&mut launcher, Duration::from_secs(5)).expect("the launcher stops on a group SIGINT");
     assert!(status.success(), "{status:?}");
     assert!(!alive(children[0]), "the child was stopped with the launcher");

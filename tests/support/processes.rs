@@ -25,6 +25,12 @@ pub fn signal(pid: u32, sig: libc::c_int) {
     unsafe { libc::kill(pid as libc::pid_t, sig) };
 }
 
+/// Sends a signal to every process of a group, as a terminal's Ctrl-C does.
+pub fn signal_group(pgid: u32, sig: libc::c_int) {
+    // SAFETY: kill(2) with the negated id of a process group the test created.
+    unsafe { libc::kill(-(pgid as libc::pid_t), sig) };
+}
+
 /// True if a process with this pid exists (and is not a zombie of ours).
 pub fn alive(pid: u32) -> bool {
     // SAFETY: signal 0 only checks for existence.
