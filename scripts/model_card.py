@@ -133,7 +133,8 @@ def card(report, ev, ev8):
         f"- **Training data**: shards `{opts.get('shards')}`; training cutouts per class bg/wc/wa/wp {counts}.",
         f"- **Training**: {tr.get('steps')} steps of batch {tr.get('batch_size')}, Adam {opts.get('lr')} → "
         f"{opts.get('lr_final')}, flips {opts.get('flip')}, target noise σ {opts.get('target_noise')} m, "
-        f"foreground fraction {opts.get('fg_fraction')}, {tr.get('device')}, seed {tr.get('seed')}; "
+        f"foreground fraction {opts.get('fg_fraction')}, {tr.get('device')} {tr.get('precision', 'fp32')}, "
+        f"seed {tr.get('seed')}; "
         f"wall time {report.get('wall_s', 0):.0f} s (training {tr.get('wall_s', 0):.0f} s).",
         f"- **Validation (per cutout, {val.get('source')})**: accuracy {100 * allv.get('accuracy', 0):.1f}%, "
         f"balanced {100 * allv.get('balanced_accuracy', 0):.1f}%, vote error {allv.get('vote_error_m', 0):.3f} m; "

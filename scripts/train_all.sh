@@ -7,9 +7,11 @@
 #   5. evaluation on the test split and the real Leigh recordings (scripts/evaluate_model.sh);
 #   6. the models, parity files and reports copied into models/ (with --install).
 #
-#   scripts/train_all.sh [--gpu] [--runs DIR] [--models a,b] [--install] [--skip-sim]
+#   scripts/train_all.sh [--gpu] [--bf16] [--runs DIR] [--models a,b] [--install] [--skip-sim]
 #
 #   --gpu        train on CUDA, with longer runs (GPU_STEPS, default 20000) and bigger data
+#   --bf16       train with bfloat16 autocast (train.py --precision bf16): about 2x faster on
+#                CPUs with AMX or AVX-512 BF16; the models are exported in fp32 either way
 #   --runs DIR   work directory (default runs/); data in DIR/sim (per-profile test data in
 #                DIR/sim-profiles), shards in DIR/shards-*,
 #                models in DIR/MODEL/, evaluations in DIR/MODEL/eval[-int8]/
@@ -25,15 +27,16 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-gpu=0; runs=runs; models=drow3-t1,drow3-lf-t5; install=0; skip_sim=0
+gpu=0; precision=fp32; runs=runs; models=drow3-t1,drow3-lf-t5; install=0; skip_sim=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --gpu) gpu=1 ;;
+    --bf16) precision=bf16 ;;
     --runs) runs="$2"; shift ;;
     --models) models="$2"; shift ;;
     --install) install=1 ;;
     --skip-sim) skip_sim=1 ;;
-    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,26p' "$0"; exit 0 ;;
     *) echo "train_all.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
@@ -115,7 +118,7 @@ for name in "${names[@]}"; do
   fi
   say "training $name ($fusion fusion, $model_steps steps on $device)"
   "$py" scripts/train/train.py --shards "$shards" --out "$dir" --name "$name" --fusion "$fusion" \
-    --steps "$model_steps" --device "$device" --seed 0 "${extra[@]}"
+    --steps "$model_steps" --device "$device" --precision "$precision" --seed 0 "${extra[@]}"
 
   # 4. Voting tuned on the validation split (fp32 outputs), copied into the int8 model.
   if [ "$fusion" = none ] || [ "${TUNE_T5:-1}" = 1 ]; then

@@ -64,7 +64,7 @@ def _check_model(path, cutout, fusion, quantization, tolerance):
     assert meta["fusion"] == fusion and meta["quantization"] == quantization
     assert meta["cutout"] == cutout  # the manifest's object, verbatim
     assert meta["voting"] == VOTING_DEFAULTS
-    assert set(meta["training"]) == {"steps", "batch_size", "wall_s", "device", "seed"}
+    assert set(meta["training"]) == {"steps", "batch_size", "wall_s", "device", "seed", "precision"}
     assert meta["training"]["device"] == "cpu" and meta["training"]["steps"] >= 1
     assert len(meta["trained_on"]["class_counts"]) == 4
     return meta
@@ -90,18 +90,21 @@ def test_shipped_int8_models_have_7_bit_weights():
         assert -64 <= low and high <= 64, f"{name}: weights in [{low}, {high}], not 7 bits"
 
 
-@pytest.mark.parametrize("fusion,time_steps", [("none", 1), ("late", 3)])
-def test_smoke_train_and_export(tmp_path, fusion, time_steps):
+@pytest.mark.parametrize("fusion,time_steps,precision", [("none", 1, "fp32"), ("late", 3, "fp32"), ("late", 3, "bf16")])
+def test_smoke_train_and_export(tmp_path, fusion, time_steps, precision):
     shards = write_fake_shards(str(tmp_path / "shards"), time_steps, ((600, "train", "sick-s300"),
                                                                       (200, "val", "sick-s300")))
     out = str(tmp_path / "model")
-    done = _script("train.py", "--shards", shards, "--out", out, "--fusion", fusion, "--smoke", "--seed", "3")
+    done = _script("train.py", "--shards", shards, "--out", out, "--fusion", fusion, "--smoke", "--seed", "3",
+                   "--precision", precision)
     assert done.returncode == 0, done.stdout + done.stderr
     name = "drow3-t1" if fusion == "none" else f"drow3-lf-t{time_steps}"
     assert "1,518,918 parameters" in done.stdout
 
     fp32 = _check_model(os.path.join(out, f"{name}.onnx"), cutout_config(time_steps), fusion, None, TOLERANCE)
     assert fp32["name"] == name
+    # bf16 training still exports fp32 graphs: _check_model held them to the fp32 tolerance.
+    assert fp32["training"]["precision"] == precision
     assert fp32["trained_on"]["shards"][0]["sequence"] == "fake-0"
     assert fp32["metrics"]["val"]["samples"] == 200
     # int8 is checked against the PyTorch fp32 outputs, so only to quantisation accuracy.
@@ -155,7 +158,7 @@ def test_early_fusion_exports_with_parity(tmp_path):
     network = Drow3("early", 5).eval()
     meta = build_metadata("drow3-ef-t5", "early", cutout_config(5), VOTING_DEFAULTS,
                           {"shards": [], "class_counts": [1, 0, 0, 0]},
-                          {"steps": 0, "batch_size": 0, "wall_s": 0.0, "device": "cpu", "seed": 0}, {})
+                          {"steps": 0, "batch_size": 0, "wall_s": 0.0, "device": "cpu", "seed": 0, "precision": "fp32"}, {})
     path = str(tmp_path / "drow3-ef-t5.onnx")
     deviation = export_fp32(network, meta, path, np.random.default_rng(0).uniform(-1, 1, (64, 5, 48)).astype(np.float32))
     assert max(deviation.values()) <= TOLERANCE

@@ -25,7 +25,7 @@ VOTING_DEFAULTS = {
     "min_thresh": 0.0027015322261551397,
     "class_weights": [0.89740097838073, 0.3280190481521334, 0.4575675717820713],
 }
-TRAINING_FIELDS = ("steps", "batch_size", "wall_s", "device", "seed")
+TRAINING_FIELDS = ("steps", "batch_size", "wall_s", "device", "seed", "precision")
 
 
 def default_name(fusion: str, time_steps: int) -> str:

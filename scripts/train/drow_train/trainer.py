@@ -57,6 +57,7 @@ class TrainOptions:
     calibration: int = 1024
     int8: bool = True
     threads: int | None = None
+    precision: str = "fp32"
     smoke: bool = False
 
 
@@ -103,6 +104,9 @@ def sample_rows(rng: np.random.Generator, classes: np.ndarray, foreground: np.nd
     return rows
 
 
+PRECISIONS = ("fp32", "bf16")
+
+
 def _check_device(device: str) -> str:
     if device not in ("cpu", "cuda"):
         raise DrowTrainError(f"--device must be cpu or cuda, got {device!r}")
@@ -115,6 +119,8 @@ def train(options: TrainOptions) -> dict:
     """The whole run: load, train, evaluate, checkpoint, export; returns the report."""
     started = time.time()
     device = _check_device(options.device)
+    if options.precision not in PRECISIONS:
+        raise DrowTrainError(f"--precision must be one of {list(PRECISIONS)}, got {options.precision!r}")
     if not 0.0 <= options.val_fraction < 1.0:
         raise DrowTrainError(f"--val-fraction must be in [0, 1), got {options.val_fraction}")
     threads = options.threads or available_cores()
@@ -148,7 +154,7 @@ def train(options: TrainOptions) -> dict:
     network = Drow3(fusion, time_steps, options.dropout).to(device)
     print(f"[train] {name}: fusion {fusion}, T={time_steps}, {parameter_count(network):,} parameters; "
           f"{len(pool):,} training cutouts {pool.class_counts()}, validation: {val_source}; "
-          f"{steps} steps of {batch} on {device} ({threads} threads)", flush=True)
+          f"{steps} steps of {batch} on {device} ({threads} threads, {options.precision})", flush=True)
 
     history, train_wall = _train_loop(network, pool, options, steps, batch, device, rng)
 
@@ -159,7 +165,7 @@ def train(options: TrainOptions) -> dict:
             print(f"[val] {profile}: {evaluate.summary({'all': result})}", flush=True)
 
     training = {"steps": steps, "batch_size": batch, "wall_s": round(train_wall, 1), "device": device,
-                "seed": options.seed}
+                "seed": options.seed, "precision": options.precision}
     metrics = {"val": val_result["all"], "val_per_profile": val_result["per_profile"], "val_source": val_source}
     meta = build_metadata(name, fusion, train_set.cutout, voting,
                           {"shards": train_set.sources, "class_counts": pool.class_counts()}, training, metrics)
@@ -200,6 +206,11 @@ def _train_loop(network, pool: Pool, options: TrainOptions, steps: int, batch: i
     foreground = np.flatnonzero(pool.classes != 0)
     log_every = max(1, min(options.log_every, steps))
     history, window = [], []
+    # bf16 autocast with channels-last activations: the layout oneDNN's AMX / AVX-512 BF16
+    # kernels want. Weights, optimiser state, BatchNorm statistics and the loss stay fp32.
+    bf16 = options.precision == "bf16"
+    if bf16:
+        network.to(memory_format=torch.channels_last)
     network.train()
     started = last_log = time.time()
     for step in range(steps):
@@ -209,8 +220,9 @@ def _train_loop(network, pool: Pool, options: TrainOptions, steps: int, batch: i
         cutouts, offsets = augment_batch(torch.from_numpy(cutouts), torch.from_numpy(offsets), options.flip,
                                          options.target_noise, generator)
         classes = torch.from_numpy(classes).to(device)
-        logits, votes = network(cutouts.to(device))
-        loss, cross_entropy, vote_error = drow_loss(logits, votes, classes, offsets.to(device))
+        with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=bf16):
+            logits, votes = network(cutouts.to(device))
+        loss, cross_entropy, vote_error = drow_loss(logits.float(), votes.float(), classes, offsets.to(device))
         if not torch.isfinite(loss):
             raise DrowTrainError(f"step {step}: loss is {loss.item()} (learning rate {options.lr} too high?)")
         optimiser.zero_grad(set_to_none=True)
@@ -229,6 +241,7 @@ def _train_loop(network, pool: Pool, options: TrainOptions, steps: int, batch: i
                   f"+ vote {entry['vote_error_m']:.4f} m) acc {100 * entry['accuracy']:.1f}% "
                   f"lr {entry['lr']:.2e} {entry['s_per_step']:.2f} s/step", flush=True)
             window, last_log = [], now
+    network.to(memory_format=torch.contiguous_format)
     network.eval()
     return history, time.time() - started
 
