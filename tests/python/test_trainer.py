@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from drow_train.evaluate import score
-from drow_train.trainer import drow_loss, learning_rate, sample_rows
+from drow_train.trainer import bf16_cpu_warning, drow_loss, learning_rate, sample_rows
 
 
 def test_learning_rate_decays_exponentially_from_1e3_to_1e6():
@@ -56,3 +56,24 @@ def test_score_counts_per_class_accuracy_and_vote_error():
     assert result["vote_error_m"] == pytest.approx((0 + 0.5 + 1 + 0) / 4)
     assert "vote_error_m" not in result["per_class"]["background"]
     assert math.isclose(result["per_class"]["wheelchair"]["vote_error_m"], 0.25)
+
+
+@pytest.mark.parametrize("flags, slow", [
+    ("fpu sse avx2 avx512f avx512_vnni", True),
+    ("fpu avx512f avx512_bf16", False),
+    ("fpu avx512f amx_tile amx_bf16 amx_int8", False),
+])
+def test_bf16_warning_names_the_missing_cpu_flags(tmp_path, flags, slow):
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text(f"processor\t: 0\nflags\t\t: {flags}\n\nprocessor\t: 1\nflags\t\t: {flags}\n")
+    warning = bf16_cpu_warning(str(cpuinfo))
+    if slow:
+        assert "amx_bf16" in warning and "avx512_bf16" in warning and str(cpuinfo) in warning
+    else:
+        assert warning is None
+
+
+def test_bf16_warning_is_silent_where_the_cpu_flags_are_unknown(tmp_path):
+    assert bf16_cpu_warning(str(tmp_path / "absent")) is None
+    (tmp_path / "no-flags").write_text("processor\t: 0\n")
+    assert bf16_cpu_warning(str(tmp_path / "no-flags")) is None

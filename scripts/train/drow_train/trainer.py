@@ -115,6 +115,24 @@ def _check_device(device: str) -> str:
     return device
 
 
+# CPU flags of the bfloat16 matrix instructions oneDNN uses. Without them bf16 is emulated:
+# a late-fusion T=5 step took 3.2 s in bf16 against 1.9 s in fp32 on an AVX-512F Xeon without them.
+BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+def bf16_cpu_warning(cpuinfo_path: str = "/proc/cpuinfo") -> str | None:
+    """Why --precision bf16 would be slow on this CPU, or None (supported, or not knowable)."""
+    try:
+        with open(cpuinfo_path, encoding="utf-8") as handle:
+            flags = next((line.split(":", 1)[1].split() for line in handle if line.startswith("flags")), None)
+    except OSError:
+        return None
+    if flags is None or any(flag in flags for flag in BF16_CPU_FLAGS):
+        return None
+    return (f"--precision bf16: this CPU has none of {', '.join(BF16_CPU_FLAGS)} ({cpuinfo_path}), so "
+            "bfloat16 is emulated and slower than fp32; use --precision fp32 here")
+
+
 def train(options: TrainOptions) -> dict:
     """The whole run: load, train, evaluate, checkpoint, export; returns the report."""
     started = time.time()
@@ -123,6 +141,8 @@ def train(options: TrainOptions) -> dict:
         raise DrowTrainError(f"--precision must be one of {list(PRECISIONS)}, got {options.precision!r}")
     if not 0.0 <= options.val_fraction < 1.0:
         raise DrowTrainError(f"--val-fraction must be in [0, 1), got {options.val_fraction}")
+    if options.precision == "bf16" and device == "cpu" and (warning := bf16_cpu_warning()):
+        print(f"[train] warning: {warning}", flush=True)
     threads = options.threads or available_cores()
     torch.set_num_threads(threads)
     torch.manual_seed(options.seed)
