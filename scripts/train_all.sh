@@ -109,9 +109,9 @@ for name in "${names[@]}"; do
   # 3. Training and export. drow3-t1 gained on every class and most on the real scans from 2000
   #    to 6000 steps; 12000 gained on the simulator only and lost on the real scans
   #    (docs/sim-to-real.md). A late-fusion T=5 step costs ~2.5x a T=1 step on the CPU (0.65-0.8 s
-  #    vs 0.26 s as train.py logs them on 2 VNNI cores; 5000 steps took 64 min); drow3-lf-t5 kept
-  #    gaining on the real scans with steps: Leigh person AUC 30.7 / 37.2 / 43.5 after
-  #    1000 / 2500 / 5000. A gentler decay (to 1e-5), fewer validation cutouts.
+  #    vs 0.26 s as train.py logs them on 2 VNNI cores; 5000 steps took 64 min); drow3-lf-t5 gained
+  #    on the real scans up to 5000 steps: Leigh person AUC 30.7 / 37.2 / 43.5 / 40.4 after
+  #    1000 / 2500 / 5000 / 10000 (bf16). A gentler decay (to 1e-5), fewer validation cutouts.
   model_steps="$steps"; extra=()
   if [ "$fusion" != none ] && [ "$gpu" = 0 ]; then
     model_steps="${T5_STEPS:-5000}"; extra=(--lr-final 1e-5 --val-max 30000)

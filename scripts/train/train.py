@@ -15,7 +15,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from drow_train import cli  # noqa: E402
-from drow_train.trainer import CPU_STEPS, CPU_STEPS_TEMPORAL, CUDA_STEPS, TrainOptions, train  # noqa: E402
+from drow_train.trainer import CPU_STEPS, CPU_STEPS_TEMPORAL, CUDA_STEPS, PRECISIONS, TrainOptions, train  # noqa: E402
 
 DEFAULTS = TrainOptions(shards="", out="")
 
@@ -46,10 +46,11 @@ def parse_args(argv=None) -> TrainOptions:
     parser.add_argument("--voting", help="JSON file overriding the paper's voting parameters in the metadata")
     parser.add_argument("--no-int8", dest="int8", action="store_false", help="skip the int8 model")
     parser.add_argument("--threads", type=int, help="torch threads (default: all cores)")
-    parser.add_argument("--precision", choices=["fp32", "bf16"], default=DEFAULTS.precision,
+    parser.add_argument("--precision", choices=PRECISIONS, default=DEFAULTS.precision,
                         help="training arithmetic: bf16 autocasts the network to bfloat16 with channels-last "
                              "activations, about 2x faster on CPUs with AMX or AVX-512 BF16 and on CUDA tensor "
-                             "cores; the exported models are fp32 either way (default: %(default)s)")
+                             "cores, emulated and slower on other CPUs; the exported models are fp32 either way "
+                             "(default: %(default)s)")
     cli.add_data_args(parser, DEFAULTS.calibration)
     parser.add_argument("--smoke", action="store_true",
                         help="a few steps on a few hundred cutouts, full export: checks the pipeline in seconds")
