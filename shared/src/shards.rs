@@ -5,12 +5,16 @@
 //! shards, class counts, sources) and per shard `NAME.cutouts.npy` float32 `(M, T, samples)`,
 //! `NAME.classes.npy` int64 `(M,)`, `NAME.offsets.npy` float32 `(M, 2)` (window-frame target
 //! offset, zero for background). Samples come from the labelled frames: every foreground beam,
-//! and every background beam or `negatives_per_frame` of them drawn at random (seeded).
+//! and every background beam or `negatives_per_frame` of them drawn at random (seeded). With
+//! `hard_negative_fraction` > 0 that share of the drawn background comes from leg-sized blobs
+//! (see [`leg_sized_blobs`]): the chair legs, posts and stands a detector confuses with legs,
+//! which uniform draws, mostly walls, rarely pick.
 
 use crate::cutout::{CutoutBuilder, CutoutParams};
 use crate::dataset::{split_of, Class, Sequence};
 use crate::error::{Error, Result};
 use crate::npy;
+use crate::sensor::{is_no_return, SensorProfile};
 use crate::targets::vote_targets;
 use rand::seq::index::sample;
 use rand::SeedableRng;
@@ -27,6 +31,8 @@ pub struct ExportOptions {
     pub cutout: CutoutParams,
     /// Background beams per labelled frame (`None`: all of them).
     pub negatives_per_frame: Option<usize>,
+    /// Share of the drawn background taken from leg-sized blobs (0: uniform draws only).
+    pub hard_negative_fraction: f64,
     pub seed: u64,
     /// Samples per shard file (the last shard of a group is smaller).
     pub shard_size: usize,
@@ -61,7 +67,44 @@ pub struct Manifest {
     pub classes: Vec<String>,
     pub shards: Vec<ShardEntry>,
     pub class_counts: [usize; 4],
+    /// Background samples drawn from leg-sized blobs (absent in older manifests).
+    #[serde(default)]
+    pub hard_negatives: usize,
     pub sources: Vec<SourceEntry>,
+}
+
+/// Widest blob (m) that counts as leg-sized: a leg, a post, a chair leg; not a person's pair.
+const BLOB_MAX_WIDTH_M: f64 = 0.3;
+/// Range step (m) that separates two blobs, and by which a blob stands in front of its neighbours.
+const BLOB_JUMP_M: f32 = 0.1;
+
+/// Marks the beams on leg-sized blobs: runs of returns without a range step of
+/// [`BLOB_JUMP_M`], at most [`BLOB_MAX_WIDTH_M`] from end to end, that stand in front of the
+/// beams on either side (or of the scan's edge or a no-return).
+pub fn leg_sized_blobs(sensor: &SensorProfile, ranges: &[f32]) -> Vec<bool> {
+    let n = ranges.len();
+    let mut out = vec![false; n];
+    let mut start = 0;
+    while start < n {
+        if is_no_return(ranges[start]) {
+            start += 1;
+            continue;
+        }
+        let mut end = start;
+        while end + 1 < n && !is_no_return(ranges[end + 1]) && (ranges[end + 1] - ranges[end]).abs() < BLOB_JUMP_M {
+            end += 1;
+        }
+        let near = ranges[start..=end].iter().copied().fold(f32::INFINITY, f32::min);
+        let behind = |j: Option<usize>| j.is_none_or(|j| is_no_return(ranges[j]) || ranges[j] > near + BLOB_JUMP_M);
+        let xy = |i: usize| crate::geometry::rphi_to_xy(ranges[i] as f64, sensor.beam_angle(i));
+        let (a, b) = (xy(start), xy(end));
+        let width = (a.0 - b.0).hypot(a.1 - b.1);
+        if width <= BLOB_MAX_WIDTH_M && behind(start.checked_sub(1)) && behind(Some(end + 1).filter(|&j| j < n)) {
+            out[start..=end].iter_mut().for_each(|o| *o = true);
+        }
+        start = end + 1;
+    }
+    out
 }
 
 /// Samples of one (split, profile) group waiting to fill a shard.
@@ -114,12 +157,16 @@ pub fn export(sequences: &[Sequence], opts: &ExportOptions, out_dir: &Path) -> R
     if opts.shard_size == 0 {
         return Err(Error::Invalid("shard size must be at least 1".into()));
     }
+    if !(0.0..=1.0).contains(&opts.hard_negative_fraction) {
+        return Err(Error::Invalid(format!("hard-negative fraction {} is not in [0, 1]", opts.hard_negative_fraction)));
+    }
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let (t, s) = (opts.cutout.time_steps, opts.cutout.samples);
     let per_sample = t * s;
     let mut writer = Writer { dir: out_dir, per_sample, shard_size: opts.shard_size, shards: Vec::new() };
     let mut pending: BTreeMap<(Option<String>, String), Pending> = BTreeMap::new();
     let mut counts = [0usize; 4];
+    let mut hard_negatives = 0;
     let mut sources = Vec::new();
     let mut builders: BTreeMap<(usize, u64), CutoutBuilder> = BTreeMap::new();
     let mut frame = Vec::new();
@@ -144,7 +191,21 @@ pub fn export(sequences: &[Sequence], opts: &ExportOptions, out_dir: &Path) -> R
                 Some(n) if n < background.len() => {
                     // Seeded per (seed, sequence, row): the same data gives the same shards.
                     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed ^ ((k as u64) << 32) ^ row as u64);
-                    chosen.extend(sample(&mut rng, background.len(), n).into_iter().map(|j| background[j]));
+                    let mut pool = background;
+                    let mut h = 0;
+                    if opts.hard_negative_fraction > 0.0 {
+                        let blobs = leg_sized_blobs(&seq.sensor, &seq.scans[row].ranges);
+                        let (hard, easy): (Vec<usize>, Vec<usize>) = pool.iter().partition(|&&i| blobs[i]);
+                        h = ((opts.hard_negative_fraction * n as f64).round() as usize).min(hard.len());
+                        let picked = sample(&mut rng, hard.len(), h).into_vec();
+                        let mut taken = vec![false; hard.len()];
+                        picked.iter().for_each(|&j| taken[j] = true);
+                        chosen.extend(picked.iter().map(|&j| hard[j]));
+                        // The rest are drawn uniformly from what is left, blobs included.
+                        pool = easy.into_iter().chain(hard.iter().zip(&taken).filter(|(_, &t)| !t).map(|(&i, _)| i)).collect();
+                        hard_negatives += h;
+                    }
+                    chosen.extend(sample(&mut rng, pool.len(), n - h).into_iter().map(|j| pool[j]));
                 }
                 _ => chosen.extend_from_slice(&background),
             }
@@ -170,6 +231,7 @@ pub fn export(sequences: &[Sequence], opts: &ExportOptions, out_dir: &Path) -> R
         classes: Class::ALL.iter().map(|c| c.name().to_string()).collect(),
         shards: writer.shards,
         class_counts: counts,
+        hard_negatives,
         sources,
     };
     let path = out_dir.join("manifest.json");
@@ -182,7 +244,7 @@ pub fn export(sequences: &[Sequence], opts: &ExportOptions, out_dir: &Path) -> R
 mod tests {
     use super::*;
     use crate::dataset::{FrameLabels, Scan};
-    use crate::sensor::SensorProfile;
+    use crate::sensor::NO_RETURN;
 
     fn sequence(dir: &Path) -> Sequence {
         let mut sensor = SensorProfile::drow_s300();
@@ -201,7 +263,7 @@ mod tests {
     fn exports_all_foreground_and_sampled_background() {
         let dir = tempfile::tempdir().unwrap();
         let seq = sequence(dir.path());
-        let opts = ExportOptions { cutout: CutoutParams { time_steps: 2, ..Default::default() }, negatives_per_frame: Some(5), seed: 1, shard_size: 8 };
+        let opts = ExportOptions { cutout: CutoutParams { time_steps: 2, ..Default::default() }, negatives_per_frame: Some(5), hard_negative_fraction: 0.0, seed: 1, shard_size: 8 };
         let m = export(std::slice::from_ref(&seq), &opts, &dir.path().join("out")).unwrap();
         let fg = vote_targets(&seq.sensor, &seq.scans[2].ranges, seq.labels_at(2).unwrap()).unwrap().foreground_count();
         assert!(fg > 0);
@@ -225,8 +287,48 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let mut seq = sequence(dir.path());
         seq.labels.clear();
-        let opts = ExportOptions { cutout: CutoutParams::default(), negatives_per_frame: None, seed: 0, shard_size: 100 };
+        let opts = ExportOptions { cutout: CutoutParams::default(), negatives_per_frame: None, hard_negative_fraction: 0.0, seed: 0, shard_size: 100 };
         let e = export(&[seq], &opts, &dir.path().join("o")).unwrap_err().to_string();
         assert!(e.contains("no labelled frame"), "{e}");
+    }
+
+    #[test]
+    fn leg_sized_blobs_are_small_and_in_front() {
+        let mut sensor = SensorProfile::drow_s300();
+        sensor.n_beams = 40;
+        sensor.fov_deg = 39.0; // 1 degree per beam: 5 cm between beams at 3 m
+        let mut r = vec![3.0f32; 40];
+        r[10..13].fill(2.0); // a 10 cm post in front of the wall
+        r[25..35].fill(2.0); // a 35 cm box: too wide
+        r[0] = NO_RETURN;
+        r[1] = 2.5; // a lone return beside a no-return, in front of the wall
+        r[38..40].fill(3.5); // a gap in the wall: behind, not in front
+        let blobs = leg_sized_blobs(&sensor, &r);
+        let marked: Vec<usize> = (0..40).filter(|&i| blobs[i]).collect();
+        assert_eq!(marked, vec![1, 10, 11, 12]);
+    }
+
+    #[test]
+    fn hard_negatives_come_from_blobs() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut seq = sequence(dir.path());
+        // A leg-sized post 2 m out at beams 40-41, far from the labelled person at beam ~30.
+        for scan in &mut seq.scans {
+            scan.ranges.fill(3.0);
+            scan.ranges[40..42].fill(2.0);
+        }
+        let blobs = leg_sized_blobs(&seq.sensor, &seq.scans[2].ranges);
+        assert!(blobs[40] && blobs[41] && blobs.iter().filter(|&&b| b).count() == 2);
+        let cutout = CutoutParams::default();
+        let uniform = ExportOptions { cutout: cutout.clone(), negatives_per_frame: Some(4), hard_negative_fraction: 0.0, seed: 3, shard_size: 100 };
+        let hard = ExportOptions { hard_negative_fraction: 0.5, ..uniform.clone() };
+        let m = export(std::slice::from_ref(&seq), &hard, &dir.path().join("hard")).unwrap();
+        // Two labelled frames, two of four negatives from the post in each.
+        assert_eq!((m.hard_negatives, m.class_counts[0]), (4, 8));
+        let m0 = export(std::slice::from_ref(&seq), &uniform, &dir.path().join("uniform")).unwrap();
+        assert_eq!((m0.hard_negatives, m0.class_counts[0]), (0, 8));
+        let bad = ExportOptions { hard_negative_fraction: 1.5, ..uniform };
+        let e = export(&[seq], &bad, &dir.path().join("bad")).unwrap_err().to_string();
+        assert!(e.contains("hard-negative fraction 1.5"), "{e}");
     }
 }

@@ -33,6 +33,10 @@ struct ExportArgs {
     /// Background beams per labelled frame, drawn at random [default: all].
     #[arg(long, value_name = "K")]
     negatives_per_frame: Option<usize>,
+    /// Share of those background beams drawn from leg-sized blobs (posts, chair legs) instead
+    /// of uniformly, which mostly picks walls.
+    #[arg(long, value_name = "FRACTION", default_value_t = 0.0, requires = "negatives_per_frame")]
+    hard_negatives: f64,
     /// Seed of the background sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -54,18 +58,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             bail!("--odometry rotation needs odometry, but {} does not exist", with_ext(&s.prefix, "odom2").display());
         }
     }
-    let opts = ExportOptions { cutout, negatives_per_frame: args.negatives_per_frame, seed: args.seed, shard_size: args.shard_size };
+    let opts = ExportOptions { cutout, negatives_per_frame: args.negatives_per_frame, hard_negative_fraction: args.hard_negatives, seed: args.seed, shard_size: args.shard_size };
     let m = export(&sequences, &opts, &args.out)?;
     let total: usize = m.shards.iter().map(|s| s.count).sum();
     let frames: usize = m.sources.iter().map(|s| s.frames).sum();
     println!(
-        "{}: {} samples from {} labelled frames of {} sequences in {} shards; per class {:?} (bg, wc, wa, wp)",
+        "{}: {} samples from {} labelled frames of {} sequences in {} shards; per class {:?} (bg, wc, wa, wp); {} background from leg-sized blobs",
         args.out.display(),
         total,
         frames,
         m.sources.len(),
         m.shards.len(),
-        m.class_counts
+        m.class_counts,
+        m.hard_negatives
     );
     Ok(())
 }
