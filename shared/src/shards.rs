@@ -8,7 +8,7 @@
 //! and every background beam or `negatives_per_frame` of them drawn at random (seeded). With
 //! `hard_negative_fraction` > 0 that share of the drawn background comes from leg-sized blobs
 //! (see [`leg_sized_blobs`]): the chair legs, posts and stands a detector confuses with legs,
-//! which uniform draws, mostly walls, rarely pick.
+//! which uniform draws pick only in proportion to the beams they cover.
 
 use crate::cutout::{CutoutBuilder, CutoutParams};
 use crate::dataset::{split_of, Class, Sequence};
@@ -67,7 +67,8 @@ pub struct Manifest {
     pub classes: Vec<String>,
     pub shards: Vec<ShardEntry>,
     pub class_counts: [usize; 4],
-    /// Background samples drawn from leg-sized blobs (absent in older manifests).
+    /// Background samples drawn as hard negatives (uniform draws that hit a blob not counted;
+    /// absent in older manifests).
     #[serde(default)]
     pub hard_negatives: usize,
     pub sources: Vec<SourceEntry>,
