@@ -33,8 +33,8 @@ struct ExportArgs {
     /// Background beams per labelled frame, drawn at random [default: all].
     #[arg(long, value_name = "K")]
     negatives_per_frame: Option<usize>,
-    /// Share of those background beams drawn from leg-sized blobs (posts, chair legs) instead
-    /// of uniformly, which mostly picks walls.
+    /// Share of those background beams drawn from leg-sized blobs (posts, chair legs), which
+    /// uniform draws pick only in proportion to the beams they cover.
     #[arg(long, value_name = "FRACTION", default_value_t = 0.0, requires = "negatives_per_frame")]
     hard_negatives: f64,
     /// Seed of the background sampling.
@@ -63,7 +63,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let total: usize = m.shards.iter().map(|s| s.count).sum();
     let frames: usize = m.sources.iter().map(|s| s.frames).sum();
     println!(
-        "{}: {} samples from {} labelled frames of {} sequences in {} shards; per class {:?} (bg, wc, wa, wp); {} background from leg-sized blobs",
+        "{}: {} samples from {} labelled frames of {} sequences in {} shards; per class {:?} (bg, wc, wa, wp); {} of the background drawn as hard negatives",
         args.out.display(),
         total,
         frames,
