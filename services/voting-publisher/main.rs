@@ -5,6 +5,7 @@
 //!
 //! `voting-publisher --prefix front --model models/drow3-t1.onnx --jsonl dets.jsonl --sequence-name leigh_pos1`
 //! `voting-publisher --prefix front --voting config/voting.toml --udp 127.0.0.1:5600`
+//! `voting-publisher --prefix front --model models/drow3-lf-t5.onnx --static-scene` (furniture suppressed)
 //!
 //! Exits on SIGINT/SIGTERM (or at the end of a lossless replay), printing a one-line summary
 //! (to stderr when the JSON lines go to stdout).
@@ -14,10 +15,11 @@ use clap::Parser;
 use drow::contract::{Detections, Predictions, Stage};
 use drow::model::{resolve_model_path, DrowModel};
 use drow::runtime::RuntimeOptions;
-use drow::stages::voting::{Sinks, UdpSink};
+use drow::stages::voting::{Sinks, UdpSink, Voting};
 use drow::stages::StageArgs;
 use drow::transport::StageNode;
-use drow::voting::{Voter, VotingParams};
+use drow::voting::static_scene::StaticSceneArgs;
+use drow::voting::{StaticScene, Voter, VotingParams};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -43,6 +45,8 @@ struct Args {
     /// Also send one JSON datagram per frame to HOST:PORT.
     #[arg(long, value_name = "HOST:PORT")]
     udp: Option<String>,
+    #[command(flatten)]
+    static_scene: StaticSceneArgs,
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -52,6 +56,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         (None, None) => unreachable!("clap requires --model or --voting"),
     };
     let voter = Voter::new(params)?;
+    let static_scene = args.static_scene.params()?.map(StaticScene::new).transpose()?;
     let to_stdout = args.jsonl.as_ref().is_some_and(|p| p.as_os_str() == "-");
     let jsonl: Option<Box<dyn Write + Send>> = match &args.jsonl {
         None => None,
@@ -72,7 +77,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let mut input = node.input::<Predictions>()?;
     let mut output = node.output::<Detections>(64)?;
     tracing::info!("{} -> {} ({} mode)", input.name(), output.name(), args.stage.mode);
-    let summary = drow::stages::voting::run(&mut input, &args.stage.prefix, args.stage.transport()?, &mut output, voter, sinks, args.stage.mode)?;
+    let summary = drow::stages::voting::run(&mut input, &args.stage.prefix, args.stage.transport()?, &mut output, Voting { voter, static_scene }, sinks, args.stage.mode)?;
     if to_stdout {
         drow::logging::eprint_line(&summary.to_string());
     } else {

@@ -3,14 +3,15 @@
 //! Joint voting of one 450-beam SICK S300 scan, single thread, with the paper's parameters
 //! (the reference Python takes about 5.2 ms; the target is < 0.5 ms). Also: the same scan
 //! from window offsets (with the offsets-to-x/y step), split voting, a noisy 768-beam frame
-//! of the golden set where present, and — for scale — one whole-grid blur, which is what
-//! the sparse evaluation avoids.
+//! of the golden set where present, static-scene suppression of a 768-beam scan's detections
+//! against 2 s of history, and — for scale — one whole-grid blur, which is what the sparse
+//! evaluation avoids.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use drow::geometry::global_to_win;
 use drow::sensor::SensorProfile;
 use drow::voting::blur::{blur_full, GaussianKernel, Shape};
-use drow::voting::{window_votes_to_xy, Voter, VotingMode, VotingParams};
+use drow::voting::{window_votes_to_xy, StaticScene, StaticSceneParams, VoteDetection, Voter, VotingMode, VotingParams};
 use rand::{Rng, SeedableRng};
 use std::hint::black_box;
 
@@ -81,6 +82,45 @@ fn bench(c: &mut Criterion) {
             c.bench_function("joint voting, golden noisy 768-beam frame", |b| b.iter(|| voter.vote_into(black_box(&gp), black_box(&gxy), &mut out).unwrap()));
         }
         _ => println!("SKIPPED golden frame bench: {} is absent", golden.display()),
+    }
+
+    // Static-scene suppression at 7.5 Hz: a full 2 s history of the same 768-beam room (so
+    // every supporting return is in place in every kept scan, the worst case), 20 detections;
+    // standing still (same beam, same range) and creeping 1 mm per scan (every lookup through
+    // the odometry, still in place).
+    let leigh = SensorProfile::load("hokuyo-leigh").unwrap();
+    let (room, _, _) = scene(&leigh);
+    let dets: Vec<VoteDetection> = (0..20)
+        .map(|k| {
+            let i = k * leigh.n_beams / 20;
+            let (x, y) = drow::geometry::rphi_to_xy(room[i] as f64 + 0.1, leigh.beam_angle(i));
+            VoteDetection { x, y, probs: [0.4, 0.1, 0.1, 0.4], votes: 10 }
+        })
+        .collect();
+    for (name, speed) in [("standing", 0.0), ("driving", 1e-3)] {
+        let params = StaticSceneParams::default();
+        let mut static_scene = StaticScene::new(params.clone()).unwrap();
+        let period = 1.0 / leigh.rate_hz;
+        let pose = |k: usize| Some((speed * k as f64, 0.0, 0.0));
+        let kept = (params.horizon_s * leigh.rate_hz) as usize + 2;
+        for k in 0..kept {
+            static_scene.apply(&leigh, k as f64 * period, pose(k), &room, &mut []).unwrap();
+        }
+        let mut probe = dets.clone();
+        static_scene.apply(&leigh, kept as f64 * period, pose(kept), &room, &mut probe).unwrap();
+        assert!(probe.iter().all(|d| d.probs[3] < 0.4), "{name}: the room is static");
+        let mut k = kept + 1;
+        c.bench_function(&format!("static-scene suppression, 768 beams, 20 detections, 2 s history, {name}"), |b| {
+            b.iter_batched(
+                || dets.clone(),
+                |mut d| {
+                    static_scene.apply(&leigh, k as f64 * period, pose(k), black_box(&room), &mut d).unwrap();
+                    k += 1;
+                    d
+                },
+                BatchSize::SmallInput,
+            )
+        });
     }
 
     let p = VotingParams::default();

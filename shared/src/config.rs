@@ -2,7 +2,21 @@
 //! name works without the checkout, while a path to a user's own TOML works as well.
 
 use crate::error::{Error, Result};
+use serde::de::DeserializeOwned;
 use std::path::Path;
+
+/// Parses TOML into `T` and checks it with `validate`; errors name `path` and the field.
+pub fn parse_toml<T: DeserializeOwned>(text: &str, path: &Path, validate: impl Fn(&T) -> std::result::Result<(), String>) -> Result<T> {
+    let value: T = toml::from_str(text).map_err(|e| Error::config(path, e.to_string()))?;
+    validate(&value).map_err(|m| Error::config(path, m))?;
+    Ok(value)
+}
+
+/// Reads a TOML file with [`parse_toml`].
+pub fn load_toml<T: DeserializeOwned>(path: &Path, validate: impl Fn(&T) -> std::result::Result<(), String>) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse_toml(&text, path, validate)
+}
 
 /// A family of embedded TOML presets, e.g. the sensor profiles of `config/sensors/`.
 pub struct Presets {

@@ -6,7 +6,7 @@ use crate::cutout::CutoutBuilder;
 use crate::dataset::Sequence;
 use crate::error::Result;
 use crate::model::DrowModel;
-use crate::voting::{window_votes_to_xy, VoteDetection, Voter, VotingParams};
+use crate::voting::{window_votes_to_xy, StaticScene, StaticSceneParams, VoteDetection, Voter, VotingParams};
 
 /// Network outputs of one scan: `[N][4]` probabilities and `[N][2]` window-frame votes.
 #[derive(Clone, Debug, Default)]
@@ -19,6 +19,7 @@ pub struct Prediction {
 pub struct Detector {
     model: DrowModel,
     voter: Voter,
+    static_scene: Option<StaticSceneParams>,
     cutouts: Vec<f32>,
     probs: Vec<f32>,
     votes: Vec<f32>,
@@ -29,7 +30,14 @@ impl Detector {
     /// A detector with the model's own voting parameters, or `voting` instead.
     pub fn new(model: DrowModel, voting: Option<VotingParams>) -> Result<Self> {
         let params = voting.unwrap_or_else(|| model.meta().voting.clone());
-        Ok(Detector { voter: Voter::new(params)?, model, cutouts: Vec::new(), probs: Vec::new(), votes: Vec::new(), xy: Vec::new() })
+        Ok(Detector { voter: Voter::new(params)?, static_scene: None, model, cutouts: Vec::new(), probs: Vec::new(), votes: Vec::new(), xy: Vec::new() })
+    }
+
+    /// Adds static-scene suppression ([`crate::voting::static_scene`]) after the voting.
+    pub fn with_static_scene(mut self, params: StaticSceneParams) -> Result<Self> {
+        StaticScene::new(params.clone())?;
+        self.static_scene = Some(params);
+        Ok(self)
     }
 
     pub fn model(&self) -> &DrowModel {
@@ -66,15 +74,31 @@ impl Detector {
         self.voter.vote_into(&pred.probs, &self.xy, out)
     }
 
-    /// Detections of the given rows of `seq`, in row order, as JSON-lines records.
+    /// Detections of the given rows of `seq`, in row order, as JSON-lines records. With
+    /// static-scene suppression every earlier row of the sequence feeds its history, so a
+    /// row's detections do not depend on which other rows are asked for.
     pub fn detect_rows(&mut self, seq: &Sequence, rows: &[usize]) -> Result<Vec<crate::detections::Detection>> {
         let mut builder = self.builder_for(seq)?;
+        let mut scene = self.static_scene.clone().map(StaticScene::new).transpose()?;
+        let mut fed = 0;
         let mut pred = Prediction::default();
         let mut dets = Vec::new();
         let mut out = Vec::new();
         for &row in rows {
             self.predict_row(&mut builder, seq, row, &mut pred)?;
             self.vote(seq, row, &pred, &mut dets)?;
+            if let Some(scene) = scene.as_mut() {
+                if row < fed {
+                    return Err(crate::error::Error::Invalid(format!("{}: static-scene suppression needs rows in order (row {row} after {})", seq.name, fed - 1)));
+                }
+                for r in fed..row {
+                    let scan = &seq.scans[r];
+                    scene.apply(&seq.sensor, scan.time, seq.pose_at(r), &scan.ranges, &mut [])?;
+                }
+                let scan = &seq.scans[row];
+                scene.apply(&seq.sensor, scan.time, seq.pose_at(row), &scan.ranges, &mut dets)?;
+                fed = row + 1;
+            }
             let stamp = seq.scans[row].seq;
             out.extend(dets.iter().map(|d| d.to_detection(&seq.name, stamp)));
         }

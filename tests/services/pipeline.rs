@@ -1,6 +1,6 @@
 //! The four services launched together (`drow launch`) over real iceoryx2 shared memory: a
 //! lossless replay gives exactly the offline detector's detections, in order, with one or two
-//! inference replicas; a killed inference worker
+//! inference replicas, and with static-scene suppression; a killed inference worker
 //! is restarted by the launcher while the others run on, the gap counted as drops.
 
 use crate::common::*;
@@ -11,6 +11,7 @@ use drow::detector::Detector;
 use drow::model::DrowModel;
 use drow::runtime::RuntimeOptions;
 use drow::transport::{Next, StageNode, TransportOptions};
+use drow::voting::StaticSceneParams;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -92,8 +93,9 @@ pub struct LosslessRun {
 }
 
 /// Launches the set losslessly (`replicas` inference workers, `voting_args` added to the voting
-/// publisher's) on the leigh_pos1 slice; `None` where the model or the recording is absent.
-pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str) -> Option<LosslessRun> {
+/// publisher's, `--static-scene` too with `static_scene`, and so in the offline detector) on the
+/// leigh_pos1 slice; `None` where the model or the recording is absent.
+pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_scene: bool) -> Option<LosslessRun> {
     let model = model_path()?;
     let dir = tempfile::tempdir().unwrap();
     let (seq, seq_prefix) = leigh_slice(dir.path(), ROWS)?;
@@ -104,7 +106,11 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str) -> Option<
         &prefix,
         Mode::Lossless,
         &format!("kind = \"sequence\"\npath = \"{}\"\nfast = true", seq_prefix.display()),
-        &format!(r#", "--jsonl", "{}", "--sequence-name", "leigh_pos1"{voting_args}"#, jsonl.display()),
+        &format!(
+            r#", "--jsonl", "{}", "--sequence-name", "leigh_pos1"{voting_args}{}"#,
+            jsonl.display(),
+            if static_scene { r#", "--static-scene""# } else { "" }
+        ),
         replicas,
     );
     // An outside consumer of the detections topic sees every frame, in order, with all stamps.
@@ -121,7 +127,11 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str) -> Option<
         let seq = seq.clone();
         std::thread::spawn(move || {
             let model = DrowModel::load(&model, &RuntimeOptions { threads: 1, ..Default::default() }).unwrap();
-            Detector::new(model, None).unwrap().detect_rows(&seq, &(0..ROWS).collect::<Vec<_>>()).unwrap()
+            let mut detector = Detector::new(model, None).unwrap();
+            if static_scene {
+                detector = detector.with_static_scene(StaticSceneParams::default()).unwrap();
+            }
+            detector.detect_rows(&seq, &(0..ROWS).collect::<Vec<_>>()).unwrap()
         })
     };
 
@@ -174,19 +184,40 @@ fn assert_same_as_drow_detect(run: &LosslessRun) {
 
 #[test]
 fn a_lossless_launched_replay_detects_exactly_what_drow_detect_does() {
-    let Some(run) = lossless_replay("pipeline", 1, "") else { return };
+    let Some(run) = lossless_replay("pipeline", 1, "", false) else { return };
     assert_same_as_drow_detect(&run);
 }
 
 #[test]
 fn two_inference_replicas_lossless_detect_exactly_what_drow_detect_does_in_order() {
-    let Some(run) = lossless_replay("replicas", 2, "") else { return };
+    let Some(run) = lossless_replay("replicas", 2, "", false) else { return };
     assert_same_as_drow_detect(&run);
     // Each replica inferred its half (the workers' exit summaries, on the launcher's stdout).
     let workers: Vec<&str> = run.stdout.lines().filter(|l| l.starts_with("inference-worker: ")).collect();
     assert_eq!(workers.len(), 2, "{}", run.stdout);
     let half = format!("published {}", ROWS / 2);
     assert!(workers.iter().all(|l| l.contains(&half) && l.contains(&format!("left to other replicas {}", ROWS / 2))), "{workers:#?}");
+}
+
+#[test]
+fn static_scene_suppression_in_the_voting_publisher_equals_drow_detect_static_scene() {
+    let Some(run) = lossless_replay("static", 1, "", true) else { return };
+    assert_same_as_drow_detect(&run);
+    // It did something: with the 2 s horizon covered after 15 of the 20 scans, the room's
+    // furniture lost foreground probability in the last frames, and nothing before.
+    let model = DrowModel::load(&model_path().unwrap(), &RuntimeOptions { threads: 1, ..Default::default() }).unwrap();
+    let plain = Detector::new(model, None).unwrap().detect_rows(&run.seq, &(0..ROWS).collect::<Vec<_>>()).unwrap();
+    assert_eq!(plain.len(), run.jsonl.len(), "suppression scales detections, it does not drop them");
+    let horizon_end = run.seq.scans[0].time + StaticSceneParams::default().horizon_s;
+    let mut suppressed = 0;
+    for (p, s) in plain.iter().zip(&run.jsonl) {
+        let time = run.seq.scans.iter().find(|scan| scan.seq == p.seq).unwrap().time;
+        if (p.probs[3] - s.probs[3]).abs() > 1e-9 {
+            assert!(time >= horizon_end && s.probs[3] < p.probs[3], "{p:?} -> {s:?}");
+            suppressed += 1;
+        }
+    }
+    assert!(suppressed > 0, "no detection of the last frames was suppressed");
 }
 
 fn pid_in(line: &str) -> u32 {

@@ -34,7 +34,7 @@ fn the_udp_sink_sends_one_datagram_per_frame_with_the_json_lines_detections() {
     let target = socket.local_addr().unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let receiver = receive(socket, stop.clone());
-    let run = lossless_replay("udp", 1, &format!(r#", "--udp", "{target}""#));
+    let run = lossless_replay("udp", 1, &format!(r#", "--udp", "{target}""#), false);
     stop.store(true, Ordering::Relaxed);
     let datagrams = receiver.join().unwrap();
     let Some(run) = run else { return };

@@ -6,6 +6,7 @@ use drow::detector::Detector;
 use drow::model::{resolve_model_path, DrowModel};
 use drow::runtime::{Device, RuntimeOptions};
 use drow::sensor::SensorProfile;
+use drow::voting::static_scene::StaticSceneArgs;
 use drow::voting::VotingParams;
 use std::io::Write;
 use std::path::PathBuf;
@@ -36,6 +37,8 @@ pub struct Args {
     /// Voting parameters (TOML) instead of the model's own.
     #[arg(long, value_name = "FILE")]
     voting: Option<PathBuf>,
+    #[command(flatten)]
+    static_scene: StaticSceneArgs,
     /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
     #[arg(long, value_name = "PROFILE")]
     sensor: Option<String>,
@@ -48,6 +51,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let model = DrowModel::load(&resolve_model_path(&args.model), &opts)?;
     let voting = args.voting.as_deref().map(VotingParams::load).transpose()?;
     let mut detector = Detector::new(model, voting)?;
+    if let Some(params) = args.static_scene.params()? {
+        detector = detector.with_static_scene(params)?;
+    }
     let mut sink: Box<dyn Write> = if args.out.as_os_str() == "-" {
         Box::new(std::io::stdout().lock())
     } else {

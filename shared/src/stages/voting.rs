@@ -15,6 +15,9 @@
 //! up before it rather than the out-of-order gaps its input saw. In real-time mode frames are processed as they come
 //! (at most `replicas - 1` frames out of order), which keeps latency minimal.
 //!
+//! With `--static-scene` the detections then pass [`crate::voting::static_scene`]: it keeps
+//! the scans of the last few seconds, fed in the order frames are voted.
+//!
 //! Outputs: the `detections` topic ([`DetectionRecord`] slice, DROW and ROS positions), and
 //! optionally JSON lines in `drow eval`'s format ([`crate::detections::Detection`], told the
 //! sequence name) and a UDP datagram per frame ([`udp_datagram`]).
@@ -24,7 +27,7 @@ use crate::contract::{split_predictions, DetectionRecord, Detections, FrameHeade
 use crate::error::{Error, Result};
 use crate::sensor::SensorProfile;
 use crate::transport::{shutdown_requested, Input, Next, Output, StageNode, TransportOptions, LOSSLESS_BUFFER, REALTIME_MAX_BUFFER};
-use crate::voting::{window_votes_to_xy, VoteDetection, Voter};
+use crate::voting::{window_votes_to_xy, StaticScene, VoteDetection, Voter};
 use std::collections::{BTreeMap, HashSet, VecDeque};
 use std::io::Write;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
@@ -190,9 +193,17 @@ pub fn udp_datagram(prefix: &str, header: &FrameHeader, records: &[DetectionReco
     .to_string()
 }
 
+/// What turns a frame's predictions into its detections.
+pub struct Voting {
+    pub voter: Voter,
+    /// Static-scene suppression after the voting, if asked for.
+    pub static_scene: Option<StaticScene>,
+}
+
 /// The voting state between frames.
 struct VotingState {
     voter: Voter,
+    static_scene: Option<StaticScene>,
     sinks: Sinks,
     history: SharedHistory,
     lossless: bool,
@@ -245,6 +256,12 @@ impl VotingState {
         if let Err(e) = self.voter.vote_into(probs.as_chunks::<4>().0, &self.xy, &mut self.dets) {
             reject(summary, &header, &e.to_string());
             return Ok(());
+        }
+        if let Some(scene) = self.static_scene.as_mut() {
+            if let Err(e) = scene.apply(sensor, header.stamp_ns as f64 * 1e-9, header.odom.pose(), &ranges, &mut self.dets) {
+                reject(summary, &header, &e.to_string());
+                return Ok(());
+            }
         }
         self.records.clear();
         self.records.extend(self.dets.iter().map(|d| DetectionRecord::new(d.x, d.y, d.probs, d.votes)));
@@ -305,7 +322,7 @@ pub fn run(
     prefix: &str,
     scan_options: TransportOptions,
     output: &mut Output<Detections>,
-    voter: Voter,
+    voting: Voting,
     sinks: Sinks,
     mode: Mode,
 ) -> Result<StageSummary> {
@@ -314,7 +331,8 @@ pub fn run(
     let stop = Arc::new(AtomicBool::new(false));
     let receiver = spawn_scan_receiver(prefix, scan_options, history.clone(), stop.clone())?;
     let mut state = VotingState {
-        voter,
+        voter: voting.voter,
+        static_scene: voting.static_scene,
         sinks,
         history,
         lossless,

@@ -34,9 +34,11 @@
 pub mod blur;
 mod global;
 mod params;
+pub mod static_scene;
 
 pub use global::window_votes_to_xy;
 pub use params::{VotingMode, VotingParams, DEFAULT_TOML};
+pub use static_scene::{StaticScene, StaticSceneParams};
 
 use crate::dataset::Class;
 use crate::detections::Detection;

@@ -69,15 +69,12 @@ pub const DEFAULT_TOML: &str = include_str!("../../../config/voting.toml");
 impl VotingParams {
     /// Parses TOML (as in `config/voting.toml`); `path` names the source in errors.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
-        let p: VotingParams = toml::from_str(text).map_err(|e| Error::config(path, e.to_string()))?;
-        p.validate().map_err(|m| Error::config(path, m))?;
-        Ok(p)
+        crate::config::parse_toml(text, path, Self::validate)
     }
 
     /// Reads a TOML file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        Self::from_toml(&text, path)
+        crate::config::load_toml(path, Self::validate)
     }
 
     /// Parses the JSON form (model metadata); `source` names it in errors.
