@@ -91,12 +91,12 @@ impl Detector {
                 if row < fed {
                     return Err(crate::error::Error::Invalid(format!("{}: static-scene suppression needs rows in order (row {row} after {})", seq.name, fed - 1)));
                 }
-                for r in fed..row {
+                // The rows between feed the history only.
+                for r in fed..=row {
                     let scan = &seq.scans[r];
-                    scene.apply(&seq.sensor, scan.time, seq.pose_at(r), &scan.ranges, &mut [])?;
+                    let of_row: &mut [VoteDetection] = if r == row { &mut dets } else { &mut [] };
+                    scene.apply(&seq.sensor, scan.time, seq.pose_at(r), &scan.ranges, of_row)?;
                 }
-                let scan = &seq.scans[row];
-                scene.apply(&seq.sensor, scan.time, seq.pose_at(row), &scan.ranges, &mut dets)?;
                 fed = row + 1;
             }
             let stamp = seq.scans[row].seq;

@@ -202,8 +202,7 @@ pub struct Voting {
 
 /// The voting state between frames.
 struct VotingState {
-    voter: Voter,
-    static_scene: Option<StaticScene>,
+    voting: Voting,
     sinks: Sinks,
     history: SharedHistory,
     lossless: bool,
@@ -253,11 +252,11 @@ impl VotingState {
             reject(summary, &header, &e.to_string());
             return Ok(());
         }
-        if let Err(e) = self.voter.vote_into(probs.as_chunks::<4>().0, &self.xy, &mut self.dets) {
+        if let Err(e) = self.voting.voter.vote_into(probs.as_chunks::<4>().0, &self.xy, &mut self.dets) {
             reject(summary, &header, &e.to_string());
             return Ok(());
         }
-        if let Some(scene) = self.static_scene.as_mut() {
+        if let Some(scene) = self.voting.static_scene.as_mut() {
             if let Err(e) = scene.apply(sensor, header.stamp_ns as f64 * 1e-9, header.odom.pose(), &ranges, &mut self.dets) {
                 reject(summary, &header, &e.to_string());
                 return Ok(());
@@ -331,8 +330,7 @@ pub fn run(
     let stop = Arc::new(AtomicBool::new(false));
     let receiver = spawn_scan_receiver(prefix, scan_options, history.clone(), stop.clone())?;
     let mut state = VotingState {
-        voter: voting.voter,
-        static_scene: voting.static_scene,
+        voting,
         sinks,
         history,
         lossless,

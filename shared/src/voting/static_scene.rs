@@ -124,8 +124,6 @@ pub struct StaticScene {
     past: VecDeque<PastScan>,
     /// Start of the current unbroken stretch of history.
     since_s: Option<f64>,
-    /// Longest gap between scans that keeps the history unbroken, seconds.
-    max_gap_s: f64,
     warned_capacity: bool,
     /// The current scan's returns in the ROS sensor frame (x forward, y left), NaN for none.
     points: Vec<(f64, f64)>,
@@ -143,16 +141,11 @@ impl StaticScene {
             sensor: None,
             past: VecDeque::new(),
             since_s: None,
-            max_gap_s: 0.0,
             warned_capacity: false,
             points: Vec::new(),
             beams: Beams::default(),
             transforms: Vec::new(),
         })
-    }
-
-    pub fn params(&self) -> &StaticSceneParams {
-        &self.params
     }
 
     /// Scales the detections of the scan `ranges` (time `stamp_s`, odometry `pose`, `None`
@@ -178,7 +171,7 @@ impl StaticScene {
                 }
             }
         }
-        self.remember(stamp_s, pose, ranges);
+        self.remember(sensor, stamp_s, pose, ranges);
         Ok(())
     }
 
@@ -260,9 +253,7 @@ impl StaticScene {
     fn restart_if_broken(&mut self, sensor: &SensorProfile, stamp_s: f64) {
         let same_sensor = self.sensor.as_ref().is_some_and(|s| s.n_beams == sensor.n_beams && s.fov_deg == sensor.fov_deg);
         let newest = self.past.back().map(|p| p.stamp_s);
-        // A few periods without scans (dropped frames) keep the history; a longer gap does not.
-        self.max_gap_s = if sensor.rate_hz > 0.0 { 5.0 / sensor.rate_hz } else { 1.0 };
-        let broken = !same_sensor || newest.is_none_or(|t| stamp_s < t - self.params.horizon_s || stamp_s - t > self.max_gap_s);
+        let broken = !same_sensor || newest.is_none_or(|t| stamp_s < t - self.params.horizon_s || stamp_s - t > max_gap_s(sensor));
         if broken {
             self.past.clear();
             self.sensor = Some(sensor.clone());
@@ -272,7 +263,7 @@ impl StaticScene {
 
     /// Keeps the scan, in time order (real-time voting may see frames slightly out of order),
     /// and forgets what the horizon no longer needs.
-    fn remember(&mut self, stamp_s: f64, pose: (f64, f64, f64), ranges: &[f32]) {
+    fn remember(&mut self, sensor: &SensorProfile, stamp_s: f64, pose: (f64, f64, f64), ranges: &[f32]) {
         let mut scan = if self.past.len() >= self.params.max_scans {
             if !self.warned_capacity && self.past.front().is_some_and(|p| p.stamp_s > stamp_s - self.params.horizon_s) {
                 tracing::warn!(
@@ -297,10 +288,17 @@ impl StaticScene {
         let at = self.past.partition_point(|p| p.stamp_s <= stamp_s);
         self.past.insert(at, scan);
         let newest = self.past.back().map_or(stamp_s, |p| p.stamp_s);
-        while self.past.front().is_some_and(|p| p.stamp_s < newest - self.params.horizon_s - self.max_gap_s) {
+        let keep_from = newest - self.params.horizon_s - max_gap_s(sensor);
+        while self.past.front().is_some_and(|p| p.stamp_s < keep_from) {
             self.past.pop_front();
         }
     }
+}
+
+/// Longest gap between scans that keeps the history unbroken, seconds: a few periods without
+/// scans (dropped frames) keep it, a longer gap does not.
+fn max_gap_s(sensor: &SensorProfile) -> f64 {
+    if sensor.rate_hz > 0.0 { 5.0 / sensor.rate_hz } else { 1.0 }
 }
 
 /// The beam geometry the lookups need.
