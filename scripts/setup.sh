@@ -33,18 +33,34 @@ make_venv() {
 [ -x "$venv/bin/python" ] || make_venv
 py="$venv/bin/python"
 
+# pip fails half-way with a bare ENOSPC when the disk is short, so say up front what is needed
+# and where: the installed packages go to .venv, the downloads to the temp directory.
+need_free_gib() {
+  local gib="$1" what="$2" dir free
+  for dir in "$venv" "${TMPDIR:-/tmp}"; do
+    free=$(df -Pk "$dir" | awk 'NR == 2 { print int($4 / 1048576) }')
+    if [ "$free" -lt "$gib" ]; then
+      echo "setup.sh: $what needs about $gib GiB free; $dir has $free GiB ($(df -Ph "$dir" | awk 'NR == 2 { print $6 }')). Free some space and rerun." >&2
+      exit 1
+    fi
+  done
+}
+
 # Install a requirements file only when it changed since the last successful install.
 install_reqs() {
-  local req="$1" stamp="$venv/.installed-$(basename "$1")"
+  local req="$1" gib="$2" stamp="$venv/.installed-$(basename "$1")"
   if [ -f "$stamp" ] && cmp -s "$req" "$stamp"; then return; fi
+  need_free_gib "$gib" "installing $req"
   echo "setup.sh: installing $req into .venv" >&2
   "$py" -m pip install --quiet --disable-pip-version-check -r "$req"
   cp "$req" "$stamp"
 }
 
-install_reqs scripts/requirements.txt
+# Sizes measured on an install: the runtime packages take 0.3 GiB, PyTorch with its CUDA
+# libraries 5.5 GiB and its wheels 3 GiB while they download.
+install_reqs scripts/requirements.txt 1
 if [ "$want_train" = 1 ]; then
-  install_reqs scripts/requirements-train.txt
+  install_reqs scripts/requirements-train.txt 9
 fi
 
 # A stable path to ONNX Runtime's shared library for the Rust runtime (ORT_DYLIB_PATH).
