@@ -73,7 +73,7 @@ fn perfect_and_perturbed_detections_on_leigh_pos1() {
     });
     let fps: Vec<Detection> =
         dets.iter().step_by(5).map(|d| Detection { x: d.x + 3.0, probs: [0.02, 0.0, 0.0, 0.98], ..d.clone() }).collect();
-    dets.extend(fps);
+    dets.extend(fps.iter().cloned());
     let perturbed = dir.path().join("perturbed.jsonl");
     write(&perturbed, &dets);
     let out = drow_ok(&["eval", "--data", data, "--detections", perturbed.to_str().unwrap(), "--radius", "0.5", "--radius", "0.3"]);
@@ -81,6 +81,22 @@ fn perfect_and_perturbed_detections_on_leigh_pos1() {
     let (auc_05, auc_03) = (cell("0.5", "person", 0), cell("0.3", "person", 0));
     assert!(auc_03 < auc_05 && auc_05 < 90.0 && auc_03 > 20.0, "AUC {auc_05} at 0.5 m, {auc_03} at 0.3 m:\n{out}");
     assert!(cell("0.5", "person", 1) < 100.0 && cell("0.3", "person", 1) < cell("0.5", "person", 1), "{out}");
+
+    // --hot-spots: at 0.5 m the confident false positives are the only ones, all above the
+    // operating point, and the cells account for each of them once.
+    let spots_json = dir.path().join("spots.json");
+    let out_spots = drow_ok(&[
+        "eval", "--data", data, "--detections", perturbed.to_str().unwrap(), "--hot-spots", "0.5", "--json", spots_json.to_str().unwrap(),
+    ]);
+    let line = format!(", {} accepted, {} false positives in ", dets.len(), fps.len());
+    assert!(out_spots.lines().any(|l| l.starts_with("radius 0.5 m, person: threshold ") && l.contains(&line)), "{out_spots}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&spots_json).unwrap()).unwrap();
+    let person = summary["hot_spots"]["scopes"].as_array().unwrap().iter().find(|h| h["class"] == "person").unwrap();
+    let cells = person["cells"].as_array().unwrap();
+    assert_eq!(cells.iter().map(|c| c["false_positives"].as_u64().unwrap()).sum::<u64>(), fps.len() as u64);
+    assert!(cells.windows(2).all(|w| w[0]["false_positives"].as_u64() >= w[1]["false_positives"].as_u64()), "fullest first");
+    let bad = drow(&["eval", "--data", data, "--detections", perturbed.to_str().unwrap(), "--hot-spots", "-1"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("cell size -1"));
 
     // The false positives lie off to the right of the labelled region: --region leaves them out.
     let inside = |x: f64, y: f64| (-2.0..=2.0).contains(&x) && (0.0..=8.0).contains(&y);

@@ -2,7 +2,7 @@
 //! per-class and class-agnostic precision-recall, AUC, peak-F1 and EER (the paper's protocol).
 
 use anyhow::Context;
-use drow::eval::{evaluate, plot::plot_pr, Region};
+use drow::eval::{evaluate, hot_spots_table, plot::plot_pr, Region};
 use drow::sensor::SensorProfile;
 use std::path::PathBuf;
 
@@ -34,6 +34,11 @@ pub struct Args {
     /// it are left out.
     #[arg(long, allow_hyphen_values = true)]
     region: Option<String>,
+    /// Also list where the false positives at each class's peak-F1 threshold are, counted in
+    /// squares of this size (metres): a few full cells are static clutter taken for people.
+    /// The table shows the fullest 8 per class; `--json` gets them all.
+    #[arg(long, value_name = "CELL_M", allow_hyphen_values = true)]
+    hot_spots: Option<f64>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -47,13 +52,21 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     let report = evaluate(&sequences, &detections, &a.radius).with_context(|| format!("scoring {}", a.detections.display()))?;
     print!("{}", report.table());
+    let hot_spots = a.hot_spots.map(|cell| report.hot_spots(cell).map(|spots| (cell, spots))).transpose()?;
+    if let Some((cell, spots)) = &hot_spots {
+        print!("{}", hot_spots_table(spots, *cell, 8));
+    }
     if let Some(path) = &a.curves {
         let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
         report.write_csv(std::io::BufWriter::new(file)).with_context(|| format!("writing {}", path.display()))?;
         tracing::info!("wrote {}", path.display());
     }
     if let Some(path) = &a.json {
-        let text = serde_json::to_string_pretty(&report.to_json())? + "\n";
+        let mut json = report.to_json();
+        if let Some((cell, spots)) = &hot_spots {
+            json["hot_spots"] = serde_json::json!({"cell_m": cell, "scopes": spots});
+        }
+        let text = serde_json::to_string_pretty(&json)? + "\n";
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
         tracing::info!("wrote {}", path.display());
     }

@@ -37,6 +37,12 @@ pub struct PrCurve {
     pub precision: Vec<f64>,
     /// Number of labels.
     pub n_labels: usize,
+    /// The detection (index into the input) accepted at each step.
+    pub accepted: Vec<usize>,
+    /// Whether that step added a true positive. The matching only re-routes earlier matches,
+    /// never drops them, so the detections flagged here are exactly the matched ones at
+    /// every threshold.
+    pub true_positive: Vec<bool>,
 }
 
 /// AUC, peak-F1 and EER of a curve, as fractions; `None` where undefined (no labels, no
@@ -88,6 +94,8 @@ pub fn pr_curve(detections: &[Scored], labels: &[Label], radius: f64) -> PrCurve
         recall: Vec::with_capacity(n),
         precision: Vec::with_capacity(n),
         n_labels: labels.len(),
+        accepted: Vec::with_capacity(n),
+        true_positive: Vec::with_capacity(n),
     };
     let mut tp = 0usize;
     for (accepted, &i) in order.iter().enumerate() {
@@ -103,9 +111,10 @@ pub fn pr_curve(detections: &[Scored], labels: &[Label], radius: f64) -> PrCurve
             }
         }
         matcher.adjacency.push(near);
-        if matcher.augment_from(accepted) {
-            tp += 1;
-        }
+        let matched = matcher.augment_from(accepted);
+        tp += usize::from(matched);
+        curve.accepted.push(i);
+        curve.true_positive.push(matched);
         curve.threshold.push(d.score);
         curve.precision.push(tp as f64 / (accepted + 1) as f64);
         curve.recall.push(if labels.is_empty() { f64::NAN } else { tp as f64 / labels.len() as f64 });
@@ -168,14 +177,20 @@ impl PrCurve {
 
     /// Maximum F1 over all thresholds.
     pub fn peak_f1(&self) -> Option<f64> {
+        self.peak_f1_step().map(|i| self.f1(i))
+    }
+
+    /// The step with the maximum F1 (the first of equal ones): the operating point.
+    pub fn peak_f1_step(&self) -> Option<usize> {
         if !self.defined() {
             return None;
         }
-        self.recall
-            .iter()
-            .zip(&self.precision)
-            .map(|(&r, &p)| 2.0 * p * r / (p + r).clamp(1e-16, 2.0 + 1e-16))
-            .max_by(f64::total_cmp)
+        (0..self.recall.len()).reduce(|best, i| if self.f1(i) > self.f1(best) { i } else { best })
+    }
+
+    fn f1(&self, i: usize) -> f64 {
+        let (r, p) = (self.recall[i], self.precision[i]);
+        2.0 * p * r / (p + r).clamp(1e-16, 2.0 + 1e-16)
     }
 
     /// Equal error rate: from the first point with a true positive on, the first point where
@@ -234,6 +249,8 @@ mod tests {
         assert_eq!(c.threshold, vec![0.9, 0.8, 0.7]);
         assert_eq!(c.recall, vec![0.5, 1.0, 1.0]);
         assert_eq!(c.precision, vec![1.0, 1.0, 2.0 / 3.0], "the duplicate is a false positive");
+        assert_eq!((&c.accepted[..], &c.true_positive[..]), (&[0, 1, 2][..], &[true, true, false][..]));
+        assert_eq!(c.peak_f1_step(), Some(1));
     }
 
     #[test]
@@ -288,6 +305,7 @@ mod tests {
                 }
                 let m = best(acc, 0, &dets, &labels, 0.4);
                 assert_eq!(c.recall[k - 1], m as f64 / 5.0);
+                assert_eq!(c.true_positive[..k].iter().filter(|&&t| t).count(), m);
             }
         }
     }

@@ -136,6 +136,35 @@ pub struct EvalReport {
     pub ignored_detections: usize,
     /// One result per radius, in the order asked for.
     pub radii: Vec<RadiusResult>,
+    /// The scored detections as `(frame, x, y)`, which the curves' `accepted` indices name.
+    pub detections: Vec<(usize, f64, f64)>,
+}
+
+/// One cell of the grid that [`EvalReport::hot_spots`] counts false positives in.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct HotSpot {
+    /// Cell centre, DROW x/y in metres (a multiple of the cell size).
+    pub x: f64,
+    pub y: f64,
+    /// False positives in the cell.
+    pub false_positives: usize,
+    /// Labelled frames they lie in.
+    pub frames: usize,
+    /// Their mean score.
+    pub mean_score: f64,
+}
+
+/// Where one scope's false positives at its operating point are.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct HotSpots {
+    pub radius: f64,
+    pub class: &'static str,
+    /// The peak-F1 threshold: detections scoring at least this are accepted.
+    pub threshold: f64,
+    pub accepted: usize,
+    pub false_positives: usize,
+    /// Cells with false positives, most first (ties: lower y, then lower x).
+    pub cells: Vec<HotSpot>,
 }
 
 /// Scores `detections` against every labelled frame of `sequences` at each radius.
@@ -217,7 +246,36 @@ pub fn evaluate(sequences: &[Sequence], detections: &[Detection], radii: &[f64])
                 .collect(),
         })
         .collect();
-    Ok(EvalReport { labelled_frames: frame_ids.len(), scored_detections: scored.len(), ignored_detections: ignored, radii: results })
+    Ok(EvalReport {
+        labelled_frames: frame_ids.len(),
+        scored_detections: scored.len(),
+        ignored_detections: ignored,
+        radii: results,
+        detections: scored.iter().map(|(frame, d)| (*frame, d.x, d.y)).collect(),
+    })
+}
+
+/// [`EvalReport::hot_spots`] as text: the `top` fullest cells of each scope.
+pub fn hot_spots_table(spots: &[HotSpots], cell: f64, top: usize) -> String {
+    let mut t = format!("false positives at the peak-F1 threshold, by {cell} m cell\n");
+    for h in spots {
+        t += &format!(
+            "radius {} m, {}: threshold {:.3}, {} accepted, {} false positives in {} cells\n",
+            h.radius,
+            h.class,
+            h.threshold,
+            h.accepted,
+            h.false_positives,
+            h.cells.len()
+        );
+        if !h.cells.is_empty() {
+            t += &format!("  {:>7} {:>7} {:>6} {:>7} {:>7}\n", "x", "y", "FPs", "frames", "score");
+        }
+        for c in h.cells.iter().take(top) {
+            t += &format!("  {:>7.2} {:>7.2} {:>6} {:>7} {:>7.3}\n", c.x, c.y, c.false_positives, c.frames, c.mean_score);
+        }
+    }
+    t
 }
 
 /// A metric as a percentage with one decimal, `-` where undefined.
@@ -226,6 +284,52 @@ fn percent(v: Option<f64>) -> String {
 }
 
 impl EvalReport {
+    /// Where the false positives are: for every radius and every scope with labels, the
+    /// detections accepted at the peak-F1 threshold that matched no label, counted in a grid
+    /// of `cell`-metre squares. Static clutter that the model takes for people shows up as a
+    /// few cells holding most of them (what `--region`, `--static-scene` or training data
+    /// with such objects address). Error: a cell size that is not a positive number.
+    pub fn hot_spots(&self, cell: f64) -> Result<Vec<HotSpots>> {
+        if !(cell.is_finite() && cell > 0.0) {
+            return Err(Error::Invalid(format!("hot-spot cell size {cell} (need a positive number of metres)")));
+        }
+        let mut out = Vec::new();
+        for r in &self.radii {
+            for s in &r.scopes {
+                let Some(last) = s.curve.peak_f1_step() else { continue };
+                // Per cell: count, frames, score sum.
+                let mut cells: HashMap<(i64, i64), (usize, Vec<usize>, f64)> = HashMap::new();
+                for step in (0..=last).filter(|&i| !s.curve.true_positive[i]) {
+                    let (frame, x, y) = self.detections[s.curve.accepted[step]];
+                    let entry = cells.entry(((x / cell).round() as i64, (y / cell).round() as i64)).or_default();
+                    entry.0 += 1;
+                    entry.1.push(frame);
+                    entry.2 += s.curve.threshold[step];
+                }
+                let false_positives = cells.values().map(|c| c.0).sum();
+                let mut cells: Vec<((i64, i64), HotSpot)> = cells
+                    .into_iter()
+                    .map(|((i, j), (n, mut frames, score_sum))| {
+                        frames.sort_unstable();
+                        frames.dedup();
+                        let spot = HotSpot { x: i as f64 * cell, y: j as f64 * cell, false_positives: n, frames: frames.len(), mean_score: score_sum / n as f64 };
+                        ((i, j), spot)
+                    })
+                    .collect();
+                cells.sort_by(|(ka, a), (kb, b)| b.false_positives.cmp(&a.false_positives).then((ka.1, ka.0).cmp(&(kb.1, kb.0))));
+                out.push(HotSpots {
+                    radius: r.radius,
+                    class: s.scope.name(),
+                    threshold: s.curve.threshold[last],
+                    accepted: last + 1,
+                    false_positives,
+                    cells: cells.into_iter().map(|(_, spot)| spot).collect(),
+                });
+            }
+        }
+        Ok(out)
+    }
+
     /// The human-readable table: per radius, one row per scope with the number of labels,
     /// AUC, peak-F1 and EER in percent.
     pub fn table(&self) -> String {
@@ -366,6 +470,27 @@ mod tests {
         let csv = String::from_utf8(csv).unwrap();
         assert_eq!(csv.lines().count(), 1 + 2 * 3 * 3, "no rows for the class without labels");
         assert!(csv.contains("0.5,person,1,0.8,1,1\n"), "{csv}");
+    }
+
+    #[test]
+    fn hot_spots_count_the_false_positives_at_the_operating_point_per_cell() {
+        let seqs = [sequence("a")];
+        let dets = [
+            det("a", 1, (1.0, 0.0), [0.0, 0.0, 0.05, 0.95]), // furniture at (0, 1), twice
+            det("a", 2, (1.02, 0.01), [0.0, 0.0, 0.05, 0.95]),
+            det("a", 1, (2.0, 0.0), [0.1, 0.0, 0.0, 0.9]), // the person
+            det("a", 1, (5.0, 0.0), [0.9, 0.0, 0.0, 0.1]), // below the operating point
+        ];
+        let rep = evaluate(&seqs, &dets, &[0.5]).unwrap();
+        let spots = rep.hot_spots(0.5).unwrap();
+        let person = spots.iter().find(|h| h.class == "person").unwrap();
+        // Peak F1 (0.5) is reached when the person is accepted, after both furniture hits.
+        assert_eq!((person.threshold, person.accepted, person.false_positives), (0.9, 3, 2));
+        assert_eq!(person.cells, vec![HotSpot { x: 0.0, y: 1.0, false_positives: 2, frames: 2, mean_score: 0.95 }]);
+        assert!(spots.iter().all(|h| h.class != "wheelchair"), "no labels, no operating point");
+        let table = hot_spots_table(&spots, 0.5, 5);
+        assert!(table.contains("person: threshold 0.900, 3 accepted, 2 false positives in 1 cells"), "{table}");
+        assert!(rep.hot_spots(0.0).unwrap_err().to_string().contains("cell size"));
     }
 
     #[test]
