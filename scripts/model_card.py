@@ -152,7 +152,8 @@ def card(report, ev, ev8):
         vt = meta["metrics"]["voting_tuning"]
         lines.append(f"- **Voting**: tuned with `drow tune-voting` ({vt['trials']} trials, seed {vt['seed']}, "
                      f"{vt['labelled_frames']} validation frames): {objective_text(vt)} {100 * vt['before']['sum']:.1f} → "
-                     f"{100 * vt['after']['sum']:.1f} at {vt['radius']} m.")
+                     f"{100 * vt['after']['sum']:.1f} at {vt['radius']} m"
+                     + (f"; vote support {meta['voting']['support_votes']:.2f} votes." if meta.get('voting', {}).get('support_votes') else "."))
     if ev:
         lines += ["", "Detection quality (`drow eval` after joint voting; AUC / peak-F1 / EER in %):", "",
                   metrics_table(ev)]

@@ -1,6 +1,8 @@
 //! Voting-parameter tuning — the paper's section "Voting": the post-processing parameters
 //! (blur, grid bin size, vote collection radius, vote threshold, class weights) were tuned on
-//! the validation set with hyperopt, maximising the sum of the per-class AUCs.
+//! the validation set with hyperopt, maximising the sum of the per-class AUCs. The search
+//! here also covers the vote support ([`VotingParams::support_votes`], not in the paper),
+//! starting from the paper's 0.
 //!
 //! The network is run once per labelled frame ([`FrameCache`]: its probabilities and global
 //! vote positions do not depend on the voting parameters); every trial then only votes and
@@ -37,7 +39,7 @@ use rand_distr::{Distribution, Normal};
 /// Misses in a row before the refinement step halves.
 pub const REFINE_PATIENCE: usize = 6;
 const FOREGROUND: [Class; 3] = [Class::Wheelchair, Class::Walker, Class::Person];
-const DIMS: usize = 8;
+const DIMS: usize = 9;
 
 /// The network's outputs on one labelled frame, ready for voting.
 #[derive(Clone, Debug)]
@@ -267,6 +269,8 @@ pub struct SearchSpace {
     pub min_thresh: [f64; 2],
     /// Each class weight.
     pub class_weight: [f64; 2],
+    /// Vote support, votes (0 is the paper's plain mean).
+    pub support_votes: [f64; 2],
 }
 
 impl Default for SearchSpace {
@@ -279,6 +283,7 @@ impl Default for SearchSpace {
             vote_collect_radius: [0.1, 1.5],
             min_thresh: [1e-4, 0.2],
             class_weight: [0.05, 1.0],
+            support_votes: [0.0, 10.0],
         }
     }
 }
@@ -305,6 +310,7 @@ impl SearchSpace {
             ("vote_collect_radius", self.vote_collect_radius, false),
             ("min_thresh", self.min_thresh, true),
             ("class_weight", self.class_weight, false),
+            ("support_votes", self.support_votes, false),
         ];
         for (name, r, logscale) in ranges {
             if !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1] && (!logscale || r[0] > 0.0) && r[0] >= 0.0) {
@@ -336,6 +342,7 @@ impl SearchSpace {
             vote_collect_radius: lin(self.vote_collect_radius, u[3]),
             min_thresh: log(self.min_thresh, u[4]),
             class_weights: if largest > 0.0 { weights.map(|w| w / largest) } else { weights },
+            support_votes: lin(self.support_votes, u[8]),
             ..base.clone()
         }
     }
@@ -353,6 +360,7 @@ impl SearchSpace {
             lin_inv(self.class_weight, p.class_weights[0]),
             lin_inv(self.class_weight, p.class_weights[1]),
             lin_inv(self.class_weight, p.class_weights[2]),
+            lin_inv(self.support_votes, p.support_votes),
         ]
     }
 }
@@ -581,10 +589,11 @@ mod tests {
     fn space_round_trips_and_validates() {
         let space = SearchSpace::default();
         // The search's own points have a largest class weight of 1.
-        let p = VotingParams { class_weights: [0.4, 1.0, 0.7], ..Default::default() };
+        let p = VotingParams { class_weights: [0.4, 1.0, 0.7], support_votes: 2.5, ..Default::default() };
         let q = space.params(&space.unit(&p), &p);
         assert_eq!(q.blur_win, p.blur_win);
-        for (a, b) in [(q.blur_sigma, p.blur_sigma), (q.bin_size, p.bin_size), (q.min_thresh, p.min_thresh), (q.class_weights[1], p.class_weights[1])] {
+        let pairs = [(q.blur_sigma, p.blur_sigma), (q.bin_size, p.bin_size), (q.min_thresh, p.min_thresh), (q.class_weights[1], p.class_weights[1]), (q.support_votes, p.support_votes)];
+        for (a, b) in pairs {
             assert!((a - b).abs() < 1e-9 * b.abs().max(1.0), "{a} vs {b}");
         }
         assert!(q.validate().is_ok());

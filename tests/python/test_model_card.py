@@ -66,3 +66,19 @@ def test_card_lists_validation_per_profile():
     report = {"name": "drow3-t1", "validation": {"source": "manifest split 'val'", "all": {}, "per_profile": per}}
     _, text = model_card.card(report, None, None)
     assert "`sick-s300` 90.0% / 75.0% (10), `hokuyo-leigh` 50.0% / 50.0% (4)" in text
+
+
+def test_card_names_the_tuned_vote_support():
+    tuning = {"trials": 3, "seed": 0, "labelled_frames": 5, "radius": 0.5, "objective": "per-class+agnostic",
+              "before": {"sum": 2.0}, "after": {"sum": 2.5}}
+    report = {"name": "drow3-t1", "validation": {"all": {}}}
+    for support, expect in [(2.89, "; vote support 2.89 votes."), (0.0, "at 0.5 m.")]:
+        meta = {"fusion": "none", "cutout": {"time_steps": 1}, "voting": {"support_votes": support},
+                "metrics": {"voting_tuning": tuning}}
+        _, text = model_card.card(report, {"meta": meta, "sets": {"sim-test": eval_json(0.5)}}, None)
+        line = next(l for l in text.splitlines() if l.startswith("- **Voting**"))
+        assert line.endswith(expect), line
+    # Metadata written before the vote support existed has no such field.
+    meta = {"fusion": "none", "cutout": {"time_steps": 1}, "voting": {}, "metrics": {"voting_tuning": tuning}}
+    _, text = model_card.card(report, {"meta": meta, "sets": {}}, None)
+    assert "200.0 → 250.0 at 0.5 m." in text

@@ -130,8 +130,6 @@ pub struct RadiusResult {
 pub struct EvalReport {
     /// Labelled frames over all sequences (a labelled frame may be empty).
     pub labelled_frames: usize,
-    /// Detections on labelled frames, which were scored.
-    pub scored_detections: usize,
     /// Detections on unlabelled frames, which were ignored.
     pub ignored_detections: usize,
     /// One result per radius, in the order asked for.
@@ -248,7 +246,6 @@ pub fn evaluate(sequences: &[Sequence], detections: &[Detection], radii: &[f64])
         .collect();
     Ok(EvalReport {
         labelled_frames: frame_ids.len(),
-        scored_detections: scored.len(),
         ignored_detections: ignored,
         radii: results,
         detections: scored.iter().map(|(frame, d)| (*frame, d.x, d.y)).collect(),
@@ -284,6 +281,11 @@ fn percent(v: Option<f64>) -> String {
 }
 
 impl EvalReport {
+    /// Detections on labelled frames, which were scored.
+    pub fn scored_detections(&self) -> usize {
+        self.detections.len()
+    }
+
     /// Where the false positives are: for every radius and every scope with labels, the
     /// detections accepted at the peak-F1 threshold that matched no label, counted in a grid
     /// of `cell`-metre squares. Static clutter that the model takes for people shows up as a
@@ -335,7 +337,7 @@ impl EvalReport {
     pub fn table(&self) -> String {
         let mut t = format!(
             "{} labelled frames, {} detections scored, {} on unlabelled frames ignored\n",
-            self.labelled_frames, self.scored_detections, self.ignored_detections
+            self.labelled_frames, self.scored_detections(), self.ignored_detections
         );
         for r in &self.radii {
             t += &format!("radius {} m\n{:<12} {:>7} {:>7} {:>8} {:>7}\n", r.radius, "class", "labels", "AUC", "peak-F1", "EER");
@@ -391,7 +393,7 @@ impl EvalReport {
             .collect();
         serde_json::json!({
             "labelled_frames": self.labelled_frames,
-            "scored_detections": self.scored_detections,
+            "scored_detections": self.scored_detections(),
             "ignored_detections": self.ignored_detections,
             "results": results,
         })
@@ -449,7 +451,7 @@ mod tests {
             det("a", 3, (1.0, 0.0), [0.0, 0.0, 0.0, 1.0]),  // unlabelled frame: ignored
         ];
         let rep = evaluate(&seqs, &dets, &[0.5, 0.3]).unwrap();
-        assert_eq!((rep.labelled_frames, rep.scored_detections, rep.ignored_detections), (2, 3, 1));
+        assert_eq!((rep.labelled_frames, rep.scored_detections(), rep.ignored_detections), (2, 3, 1));
         let person = &rep.radii[0].scopes[2];
         assert_eq!(person.scope, Scope::Class(Class::Person));
         assert_eq!(person.curve.n_labels, 1);

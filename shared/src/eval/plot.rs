@@ -91,7 +91,7 @@ mod tests {
         let dets: Vec<Scored> = (0..30).map(|i| Scored { frame: i % 20, x: 0.0, y: 1.0 + (i / 20) as f64, score: 1.0 / (1.0 + i as f64) }).collect();
         let curve = pr_curve(&dets, &labels, 0.5);
         let scopes = Scope::ALL.iter().map(|&scope| ScopeResult { scope, metrics: curve.metrics(), curve: curve.clone() }).collect();
-        let report = EvalReport { labelled_frames: 20, scored_detections: 30, ignored_detections: 0, detections: Vec::new(), radii: vec![RadiusResult { radius: 0.5, scopes }] };
+        let report = EvalReport { labelled_frames: 20, ignored_detections: 0, detections: dets.iter().map(|d| (d.frame, d.x, d.y)).collect(), radii: vec![RadiusResult { radius: 0.5, scopes }] };
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("pr.png");
         plot_pr(&report, &p).unwrap();

@@ -26,6 +26,13 @@
 //! searches only those (bit-identical to blurring the whole grid), in buffers it keeps
 //! between scans.
 //!
+//! Vote support ([`VotingParams::support_votes`] `k`, not in the paper, 0 by default): a
+//! detection of `n` votes keeps `n / (n + k)` of its foreground probabilities and the rest
+//! goes to its background. The plain mean scores a maximum that one or two beams voted for
+//! (a thin post, a stray return) as highly as one a whole pair of legs agrees on.
+//! `drow tune-voting` searches `k` with the rest (docs/sim-to-real.md has what it does on
+//! real scans).
+//!
 //! Split voting ([`VotingMode::Split`], the paper's alternative) runs the same steps on one
 //! grid per foreground class (a vote adds its weighted class probability), keeps the
 //! maxima of every class as candidates, and then suppresses near-duplicates across classes
@@ -362,9 +369,17 @@ impl Voter {
                 s.votes += 1;
             }
         }
+        let support = self.params.support_votes;
         out.extend(self.sums.iter().filter(|s| s.votes > 0).map(|s| {
             let n = s.votes as f64;
-            VoteDetection { x: s.x / n, y: s.y / n, probs: s.probs.map(|p| p / n), votes: s.votes }
+            let mut probs = s.probs.map(|p| p / n);
+            if support > 0.0 {
+                let keep = n / (n + support);
+                let taken: f64 = probs[1..].iter().map(|p| p * (1.0 - keep)).sum();
+                probs[0] += taken;
+                probs[1..].iter_mut().for_each(|p| *p *= keep);
+            }
+            VoteDetection { x: s.x / n, y: s.y / n, probs, votes: s.votes }
         }));
     }
 }

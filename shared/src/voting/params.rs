@@ -35,6 +35,11 @@ pub struct VotingParams {
     pub min_thresh: f64,
     /// Scale of the wheelchair, walker and person probabilities (background is unscaled).
     pub class_weights: [f64; 3],
+    /// Vote support (not in the paper): a detection of `n` votes keeps `n / (n + support_votes)`
+    /// of its foreground probabilities and the rest goes to the background, so that a
+    /// maximum that few beams voted for (a thin post, a stray return) ranks below one many
+    /// beams agree on. 0 (the default, the paper's voting): the plain mean of the votes.
+    pub support_votes: f64,
     /// Joint (default) or split voting.
     pub mode: VotingMode,
     /// Split voting: a detection suppresses weaker ones (of any class) within this many metres.
@@ -55,6 +60,7 @@ impl Default for VotingParams {
             vote_collect_radius: 0.6351825665330302,
             min_thresh: 0.0027015322261551397,
             class_weights: [0.89740097838073, 0.3280190481521334, 0.4575675717820713],
+            support_votes: 0.0,
             mode: VotingMode::Joint,
             split_nms_radius: 0.2,
             x_range: [-15.0, 15.0],
@@ -113,6 +119,9 @@ impl VotingParams {
         }
         if !(self.min_thresh.is_finite() && self.min_thresh >= 0.0) {
             return Err(format!("min_thresh = {} (need a finite value >= 0)", self.min_thresh));
+        }
+        if !(self.support_votes.is_finite() && self.support_votes >= 0.0) {
+            return Err(format!("support_votes = {} (need a finite value >= 0)", self.support_votes));
         }
         if let Some(w) = self.class_weights.iter().find(|w| !(w.is_finite() && **w >= 0.0)) {
             return Err(format!("class_weights contains {w} (need finite values >= 0)"));

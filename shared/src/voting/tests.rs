@@ -39,6 +39,31 @@ fn a_single_vote_is_its_own_detection() {
 }
 
 #[test]
+fn vote_support_moves_the_foreground_of_thin_detections_to_the_background() {
+    // A post seen by 2 beams with p(person) 0.8 and a person seen by 12 beams with 0.6.
+    let mut xy = vec![[-2.0, 3.0]; 2];
+    xy.extend(std::iter::repeat_n([2.0, 3.0], 12));
+    let mut pr = vec![probs(3, 0.8); 2];
+    pr.extend(std::iter::repeat_n(probs(3, 0.6), 12));
+    let plain = Voter::new(params()).unwrap().vote(&pr, &xy).unwrap();
+    let supported = Voter::new(VotingParams { support_votes: 4.0, ..params() }).unwrap().vote(&pr, &xy).unwrap();
+    assert_eq!(plain.len(), 2);
+    assert_eq!(supported.len(), 2);
+    // The paper's plain mean ranks the post first; the support, the person.
+    assert!(plain[0].probs[3] > plain[1].probs[3]);
+    assert!(supported[0].probs[3] < supported[1].probs[3]);
+    for (p, s) in plain.iter().zip(&supported) {
+        let keep = p.votes as f64 / (p.votes as f64 + 4.0);
+        assert!((s.probs[3] - p.probs[3] * keep).abs() < 1e-12, "{s:?} vs {p:?}");
+        let (total_p, total_s): (f64, f64) = (p.probs.iter().sum(), s.probs.iter().sum());
+        assert!((total_p - total_s).abs() < 1e-12, "no mass is lost: {total_p} vs {total_s}");
+        assert_eq!((s.x, s.y, s.votes), (p.x, p.y, p.votes));
+    }
+    let bad = VotingParams { support_votes: f64::NAN, ..params() };
+    assert!(Voter::new(bad).err().unwrap().to_string().contains("support_votes"));
+}
+
+#[test]
 fn truncation_toward_zero_keeps_votes_just_below_the_minimum() {
     let mut v = Voter::new(params()).unwrap();
     // Half a cell left of x_min truncates to cell 0: still voted, as in the reference.
