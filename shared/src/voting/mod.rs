@@ -374,14 +374,19 @@ impl Voter {
             let n = s.votes as f64;
             let mut probs = s.probs.map(|p| p / n);
             if support > 0.0 {
-                let keep = n / (n + support);
-                let taken: f64 = probs[1..].iter().map(|p| p * (1.0 - keep)).sum();
-                probs[0] += taken;
-                probs[1..].iter_mut().for_each(|p| *p *= keep);
+                move_to_background(&mut probs, support / (n + support));
             }
             VoteDetection { x: s.x / n, y: s.y / n, probs, votes: s.votes }
         }));
     }
+}
+
+/// Moves `share` of each foreground probability of `probs` to its background, so the sum
+/// stays (the vote support here, and the static-scene suppression).
+pub(crate) fn move_to_background(probs: &mut [f64; 4], share: f64) {
+    let taken: f64 = probs[1..].iter().map(|p| p * share).sum();
+    probs[0] += taken;
+    probs[1..].iter_mut().for_each(|p| *p *= 1.0 - share);
 }
 
 /// Appends `span` to row-sorted `spans`, merging it into the last one when they touch.

@@ -165,9 +165,7 @@ impl StaticScene {
             for d in dets.iter_mut() {
                 let s = self.static_share(ranges, window.clone(), d.x, d.y);
                 if s > 0.0 {
-                    let taken: f64 = d.probs[1..].iter().map(|p| p * s).sum();
-                    d.probs[0] += taken;
-                    d.probs[1..].iter_mut().for_each(|p| *p *= 1.0 - s);
+                    super::move_to_background(&mut d.probs, s);
                 }
             }
         }
