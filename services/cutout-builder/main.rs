@@ -1,6 +1,6 @@
 //! `cutout-builder`: the second DROW service. Subscribes to `drow/<prefix>/scans`, keeps the
 //! last T scans and their odometry, and publishes each frame's temporal cutouts on
-//! `drow/<prefix>/cutouts`, written straight into shared memory (see `drow::stages::cutouts`).
+//! `drow/<prefix>/cutouts`, written straight into shared memory (see `drow_service::stages::cutouts`).
 //!
 //! `cutout-builder --prefix front --model models/drow3-t1.onnx`
 //!
@@ -9,12 +9,12 @@
 //! of a lossless replay), printing a one-line summary.
 
 use clap::Parser;
-use drow::contract::{Cutouts, Scans, Stage};
-use drow::cutout::CutoutParams;
-use drow::model::{resolve_model_path, DrowModel};
-use drow::runtime::RuntimeOptions;
-use drow::stages::StageArgs;
-use drow::transport::StageNode;
+use drow_core::cutout::CutoutParams;
+use drow_core::model::resolve_model_path;
+use drow_io::onnx_props::read_model_meta;
+use drow_ipc::contract::{Cutouts, Scans, Stage};
+use drow_ipc::transport::StageNode;
+use drow_service::stages::StageArgs;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -32,25 +32,29 @@ struct Args {
     cutout_config: Option<PathBuf>,
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
+/// Reads the model's cutout parameters and opens the ports; returns the loop.
+fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     let path = resolve_model_path(&args.model);
-    let params = {
-        let model = DrowModel::load(&path, &RuntimeOptions { threads: 1, ..Default::default() })?;
-        if let Some(file) = &args.cutout_config {
-            model.meta().check_cutouts(&CutoutParams::load(file)?, &path)?;
-        }
-        model.meta().cutout.clone()
-    };
+    // The metadata alone, read without ONNX Runtime: this service never runs the network.
+    let meta = read_model_meta(&path)?;
+    if let Some(file) = &args.cutout_config {
+        meta.check_cutouts(&CutoutParams::load(file)?, &path)?;
+    }
+    let params = meta.cutout;
     let node = StageNode::new(Stage::CutoutBuilder, &args.stage.prefix, args.stage.transport()?)?;
     let mut input = node.input::<Scans>()?;
     let mut output = node.output::<Cutouts>(params.len(768))?;
     tracing::info!("{} -> {} ({} mode), cutouts {}", input.name(), output.name(), args.stage.mode, params.to_json());
-    let summary = drow::stages::cutouts::run(&mut input, &mut output, &params, args.stage.mode)?;
-    drow::logging::print_line(&summary.to_string());
-    Ok(())
+    Ok(move || {
+        let _node = node;
+        let summary = drow_service::stages::cutouts::run(&mut input, &mut output, &params, args.stage.mode)?;
+        drow_ipc::logging::print_line(&summary.to_string());
+        Ok(())
+    })
 }
 
 fn main() -> ExitCode {
-    drow::logging::init();
-    drow::logging::exit("cutout-builder", run(Args::parse()))
+    drow_ipc::logging::init();
+    let args = Args::parse();
+    drow_ipc::logging::run_service("cutout-builder", || setup(args))
 }

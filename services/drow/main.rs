@@ -42,12 +42,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    drow::logging::init();
+    drow_ipc::logging::init();
     let cli = Cli::parse();
     // The long-running commands handle a closed output themselves (they must stop their
     // services cleanly); every other command ends silently when its reader goes away.
     if !matches!(cli.command, Command::Launch(_) | Command::Demo(_)) {
-        drow::logging::default_sigpipe();
+        drow_ipc::logging::default_sigpipe();
     }
     let result: anyhow::Result<()> = match cli.command {
         Command::Sensors(a) => commands::sensors::run(a),
@@ -63,5 +63,5 @@ fn main() -> ExitCode {
         Command::Profile(a) => commands::profile::run(a),
     };
     // One clear line (with its causes), never a panic trace.
-    drow::logging::exit("drow", result)
+    drow_ipc::logging::exit("drow", result)
 }

@@ -1,6 +1,6 @@
 //! `inference-worker`: the third DROW service. Runs the network (ONNX Runtime) on each frame's
 //! cutouts from `drow/<prefix>/cutouts` and publishes class probabilities and votes on
-//! `drow/<prefix>/predictions` (see `drow::stages::inference`).
+//! `drow/<prefix>/predictions` (see `stage.rs`).
 //!
 //! `inference-worker --prefix front --model models/drow3-t1.onnx --threads 2 [--device cuda]`
 //!
@@ -8,12 +8,15 @@
 //! `frame % K == R`. Exits on SIGINT/SIGTERM (or at the end of a lossless replay), printing a
 //! one-line summary.
 
+mod stage;
+
 use clap::Parser;
-use drow::contract::{Cutouts, Predictions, Stage};
-use drow::model::{resolve_model_path, DrowModel};
-use drow::runtime::{Device, RuntimeOptions};
-use drow::stages::{Shard, StageArgs};
-use drow::transport::StageNode;
+use drow_core::model::resolve_model_path;
+use drow_ipc::contract::{Cutouts, Predictions, Stage};
+use drow_ipc::transport::StageNode;
+use drow_runtime::model::DrowModel;
+use drow_runtime::runtime::{Device, RuntimeOptions};
+use drow_service::stages::{Shard, StageArgs};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -38,7 +41,8 @@ struct Args {
     replicas: Option<usize>,
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
+/// Loads the model and opens the ports; returns the loop.
+fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     let shard = match args.replicas {
         Some(k) => Shard::new(args.replica.unwrap_or(0), k)?,
         None => Shard::from_env()?,
@@ -61,12 +65,16 @@ fn run(args: Args) -> anyhow::Result<()> {
         shard.replica,
         shard.replicas
     );
-    let summary = drow::stages::inference::run(&mut input, &mut output, &mut model, shard, args.stage.mode)?;
-    drow::logging::print_line(&summary.to_string());
-    Ok(())
+    Ok(move || {
+        let _node = node;
+        let summary = stage::run(&mut input, &mut output, &mut model, shard, args.stage.mode)?;
+        drow_ipc::logging::print_line(&summary.to_string());
+        Ok(())
+    })
 }
 
 fn main() -> ExitCode {
-    drow::logging::init();
-    drow::logging::exit("inference-worker", run(Args::parse()))
+    drow_ipc::logging::init();
+    let args = Args::parse();
+    drow_ipc::logging::run_service("inference-worker", || setup(args))
 }

@@ -9,10 +9,10 @@
 
 use anyhow::Context;
 use clap::Parser;
-use drow::contract::{FrameId, Mode, Scans, Stage};
-use drow::ingest::{self, IngestOptions, SourceConfig, SourceKind};
-use drow::sensor::SensorProfile;
-use drow::transport::{StageNode, TransportOptions};
+use drow_core::sensor::SensorProfile;
+use drow_ipc::contract::{FrameId, Mode, Scans, Stage};
+use drow_ipc::transport::{StageNode, TransportOptions};
+use drow_service::ingest::{self, IngestOptions, SourceConfig, SourceKind};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -73,7 +73,8 @@ struct Args {
     min_subscribers: usize,
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
+/// Opens the source and the port; returns the replay loop.
+fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     let kind = match (&args.bag, &args.source) {
         (Some(_), _) => SourceKind::Bag,
         (None, Some(_)) => SourceKind::Sim,
@@ -105,12 +106,16 @@ fn run(args: Args) -> anyhow::Result<()> {
         frame_id: FrameId::new(&args.frame_id)?,
         ..Default::default()
     };
-    let summary = ingest::run(scans.as_mut(), &mut output, &ingest_options).context("replay failed")?;
-    drow::logging::print_line(&format!("scan-ingest: {summary}"));
-    Ok(())
+    Ok(move || {
+        let _node = node;
+        let summary = ingest::run(scans.as_mut(), &mut output, &ingest_options).context("replay failed")?;
+        drow_ipc::logging::print_line(&format!("scan-ingest: {summary}"));
+        Ok(())
+    })
 }
 
 fn main() -> ExitCode {
-    drow::logging::init();
-    drow::logging::exit("scan-ingest", run(Args::parse()))
+    drow_ipc::logging::init();
+    let args = Args::parse();
+    drow_ipc::logging::run_service("scan-ingest", || setup(args))
 }

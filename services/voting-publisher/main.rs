@@ -1,7 +1,7 @@
 //! `voting-publisher`: the last DROW service. Joint voting of each frame's predictions from
 //! `drow/<prefix>/predictions` (with the scan from `drow/<prefix>/scans`) into detections on
 //! `drow/<prefix>/detections`, plus optional JSON-lines and UDP sinks (see
-//! `drow::stages::voting`).
+//! `drow_service::stages::voting`).
 //!
 //! `voting-publisher --prefix front --model models/drow3-t1.onnx --jsonl dets.jsonl --sequence-name leigh_pos1`
 //! `voting-publisher --prefix front --voting config/voting.toml --udp 127.0.0.1:5600`
@@ -12,14 +12,14 @@
 
 use anyhow::Context;
 use clap::Parser;
-use drow::contract::{Detections, Predictions, Stage};
-use drow::model::{resolve_model_path, DrowModel};
-use drow::runtime::RuntimeOptions;
-use drow::stages::voting::{Sinks, UdpSink, Voting};
-use drow::stages::StageArgs;
-use drow::transport::StageNode;
-use drow::voting::static_scene::StaticSceneArgs;
-use drow::voting::{StaticScene, Voter, VotingParams};
+use drow_core::model::resolve_model_path;
+use drow_core::voting::{StaticScene, Voter, VotingParams};
+use drow_io::onnx_props::read_model_meta;
+use drow_ipc::contract::{Detections, Predictions, Stage};
+use drow_ipc::transport::StageNode;
+use drow_service::stages::StageArgs;
+use drow_service::stages::voting::StaticSceneArgs;
+use drow_service::stages::voting::{Sinks, UdpSink, Voting};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -49,10 +49,11 @@ struct Args {
     static_scene: StaticSceneArgs,
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
+/// Reads the voting parameters, opens the sinks and the ports; returns the loop.
+fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     let params = match (&args.voting, &args.model) {
         (Some(file), _) => VotingParams::load(file)?,
-        (None, Some(m)) => DrowModel::load(&resolve_model_path(m), &RuntimeOptions { threads: 1, ..Default::default() })?.meta().voting.clone(),
+        (None, Some(m)) => read_model_meta(&resolve_model_path(m))?.voting,
         (None, None) => unreachable!("clap requires --model or --voting"),
     };
     let voter = Voter::new(params)?;
@@ -77,16 +78,21 @@ fn run(args: Args) -> anyhow::Result<()> {
     let mut input = node.input::<Predictions>()?;
     let mut output = node.output::<Detections>(64)?;
     tracing::info!("{} -> {} ({} mode)", input.name(), output.name(), args.stage.mode);
-    let summary = drow::stages::voting::run(&mut input, &args.stage.prefix, args.stage.transport()?, &mut output, Voting { voter, static_scene }, sinks, args.stage.mode)?;
-    if to_stdout {
-        drow::logging::eprint_line(&summary.to_string());
-    } else {
-        drow::logging::print_line(&summary.to_string());
-    }
-    Ok(())
+    let transport = args.stage.transport()?;
+    Ok(move || {
+        let _node = node;
+        let summary = drow_service::stages::voting::run(&mut input, &args.stage.prefix, transport, &mut output, Voting { voter, static_scene }, sinks, args.stage.mode)?;
+        if to_stdout {
+            drow_ipc::logging::eprint_line(&summary.to_string());
+        } else {
+            drow_ipc::logging::print_line(&summary.to_string());
+        }
+        Ok(())
+    })
 }
 
 fn main() -> ExitCode {
-    drow::logging::init();
-    drow::logging::exit("voting-publisher", run(Args::parse()))
+    drow_ipc::logging::init();
+    let args = Args::parse();
+    drow_ipc::logging::run_service("voting-publisher", || setup(args))
 }

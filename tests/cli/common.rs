@@ -6,9 +6,13 @@ use std::process::{Command, Output};
 mod shared_data;
 pub use shared_data::*;
 
+#[path = "../support/processes.rs"]
+mod processes;
+pub use processes::bin;
+
 /// Runs `drow ARGS...` and returns its output.
 pub fn drow(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drow")).args(args).output().expect("drow binary runs")
+    Command::new(bin("drow")).args(args).output().expect("drow binary runs")
 }
 
 /// Runs `drow ARGS...`, asserting success; returns stdout.

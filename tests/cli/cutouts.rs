@@ -15,8 +15,8 @@ fn compare(data: &Path, extra: &[&str], golden: &Path) {
     args.extend_from_slice(&["--out", out.to_str().unwrap()]);
     let stdout = drow_ok(&args);
     assert!(stdout.contains("row 57"), "{stdout}");
-    let ours = drow::npy::read(&out).unwrap();
-    let want = drow::npy::read(golden).unwrap();
+    let ours = drow_io::npy::read(&out).unwrap();
+    let want = drow_io::npy::read(golden).unwrap();
     let [_, n, t, s] = want.shape[..] else { panic!("golden shape {:?}", want.shape) };
     assert_eq!(ours.shape, vec![n, t, s], "{extra:?}");
     assert_eq!(ours.descr, "<f4");

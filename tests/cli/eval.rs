@@ -1,9 +1,9 @@
 //! `drow eval` on the real recording `leigh_pos1`, with detections made from its labels.
 
 use crate::common::{drow, drow_ok, leigh_dir};
-use drow::dataset::Sequence;
-use drow::detections::{write_jsonl, Detection};
-use drow::geometry::rphi_to_xy;
+use drow_core::dataset::Sequence;
+use drow_core::detections::{write_jsonl, Detection};
+use drow_core::geometry::rphi_to_xy;
 use std::path::Path;
 
 /// One detection per person label; `perturb(k, x, y)` may move or drop the k-th.

@@ -1,9 +1,9 @@
 //! `drow sim`, `drow sim --stats` and `drow render`, end to end on small datasets.
 
 use crate::common::{drow, drow_ok, leigh_dir};
-use drow::dataset::{load_sequences, Class, Sequence};
-use drow::geometry::rphi_to_xy;
-use drow::sensor::is_no_return;
+use drow_core::dataset::{load_sequences, Class, Sequence};
+use drow_core::geometry::rphi_to_xy;
+use drow_core::sensor::is_no_return;
 use std::path::Path;
 
 /// `drow sim --out OUT --sequences N --frames M --seed 5 EXTRA...`.
@@ -54,7 +54,7 @@ fn labels_follow_the_drow_semantics() {
             let labels = seq.labels_at(row).unwrap();
             for (class, p) in labels.iter() {
                 counts[class.index()] += 1;
-                let radius = drow::render::class_radius(class);
+                let radius = drow_core::targets::ClassRadii::default().of(class);
                 let n = returns_near(seq, row, p, radius);
                 assert!(n >= 2, "{} row {row}: {class:?} at {p:?} has {n} returns within {radius} m", seq.name);
             }

@@ -1,8 +1,8 @@
 //! Golden: cutouts (see ../shared/golden/README.md, "Cutouts").
 
 use crate::common::{golden_dir, leigh_dir};
-use drow::cutout::{CutoutBuilder, CutoutParams, Odometry};
-use drow::dataset::{read_odom, Sequence};
+use drow_core::cutout::{CutoutBuilder, CutoutParams, Odometry};
+use drow_core::dataset::{read_odom, Sequence};
 use std::path::Path;
 
 /// Csv rows of the golden frames.
@@ -16,7 +16,7 @@ fn check(name: &str, params: CutoutParams, odometry_file: Option<&str>) {
     if let Some(file) = odometry_file {
         seq.odom = Some(read_odom(&golden.join(file)).unwrap());
     }
-    let expected = drow::npy::read(golden.join(format!("leigh_pos1_cutouts_{name}.npy"))).unwrap();
+    let expected = drow_io::npy::read(golden.join(format!("leigh_pos1_cutouts_{name}.npy"))).unwrap();
     let mut builder = CutoutBuilder::new(&params, &seq.sensor).unwrap();
     let [n, t, s] = builder.shape();
     assert_eq!(expected.shape, vec![FRAMES.len(), n, t, s]);
@@ -59,8 +59,8 @@ fn cutouts_t5_odometry_rotation() {
 #[test]
 fn t5_odometry_differs_from_fixed() {
     let Some(golden) = golden_dir("golden cutouts T5_odom vs T5_fixed") else { return };
-    let a = drow::npy::read(golden.join("leigh_pos1_cutouts_T5_odom.npy")).unwrap();
-    let b = drow::npy::read(Path::new(&golden).join("leigh_pos1_cutouts_T5_fixed.npy")).unwrap();
+    let a = drow_io::npy::read(golden.join("leigh_pos1_cutouts_T5_odom.npy")).unwrap();
+    let b = drow_io::npy::read(Path::new(&golden).join("leigh_pos1_cutouts_T5_fixed.npy")).unwrap();
     let differing = a.data.iter().zip(&b.data).filter(|(x, y)| (*x - *y).abs() > 1e-3).count();
     assert!(differing > 1000, "only {differing} values differ");
 }

@@ -2,9 +2,9 @@
 //! harder case").
 
 use crate::common::{golden_dir, leigh_dir};
-use drow::dataset::Sequence;
-use drow::eval::{pr_curve, Label, PrCurve, Scored};
-use drow::geometry::rphi_to_xy;
+use drow_core::dataset::Sequence;
+use drow_core::eval::{pr_curve, Label, PrCurve, Scored};
+use drow_core::geometry::rphi_to_xy;
 use serde_json::Value;
 use std::path::Path;
 

@@ -1,17 +1,17 @@
 //! Golden: vote targets (see ../shared/golden/README.md, "Vote targets").
 
 use crate::common::{golden_dir, leigh_dir};
-use drow::dataset::Sequence;
-use drow::targets::vote_targets;
+use drow_core::dataset::Sequence;
+use drow_core::targets::vote_targets;
 
 #[test]
 fn vote_targets_of_every_labelled_frame() {
     let test = "golden vote targets";
     let (Some(golden), Some(data)) = (golden_dir(test), leigh_dir(test)) else { return };
     let seq = Sequence::load(data.join("leigh_pos1"), None).unwrap();
-    let frames = drow::npy::read(golden.join("leigh_pos1_target_frames.npy")).unwrap();
-    let classes = drow::npy::read(golden.join("leigh_pos1_target_class.npy")).unwrap();
-    let offsets = drow::npy::read(golden.join("leigh_pos1_target_offset.npy")).unwrap();
+    let frames = drow_io::npy::read(golden.join("leigh_pos1_target_frames.npy")).unwrap();
+    let classes = drow_io::npy::read(golden.join("leigh_pos1_target_class.npy")).unwrap();
+    let offsets = drow_io::npy::read(golden.join("leigh_pos1_target_offset.npy")).unwrap();
     let rows: Vec<usize> = frames.data.iter().map(|&r| r as usize).collect();
     assert_eq!(rows, seq.labelled_rows(), "golden frames are the labelled rows");
     let n = seq.sensor.n_beams;

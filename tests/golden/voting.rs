@@ -2,8 +2,8 @@
 //! "Joint voting").
 
 use crate::common::{golden_dir, leigh_dir};
-use drow::dataset::Sequence;
-use drow::voting::{window_votes_to_xy, VoteDetection, Voter, VotingParams};
+use drow_core::dataset::Sequence;
+use drow_core::voting::{window_votes_to_xy, VoteDetection, Voter, VotingParams};
 use std::path::Path;
 
 struct Golden {
@@ -38,9 +38,9 @@ fn load(dir: &Path) -> Golden {
                 .collect()
         })
         .collect();
-    let probas = drow::npy::read(dir.join("leigh_pos1_vote_probas.npy")).unwrap();
-    let offsets = drow::npy::read(dir.join("leigh_pos1_vote_offsets.npy")).unwrap();
-    let xy = drow::npy::read(dir.join("leigh_pos1_vote_xy.npy")).unwrap();
+    let probas = drow_io::npy::read(dir.join("leigh_pos1_vote_probas.npy")).unwrap();
+    let offsets = drow_io::npy::read(dir.join("leigh_pos1_vote_offsets.npy")).unwrap();
+    let xy = drow_io::npy::read(dir.join("leigh_pos1_vote_xy.npy")).unwrap();
     assert_eq!(probas.shape[..2], xy.shape[..2]);
     Golden {
         params,

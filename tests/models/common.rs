@@ -1,7 +1,7 @@
 //! Shared fixtures: the `drow` binary, the training Python, and one smoke-trained model.
 
-use drow::model::DrowModel;
-use drow::runtime::RuntimeOptions;
+use drow_runtime::model::DrowModel;
+use drow_runtime::runtime::RuntimeOptions;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
@@ -17,7 +17,7 @@ pub fn repo() -> &'static Path {
 
 /// Runs `drow ARGS...`.
 pub fn drow(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_drow")).args(args).output().expect("drow binary runs")
+    Command::new(bin("drow")).args(args).output().expect("drow binary runs")
 }
 
 /// Runs `drow ARGS...`, asserting success; returns stdout.
@@ -39,7 +39,7 @@ pub fn drow_err(args: &[&str]) -> String {
 }
 
 /// Loads a model with one ONNX Runtime thread (the machine is shared).
-pub fn load(path: &Path) -> drow::Result<DrowModel> {
+pub fn load(path: &Path) -> drow_core::Result<DrowModel> {
     DrowModel::load(path, &RuntimeOptions { threads: 1, ..Default::default() })
 }
 

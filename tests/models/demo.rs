@@ -2,16 +2,16 @@
 //! shipped int8 model detect persons and report latency; a reader that goes away (`| head`)
 //! ends the demo cleanly, its services stopped.
 
-use super::common::{processes_with, wait_with_timeout};
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
+use super::common::{bin, processes_with, wait_with_timeout};
 
 #[test]
 fn the_demo_detects_persons_with_the_shipped_int8_model_and_reports_latency() {
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/drow3-t1-int8.onnx");
     assert!(model.exists(), "{} is shipped with the repository", model.display());
-    let out = Command::new(env!("CARGO_BIN_EXE_drow")).args(["demo", "--duration", "8"]).output().expect("drow demo runs");
+    let out = Command::new(bin("drow")).args(["demo", "--duration", "8"]).output().expect("drow demo runs");
     let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "drow demo failed: {:?}\n{stderr}\n{stdout}", out.status);
     assert!(stdout.lines().next().is_some_and(|l| l.contains("drow3-t1-int8.onnx")), "the demo names its model:\n{stdout}");
@@ -25,7 +25,7 @@ fn a_closed_stdout_ends_the_demo_cleanly_with_its_services_stopped() {
     // `drow demo | head` once the reader has gone: the read end is closed before the start.
     let (reader, writer) = std::io::pipe().expect("pipe");
     drop(reader);
-    let mut demo = Command::new(env!("CARGO_BIN_EXE_drow"))
+    let mut demo = Command::new(bin("drow"))
         .args(["demo", "--duration", "60"])
         .stdout(writer)
         .stderr(std::process::Stdio::piped())
@@ -39,4 +39,29 @@ fn a_closed_stdout_ends_the_demo_cleanly_with_its_services_stopped() {
     assert!(!stderr.contains("panicked"), "drow demo panicked on a closed stdout:\n{stderr}");
     assert!(status.success(), "{status:?}\n{stderr}");
     assert_eq!(processes_with(&prefix), Vec::<u32>::new(), "services of {prefix} outlived the demo");
+}
+
+#[test]
+fn a_service_that_cannot_start_stops_the_demo_with_its_error() {
+    // ONNX Runtime's library is missing: the inference worker fails the same way at every start.
+    let missing = tempfile::tempdir().unwrap().path().join("libonnxruntime.so");
+    let mut demo = Command::new(bin("drow"))
+        .args(["demo", "--duration", "60"])
+        .env("ORT_DYLIB_PATH", &missing)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("drow demo starts");
+    let prefix = format!("demo-{}", demo.id());
+    let stderr = demo.stderr.take().unwrap();
+    let stderr = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
+    let status = wait_with_timeout(&mut demo, Duration::from_secs(30)).expect("drow demo stops long before its 60 s");
+    let stderr = stderr.join().unwrap();
+    assert!(!status.success(), "a set that cannot start must fail: {status:?}\n{stderr}");
+    let last = stderr.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("drow: error:") && last.contains("inference-worker.0 cannot start") && last.contains(&missing.display().to_string()),
+        "the last line names the stage and its error:\n{stderr}"
+    );
+    assert!(processes_with(&prefix).is_empty(), "services of {prefix} left running");
 }

@@ -1,11 +1,11 @@
 //! Models that do not fit are clear errors naming the file: cutouts other than the model's,
 //! a metadata that disagrees with the network, a file that is not ONNX, no `drow` metadata.
 
-use super::common::{drow_err, load, smoke};
-use drow::cutout::{CutoutParams, Odometry};
-use drow::model::METADATA_KEY;
-use drow::onnx_props::{read_metadata, rewrite_metadata};
+use drow_core::cutout::{CutoutParams, Odometry};
+use drow_core::model::METADATA_KEY;
+use drow_io::onnx_props::{read_metadata, rewrite_metadata};
 use std::path::Path;
+use super::common::{drow_err, load, smoke};
 
 fn drow_meta(path: &Path) -> serde_json::Value {
     let (_, text) = read_metadata(path).unwrap().into_iter().find(|(k, _)| k == METADATA_KEY).expect("drow metadata");

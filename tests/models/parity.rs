@@ -9,9 +9,9 @@
 //! (8-bit weights without VNNI: 0.92 against 0.41 recorded for the old `drow3-lf-t5-int8`)
 //! fails.
 
-use super::common::{load, repo};
-use drow::npy;
+use drow_io::npy;
 use std::path::{Path, PathBuf};
+use super::common::{load, repo};
 
 const FP32_TOLERANCE: f64 = 1e-4;
 /// Rounding of int8 kernels that differ between CPUs.

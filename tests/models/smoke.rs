@@ -3,10 +3,10 @@
 //! the Rust runtime -> `drow detect` -> `drow eval` -> `drow tune-voting` writes a model that
 //! loads with the tuned parameters.
 
+use drow_core::model::METADATA_KEY;
+use drow_io::onnx_props::read_metadata;
 use super::common::{drow_ok, load, smoke};
 use super::parity::check_parity;
-use drow::model::METADATA_KEY;
-use drow::onnx_props::read_metadata;
 
 #[test]
 fn smoke_trained_model_detects_scores_and_tunes() {
@@ -34,7 +34,7 @@ fn smoke_trained_model_detects_scores_and_tunes() {
     let out = drow_ok(&["tune-voting", "--model", &p(&s.fp32), "--data", &val, "--trials", "8", "--seed", "2", "--out", &p(&tuned)]);
     assert!(out.contains("before:") && out.contains("after:") && out.contains("wrote"), "{out}");
     let line = out.lines().find(|l| l.starts_with("tuned voting parameters: ")).expect("params printed");
-    let printed = drow::voting::VotingParams::from_json(line.trim_start_matches("tuned voting parameters: "), "stdout").unwrap();
+    let printed = drow_core::voting::VotingParams::from_json(line.trim_start_matches("tuned voting parameters: "), "stdout").unwrap();
     let model = load(&tuned).unwrap();
     assert_eq!(model.meta().voting, printed, "the written model carries the printed parameters");
     let tuning = &model.meta().metrics["voting_tuning"];
@@ -65,7 +65,7 @@ fn smoke_trained_model_detects_scores_and_tunes() {
 
 /// The tuned file has no parity files of its own: its network must equal the original's.
 fn check_parity_of_copy(tuned: &std::path::Path, original: &std::path::Path) {
-    let input = drow::npy::read(original.with_file_name("drow3-t1.parity-input.npy")).unwrap();
+    let input = drow_io::npy::read(original.with_file_name("drow3-t1.parity-input.npy")).unwrap();
     let n = input.shape[0];
     let run = |path| {
         let mut m = load(path).unwrap();

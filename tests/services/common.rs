@@ -1,12 +1,16 @@
 //! Helpers: unique prefixes, spawning services, subscribing from the test process, bags.
 
+#[path = "../support/shared_data.rs"]
+mod shared_data;
+pub use shared_data::leigh_dir;
+
 #[path = "../support/processes.rs"]
 mod processes;
 pub use processes::*;
 
-use drow::contract::{Mode, Scans, SensorGeometry, Stage};
-use drow::rosbag::{BagWriter, LaserScan, RosHeader};
-use drow::transport::{Input, Next, StageNode, TransportOptions};
+use drow_io::rosbag::{BagWriter, LaserScan, RosHeader};
+use drow_ipc::contract::{Mode, Scans, SensorGeometry, Stage};
+use drow_ipc::transport::{Input, Next, StageNode, TransportOptions};
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -15,18 +19,7 @@ use std::time::{Duration, Instant};
 
 /// A service prefix no other test (or test run) uses.
 pub fn unique_prefix(tag: &str) -> String {
-    format!("test-{tag}-{}-{}", std::process::id(), drow::contract::monotonic_ns())
-}
-
-/// `../shared/data/leigh` beside the repository, or `None` (after saying so).
-pub fn leigh_dir(test: &str) -> Option<PathBuf> {
-    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/leigh"));
-    if dir.join("leigh_pos1.csv").exists() {
-        Some(dir)
-    } else {
-        eprintln!("SKIPPED {test}: {} is absent (real recordings)", dir.display());
-        None
-    }
+    format!("test-{tag}-{}-{}", std::process::id(), drow_ipc::contract::monotonic_ns())
 }
 
 /// A consumer outside the pipeline on `prefix`, in `mode`.
@@ -38,8 +31,8 @@ pub fn subscribe(prefix: &str, mode: Mode) -> (StageNode, Input<Scans>) {
 
 /// What a consumer collected until end-of-stream.
 pub struct Received {
-    pub frames: Vec<(drow::contract::FrameHeader, Vec<f32>)>,
-    pub end: Option<drow::contract::FrameHeader>,
+    pub frames: Vec<(drow_ipc::contract::FrameHeader, Vec<f32>)>,
+    pub end: Option<drow_ipc::contract::FrameHeader>,
 }
 
 /// Receives until end-of-stream or `timeout`, sleeping `per_frame` after each frame (a slow stage).
@@ -61,7 +54,7 @@ pub fn collect(input: &mut Input<Scans>, timeout: Duration, per_frame: Duration)
 }
 
 /// The next frame within `timeout`.
-pub fn next_frame(input: &mut Input<Scans>, timeout: Duration) -> Option<drow::contract::FrameHeader> {
+pub fn next_frame(input: &mut Input<Scans>, timeout: Duration) -> Option<drow_ipc::contract::FrameHeader> {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
         if let Next::Frame(f) = input.next(Duration::from_millis(50)).expect("receive") {
@@ -73,7 +66,7 @@ pub fn next_frame(input: &mut Input<Scans>, timeout: Duration) -> Option<drow::c
 
 /// `scan-ingest ARGS...` with piped output.
 pub fn spawn_ingest(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_scan-ingest"))
+    Command::new(bin("scan-ingest"))
         .args(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -83,7 +76,7 @@ pub fn spawn_ingest(args: &[&str]) -> Child {
 
 /// Runs `scan-ingest ARGS...` to completion: (success, stdout, stderr).
 pub fn run_ingest(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_scan-ingest")).args(args).output().expect("scan-ingest runs");
+    let out = Command::new(bin("scan-ingest")).args(args).output().expect("scan-ingest runs");
     (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
 }
 

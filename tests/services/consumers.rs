@@ -3,13 +3,13 @@
 
 use crate::common::*;
 use crate::pipeline::launch_config;
-use drow::contract::Mode;
+use drow_ipc::contract::Mode;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
 #[allow(dead_code)]
-#[path = "../../examples/consumer.rs"]
+#[path = "../../shared/ipc/examples/consumer.rs"]
 mod consumer_example;
 
 /// The project's Python with the iceoryx2 bindings: `.venv` of this checkout, else of /work/main.
@@ -30,7 +30,7 @@ fn the_rust_and_python_consumers_receive_detections() {
     let dir = tempfile::tempdir().unwrap();
     let prefix = unique_prefix("consumers");
     let config = launch_config(dir.path(), &prefix, Mode::Realtime, "kind = \"sim\"\nprofile = \"sick-s300\"\nseed = 3", "", 1);
-    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
+    let mut launcher = Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
 
     let py = python().map(|py| {
         Command::new(py)

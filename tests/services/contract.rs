@@ -1,8 +1,8 @@
 //! A peer of another contract version is refused with both versions named.
 
 use crate::common::*;
-use drow::contract::{FrameHeader, Mode, Scans, Stage, TensorShape, CONTRACT_ATTRIBUTE, CONTRACT_VERSION, MODE_ATTRIBUTE};
-use drow::transport::{StageNode, TransportOptions};
+use drow_ipc::contract::{FrameHeader, Mode, Scans, Stage, TensorShape, CONTRACT_ATTRIBUTE, CONTRACT_VERSION, MODE_ATTRIBUTE};
+use drow_ipc::transport::{StageNode, TransportOptions};
 use iceoryx2::prelude::*;
 use std::time::Duration;
 

@@ -3,7 +3,7 @@
 //! (SIGINT to the whole group) stops them all.
 
 use crate::common::*;
-use drow::contract::Mode;
+use drow_ipc::contract::Mode;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -47,7 +47,7 @@ fn looping_bag_set(tag: &str) -> (tempfile::TempDir, String, Command) {
     write_scan_bag(&bag, &[16; 40]);
     let prefix = unique_prefix(tag);
     let config = write_config(dir.path(), &prefix, &bag, "");
-    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow"));
+    let mut launcher = Command::new(bin("drow"));
     launcher.args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::piped());
     (dir, prefix, launcher)
 }
@@ -91,7 +91,7 @@ fn a_stage_that_is_not_built_is_named_before_anything_starts() {
     let bag = dir.path().join("l.bag");
     write_scan_bag(&bag, &[4; 2]);
     let config = write_config(dir.path(), &unique_prefix("missing"), &bag, "[[stage]]\nbinary = \"cutout-builder-not-built\"\n");
-    let out = Command::new(env!("CARGO_BIN_EXE_drow")).args(["launch", "--config", config.to_str().unwrap()]).output().unwrap();
+    let out = Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("cutout-builder-not-built") && err.contains("not built"), "{err}");
@@ -102,10 +102,10 @@ fn a_stage_that_is_not_built_is_named_before_anything_starts() {
 fn shipped_configs_parse_and_name_all_four_stages() {
     for name in ["drow-s300", "hokuyo-leigh"] {
         let path = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/config/launch")).join(format!("{name}.toml"));
-        let c = drow::launch::LaunchConfig::load(&path).unwrap();
+        let c = drow_service::launch::LaunchConfig::load(&path).unwrap();
         let bins: Vec<&str> = c.stages.iter().map(|s| s.binary.as_str()).collect();
         assert_eq!(bins, ["scan-ingest", "cutout-builder", "inference-worker", "voting-publisher"], "{name}");
-        let out = Command::new(env!("CARGO_BIN_EXE_drow"))
+        let out = Command::new(bin("drow"))
             .args(["launch", "--dry-run", "--config", path.to_str().unwrap()])
             .output()
             .unwrap();

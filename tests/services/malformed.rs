@@ -1,7 +1,7 @@
 //! Malformed input: a bag without the topic, a truncated bag, a scan whose beam count changes.
 
 use crate::common::*;
-use drow::contract::Mode;
+use drow_ipc::contract::Mode;
 use std::time::Duration;
 
 #[test]

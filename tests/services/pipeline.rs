@@ -4,14 +4,14 @@
 //! is restarted by the launcher while the others run on, the gap counted as drops.
 
 use crate::common::*;
-use drow::contract::{DetectionRecord, Detections, FrameHeader, Mode, Stage};
-use drow::dataset::Sequence;
-use drow::detections::{read_jsonl, Detection};
-use drow::detector::Detector;
-use drow::model::DrowModel;
-use drow::runtime::RuntimeOptions;
-use drow::transport::{Next, StageNode, TransportOptions};
-use drow::voting::StaticSceneParams;
+use drow_core::dataset::Sequence;
+use drow_core::detections::{read_jsonl, Detection};
+use drow_core::voting::StaticSceneParams;
+use drow_ipc::contract::{DetectionRecord, Detections, FrameHeader, Mode, Stage};
+use drow_ipc::transport::{Next, StageNode, TransportOptions};
+use drow_runtime::detector::Detector;
+use drow_runtime::model::DrowModel;
+use drow_runtime::runtime::RuntimeOptions;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -117,7 +117,7 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_sce
     let node = StageNode::new(Stage::External, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
     let mut detections = node.input::<Detections>().unwrap();
     let mut launcher =
-        Command::new(env!("CARGO_BIN_EXE_drow")).args(["launch", "--config", config.to_str().unwrap()]).stdout(Stdio::piped()).spawn().unwrap();
+        Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stdout(Stdio::piped()).spawn().unwrap();
     let stdout = launcher.stdout.take().unwrap();
     let stdout = std::thread::spawn(move || std::io::read_to_string(stdout).unwrap_or_default());
 
@@ -226,7 +226,7 @@ fn pid_in(line: &str) -> u32 {
 }
 
 /// The next detections header within `timeout`.
-fn next_detections(input: &mut drow::transport::Input<Detections>, timeout: Duration) -> Option<drow::contract::FrameHeader> {
+fn next_detections(input: &mut drow_ipc::transport::Input<Detections>, timeout: Duration) -> Option<drow_ipc::contract::FrameHeader> {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
         if let Next::Frame(f) = input.next(Duration::from_millis(50)).unwrap() {
@@ -248,7 +248,7 @@ fn a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops(
     let config = launch_config(dir.path(), &prefix, Mode::Realtime, &source, "", 1);
     let node = StageNode::new(Stage::External, &prefix, TransportOptions::default()).unwrap();
     let mut detections = node.input::<Detections>().unwrap();
-    let mut launcher = Command::new(env!("CARGO_BIN_EXE_drow"))
+    let mut launcher = Command::new(bin("drow"))
         .args(["launch", "--config", config.to_str().unwrap()])
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -268,7 +268,7 @@ fn a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops(
         before = next_detections(&mut detections, Duration::from_secs(5)).expect("detections keep flowing");
     }
 
-    let killed_ns = drow::contract::monotonic_ns();
+    let killed_ns = drow_ipc::contract::monotonic_ns();
     signal(worker, libc::SIGKILL);
     let killed_at = Instant::now();
     let after = loop {

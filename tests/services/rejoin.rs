@@ -2,7 +2,7 @@
 //! counted; scan-ingest stops cleanly on SIGTERM.
 
 use crate::common::*;
-use drow::contract::Mode;
+use drow_ipc::contract::Mode;
 use std::time::{Duration, Instant};
 
 #[test]

@@ -1,8 +1,8 @@
 //! scan-ingest replaying a real recording in lossless mode delivers every scan, in order, exactly.
 
 use crate::common::*;
-use drow::contract::{Mode, CONTRACT_VERSION};
-use drow::dataset::Sequence;
+use drow_core::dataset::Sequence;
+use drow_ipc::contract::{Mode, CONTRACT_VERSION};
 use std::time::Duration;
 
 #[test]

@@ -2,10 +2,10 @@
 //! carrying the same detections as its JSON-lines sink.
 
 use crate::pipeline::{lossless_replay, ROWS};
-use drow::detections::Detection;
+use drow_core::detections::Detection;
 use std::net::UdpSocket;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 /// Receives datagrams on a thread of its own (the socket buffer alone may not hold a whole

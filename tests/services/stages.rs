@@ -3,13 +3,13 @@
 //! of the wrong shape. Each is a clear error or a counted, logged refusal — never garbage.
 
 use crate::common::*;
-use drow::contract::{Cutouts, Scans, SensorGeometry, Stage, TensorShape};
-use drow::contract::FrameHeader;
-use drow::transport::{Next, StageNode, TransportOptions};
+use drow_ipc::contract::FrameHeader;
+use drow_ipc::contract::{Cutouts, Scans, SensorGeometry, Stage, TensorShape};
+use drow_ipc::transport::{Next, StageNode, TransportOptions};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn run_stage(binary: &str, args: &[&str]) -> (bool, String) {
+fn run_stage(binary: std::path::PathBuf, args: &[&str]) -> (bool, String) {
     let out = Command::new(binary).args(args).output().expect("stage runs");
     (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
 }
@@ -21,19 +21,15 @@ fn a_model_file_that_is_not_onnx_is_one_clear_line_from_every_stage_that_loads_i
     std::fs::write(&bogus, b"definitely not a protobuf").unwrap();
     let m = bogus.to_str().unwrap();
     let prefix = unique_prefix("bogus");
-    for (name, bin) in [
-        ("cutout-builder", env!("CARGO_BIN_EXE_cutout-builder")),
-        ("inference-worker", env!("CARGO_BIN_EXE_inference-worker")),
-        ("voting-publisher", env!("CARGO_BIN_EXE_voting-publisher")),
-    ] {
-        let (ok, err) = run_stage(bin, &["--prefix", &prefix, "--model", m]);
+    for name in ["cutout-builder", "inference-worker", "voting-publisher"] {
+        let (ok, err) = run_stage(bin(name), &["--prefix", &prefix, "--model", m]);
         assert!(!ok, "{name} must refuse it");
         let lines: Vec<&str> = err.lines().filter(|l| l.contains("error")).collect();
         assert_eq!(lines.len(), 1, "{name}: {err}");
         assert!(lines[0].starts_with(&format!("{name}: error:")) && lines[0].contains("bogus.onnx") && lines[0].contains("not an ONNX model"), "{name}: {err}");
         assert!(!err.contains("panicked"), "{err}");
     }
-    let (ok, err) = run_stage(env!("CARGO_BIN_EXE_inference-worker"), &["--prefix", &prefix, "--model", dir.path().join("none.onnx").to_str().unwrap()]);
+    let (ok, err) = run_stage(bin("inference-worker"), &["--prefix", &prefix, "--model", dir.path().join("none.onnx").to_str().unwrap()]);
     assert!(!ok && err.contains("none.onnx") && err.contains("does not exist"), "{err}");
 }
 
@@ -44,7 +40,7 @@ fn cutout_parameters_that_disagree_with_the_model_are_refused() {
     let cfg = dir.path().join("cutouts.toml");
     std::fs::write(&cfg, "time_steps = 5\n").unwrap();
     let (ok, err) = run_stage(
-        env!("CARGO_BIN_EXE_cutout-builder"),
+        bin("cutout-builder"),
         &["--prefix", &unique_prefix("cutcfg"), "--model", model.to_str().unwrap(), "--cutout-config", cfg.to_str().unwrap()],
     );
     assert!(!ok);
@@ -52,15 +48,15 @@ fn cutout_parameters_that_disagree_with_the_model_are_refused() {
 }
 
 /// Publishes `ranges` as frame `frame` of `stream` (as scan-ingest would).
-fn publish_scan(out: &mut drow::transport::Output<Scans>, stream: u64, frame: u64, n: usize) {
+fn publish_scan(out: &mut drow_ipc::transport::Output<Scans>, stream: u64, frame: u64, n: usize) {
     let mut h = FrameHeader::new(stream, frame, frame, 0, SensorGeometry::centred(n, 4.0, 10.0, 20.0));
     h.shape = TensorShape::scan(n);
-    h.stages[0].received_ns = drow::contract::monotonic_ns();
+    h.stages[0].received_ns = drow_ipc::contract::monotonic_ns();
     let ranges: Vec<f32> = (0..n).map(|i| 2.0 + (i % 5) as f32 * 0.1).collect();
     out.publish_slice(&h, &ranges).unwrap();
 }
 
-fn wait_subscribers<T: drow::contract::Topic>(out: &drow::transport::Output<T>, n: usize) {
+fn wait_subscribers<T: drow_ipc::contract::Topic>(out: &drow_ipc::transport::Output<T>, n: usize) {
     assert!(out.wait_for_subscribers(n, Duration::from_secs(15)).unwrap(), "the stage subscribed");
     std::thread::sleep(Duration::from_millis(300));
 }
@@ -73,7 +69,7 @@ fn a_scan_whose_beam_count_changes_mid_stream_is_refused_by_the_cutout_builder_a
     let mut scans = ingest.output::<Scans>(16).unwrap();
     let consumer = StageNode::new(Stage::External, &prefix, TransportOptions::default()).unwrap();
     let mut cutouts = consumer.input::<Cutouts>().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_cutout-builder"))
+    let mut child = Command::new(bin("cutout-builder"))
         .args(["--prefix", &prefix, "--model", model.to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -108,7 +104,7 @@ fn cutouts_of_the_wrong_shape_are_refused_by_the_inference_worker_and_counted() 
     let prefix = unique_prefix("shape");
     let builder = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions::default()).unwrap();
     let mut out = builder.output::<Cutouts>(16 * 2 * 48).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_inference-worker"))
+    let mut child = Command::new(bin("inference-worker"))
         .args(["--prefix", &prefix, "--model", model.to_str().unwrap(), "--threads", "1"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

@@ -57,3 +57,14 @@ pub fn processes_with(needle: &str) -> Vec<u32> {
         })
         .collect()
 }
+
+/// A binary of the workspace (`drow`, `scan-ingest`, ...) in the target folder this test runs
+/// from. Cargo names only its own package's binaries to a test (`CARGO_BIN_EXE_*`), and every
+/// service is a crate of its own, so `scripts/test.sh` builds them all first.
+pub fn bin(name: &str) -> std::path::PathBuf {
+    let exe = std::env::current_exe().expect("the test's own path");
+    // target/<profile>/deps/<test> -> target/<profile>/<name>
+    let path = exe.parent().and_then(|deps| deps.parent()).expect("a test runs from target/<profile>/deps").join(name);
+    assert!(path.exists(), "{} is missing: build the workspace first (cargo build --all-targets)", path.display());
+    path
+}

@@ -1,6 +1,6 @@
 //! Where the data outside the repository lives (`../shared`: real recordings and the golden
 //! outputs of the reference code), and how a test skips, saying so, where it is absent.
-//! Included by every test crate with `#[path]`.
+//! Included with `#[path]` by every test crate, and by the library tests and benches that read `../shared`.
 
 use std::path::PathBuf;
 
@@ -8,8 +8,15 @@ use std::path::PathBuf;
 pub fn shared_dir() -> PathBuf {
     match std::env::var_os("DROW_SHARED") {
         Some(dir) if !dir.is_empty() => PathBuf::from(dir),
-        _ => PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared")),
+        _ => repo_root().join("../shared"),
     }
+}
+
+/// The top folder of the workspace (the one with `Cargo.lock`), from whichever crate of it
+/// includes this file.
+pub fn repo_root() -> PathBuf {
+    let here = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    here.ancestors().find(|d| d.join("Cargo.lock").exists()).unwrap_or(here).to_path_buf()
 }
 
 fn present(test: &str, dir: PathBuf, marker: &str, what: &str) -> Option<PathBuf> {

@@ -1,6 +1,6 @@
 //! The cutout flags shared by every command that makes network input.
 
-use drow::cutout::{CutoutParams, Odometry, Variant};
+use drow_core::cutout::{CutoutParams, Odometry, Variant};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Clone, Debug)]
@@ -28,7 +28,7 @@ pub enum OdometryArg {
 
 impl CutoutArgs {
     /// The parameters these flags describe, validated.
-    pub fn params(&self) -> drow::Result<CutoutParams> {
+    pub fn params(&self) -> drow_core::Result<CutoutParams> {
         let mut params = match &self.config {
             Some(path) => CutoutParams::load(path)?,
             None => CutoutParams::default(),

@@ -1,15 +1,15 @@
 //! `drow cutouts`: the network input of one scan of a recording, as a `.npy` file.
 //!
 //! Writes the `(beams, T, samples)` float32 temporal cutouts of csv row `--frame` of the
-//! sequence `--data` (see `drow::cutout`), e.g. to inspect them or to compare with another
+//! sequence `--data` (see `drow_core::cutout`), e.g. to inspect them or to compare with another
 //! implementation.
 
 use anyhow::{bail, Context};
-use super::cutout_args::CutoutArgs;
-use drow::cutout::{CutoutBuilder, Odometry};
-use drow::dataset::{read_odom, with_ext, Sequence};
-use drow::sensor::SensorProfile;
+use drow_core::cutout::{CutoutBuilder, Odometry};
+use drow_core::dataset::{read_odom, with_ext, Sequence};
+use drow_core::sensor::SensorProfile;
 use std::path::PathBuf;
+use super::cutout_args::CutoutArgs;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -49,7 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut out = vec![0.0f32; builder.output_len()];
     builder.sequence_row_into(&seq, args.frame, &mut out)?;
     let shape = builder.shape();
-    drow::npy::write(&args.out, &shape, &out).with_context(|| "writing the cutouts")?;
+    drow_io::npy::write(&args.out, &shape, &out).with_context(|| "writing the cutouts")?;
     println!(
         "{}: {} row {} (seq {}) -> {:?} float32, {}",
         args.out.display(),

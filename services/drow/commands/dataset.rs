@@ -1,12 +1,12 @@
-//! `drow dataset export`: training shards from DROW-format data (see `drow::shards`).
+//! `drow dataset export`: training shards from DROW-format data (see `drow_io::shards`).
 
-use super::cutout_args::CutoutArgs;
 use anyhow::bail;
-use drow::cutout::Odometry;
-use drow::dataset::{load_sequences, with_ext};
-use drow::sensor::SensorProfile;
-use drow::shards::{export, ExportOptions};
+use drow_core::cutout::Odometry;
+use drow_core::dataset::{load_sequences, with_ext};
+use drow_core::sensor::SensorProfile;
+use drow_io::shards::{export, ExportOptions};
 use std::path::PathBuf;
+use super::cutout_args::CutoutArgs;
 
 #[derive(clap::Args)]
 pub struct Args {

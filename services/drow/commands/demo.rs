@@ -3,15 +3,15 @@
 //! ROS x/y and, at the end, the latency table (per stage and end to end), throughput and drops.
 
 use anyhow::Context;
-use drow::contract::{Mode, Stage};
-use drow::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
-use drow::logging::print_line;
-use drow::model::resolve_model_path;
-use drow::profile::{spawn_collectors, Profiler};
-use drow::transport::shutdown_requested;
+use drow_core::model::resolve_model_path;
+use drow_ipc::contract::{Mode, Stage};
+use drow_ipc::logging::print_line;
+use drow_ipc::transport::shutdown_requested;
+use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
+use drow_service::profile::{spawn_collectors, Profiler};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// The embedded service set (`config/demo.toml`).
@@ -74,7 +74,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             p.env.push(("DROW_LOG".into(), "warn".into()));
         }
     }
-    drow::transport::install_signal_handler();
+    drow_ipc::transport::install_signal_handler();
     let topics: &[Stage] = if with_model { &Stage::PIPELINE } else { &[Stage::ScanIngest] };
     let (collectors, rx) = spawn_collectors(&config.prefix, Mode::Realtime, topics)?;
     let stop = Arc::new(AtomicBool::new(false));

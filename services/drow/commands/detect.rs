@@ -1,13 +1,14 @@
 //! `drow detect`: the offline detector over recordings, writing `drow eval`'s JSON lines.
 
 use anyhow::Context;
-use drow::dataset::load_sequences;
-use drow::detector::Detector;
-use drow::model::{resolve_model_path, DrowModel};
-use drow::runtime::{Device, RuntimeOptions};
-use drow::sensor::SensorProfile;
-use drow::voting::static_scene::StaticSceneArgs;
-use drow::voting::VotingParams;
+use drow_core::dataset::load_sequences;
+use drow_core::model::resolve_model_path;
+use drow_core::sensor::SensorProfile;
+use drow_core::voting::VotingParams;
+use drow_runtime::detector::Detector;
+use drow_runtime::model::DrowModel;
+use drow_runtime::runtime::{Device, RuntimeOptions};
+use drow_service::stages::voting::StaticSceneArgs;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -69,7 +70,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             rows.retain(|r| range.contains(r));
         }
         let dets = detector.detect_rows(seq, &rows)?;
-        drow::detections::write_jsonl(&mut sink, &dets).with_context(|| format!("writing {}", args.out.display()))?;
+        drow_core::detections::write_jsonl(&mut sink, &dets).with_context(|| format!("writing {}", args.out.display()))?;
         frames += rows.len();
         total += dets.len();
     }

@@ -2,8 +2,9 @@
 //! per-class and class-agnostic precision-recall, AUC, peak-F1 and EER (the paper's protocol).
 
 use anyhow::Context;
-use drow::eval::{evaluate, hot_spots_table, plot::plot_pr, Region};
-use drow::sensor::SensorProfile;
+use drow_core::eval::{evaluate, hot_spots_table, Region};
+use drow_core::sensor::SensorProfile;
+use drow_plot::eval_plot::plot_pr;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -43,8 +44,8 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     let sensor = a.sensor.as_deref().map(SensorProfile::load).transpose()?;
-    let mut sequences = drow::dataset::load_sequences(&a.data, sensor.as_ref())?;
-    let mut detections = drow::detections::read_jsonl(&a.detections)?;
+    let mut sequences = drow_core::dataset::load_sequences(&a.data, sensor.as_ref())?;
+    let mut detections = drow_core::detections::read_jsonl(&a.detections)?;
     if let Some(text) = &a.region {
         let region = Region::parse(text)?;
         let (labels, dets) = region.restrict(&mut sequences, &mut detections);

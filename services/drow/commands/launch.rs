@@ -1,7 +1,7 @@
 //! `drow launch --config config/launch/NAME.toml`: start the service set and supervise it.
 
 use anyhow::bail;
-use drow::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
+use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -32,11 +32,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(d) => d,
         None => sibling_dir()?,
     };
-    drow::transport::install_signal_handler();
+    drow_ipc::transport::install_signal_handler();
     let plans = plan(&config, &args.config, &bin_dir)?;
     if args.dry_run {
         for p in &plans {
-            drow::logging::print_line(&format!("{}: {}", p.label, p.command_line()));
+            drow_ipc::logging::print_line(&format!("{}: {}", p.label, p.command_line()));
         }
     }
     check_binaries(&plans, &args.config)?;
@@ -47,10 +47,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         plans,
         &config.restart,
         Duration::from_millis(config.stop_timeout_ms),
-        drow::transport::shutdown_requested,
+        drow_ipc::transport::shutdown_requested,
     )?;
     for (label, restarts, exit) in &summary.processes {
-        drow::logging::eprint_line(&format!("drow launch: {label}: {} restart(s), last exit: {}", restarts, exit.as_deref().unwrap_or("still running")));
+        drow_ipc::logging::eprint_line(&format!("drow launch: {label}: {} restart(s), last exit: {}", restarts, exit.as_deref().unwrap_or("still running")));
     }
     if summary.failed {
         bail!("a stage failed and was not restarted");

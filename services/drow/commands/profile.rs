@@ -2,9 +2,9 @@
 //! stage and end to end latency percentiles, throughput and drops from the header stamps;
 //! `--trace` writes a Chrome/Perfetto trace.
 
-use drow::contract::{Mode, Stage};
-use drow::profile::{spawn_collectors, Profiler};
-use drow::transport::shutdown_requested;
+use drow_ipc::contract::{Mode, Stage};
+use drow_ipc::transport::shutdown_requested;
+use drow_service::profile::{spawn_collectors, Profiler};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -26,7 +26,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.duration.is_finite() && args.duration > 0.0, "--duration {}: need seconds > 0", args.duration);
-    drow::transport::install_signal_handler();
+    drow_ipc::transport::install_signal_handler();
     let (collectors, rx) = spawn_collectors(&args.prefix, args.mode, &Stage::PIPELINE)?;
     eprintln!("drow profile: listening to drow/{}/* for {:.1} s", args.prefix, args.duration);
     let mut profiler = Profiler::new(args.trace.is_some());

@@ -1,8 +1,8 @@
 //! `drow render`: draws one frame of a sequence (scan, labels, optionally detections) as PNG.
 
 use anyhow::Context;
-use drow::dataset::Sequence;
-use drow::render::{render_frame, RenderOptions};
+use drow_core::dataset::Sequence;
+use drow_plot::render::{render_frame, RenderOptions};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -30,7 +30,7 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let seq = Sequence::load(&a.data, None)?;
     let dets = match &a.detections {
-        Some(p) => drow::detections::read_jsonl(p)?,
+        Some(p) => drow_core::detections::read_jsonl(p)?,
         None => Vec::new(),
     };
     if let Some(e) = a.extent {

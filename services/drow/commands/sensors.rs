@@ -1,6 +1,6 @@
 //! `drow sensors`: the built-in sensor profiles and their geometry.
 
-use drow::sensor::SensorProfile;
+use drow_core::sensor::SensorProfile;
 
 #[derive(clap::Args)]
 pub struct Args {}

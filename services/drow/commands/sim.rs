@@ -2,10 +2,10 @@
 //! (`--stats DIR`, like the paper's Table I).
 
 use anyhow::Context;
-use drow::dataset::load_sequences;
-use drow::sim::dataset::{parse_profiles, write_dataset, DatasetSpec};
-use drow::sim::stats::{dataset_stats, format_table, format_texture, scan_texture};
-use drow::sim::{LabelPolicy, WorldConfig};
+use drow_core::dataset::load_sequences;
+use drow_sim::dataset::{parse_profiles, write_dataset, DatasetSpec};
+use drow_sim::stats::{dataset_stats, format_table, format_texture, scan_texture};
+use drow_sim::{LabelPolicy, WorldConfig};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]

@@ -1,16 +1,17 @@
 //! `drow tune-voting`: tunes a model's voting parameters on validation data (the paper's
-//! hyperparameter search of the vote aggregation, see `drow::tune`) and writes them into the
+//! hyperparameter search of the vote aggregation, see `drow_runtime::tune`) and writes them into the
 //! model's `drow` metadata.
 
 use anyhow::{bail, Context};
-use drow::dataset::load_sequences;
-use drow::detector::Detector;
-use drow::model::{resolve_model_path, DrowModel, METADATA_KEY};
-use drow::onnx_props::{read_metadata, rewrite_metadata};
-use drow::runtime::{Device, RuntimeOptions};
-use drow::sensor::SensorProfile;
-use drow::tune::{disambiguate_names, tune, FrameCache, Objective, SearchOptions, Trial};
-use drow::voting::VotingParams;
+use drow_core::dataset::load_sequences;
+use drow_core::model::{resolve_model_path, METADATA_KEY};
+use drow_core::sensor::SensorProfile;
+use drow_core::voting::VotingParams;
+use drow_io::onnx_props::{read_metadata, rewrite_metadata};
+use drow_runtime::detector::Detector;
+use drow_runtime::model::DrowModel;
+use drow_runtime::runtime::{Device, RuntimeOptions};
+use drow_runtime::tune::{disambiguate_names, tune, FrameCache, Objective, SearchOptions, Trial};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 

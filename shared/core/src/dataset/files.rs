@@ -1,0 +1,152 @@
+//! Line formats of the DROW v2 files. Every parse error names file, line and field.
+
+use crate::error::{Error, Result};
+use crate::pose::{heading, pose};
+use crate::sensor::{is_no_return, SensorProfile, NO_RETURN};
+use std::fmt::Write as _;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use super::{Odom, Polar, Scan};
+
+fn open_lines(path: &Path) -> Result<impl Iterator<Item = (usize, Result<String>)> + '_> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    Ok(BufReader::new(file)
+        .lines()
+        .enumerate()
+        .map(move |(i, l)| (i + 1, l.map_err(|e| Error::io(path, e))))
+        .filter(|(_, l)| !matches!(l, Ok(s) if s.trim().is_empty())))
+}
+
+fn field<T: std::str::FromStr>(path: &Path, line: usize, name: &str, text: Option<&str>) -> Result<T>
+where
+    T::Err: std::fmt::Display,
+{
+    let text = text.ok_or_else(|| Error::parse(path, line, name, "missing"))?;
+    text.trim().parse().map_err(|e| Error::parse(path, line, name, format!("'{}': {e}", text.trim())))
+}
+
+/// Reads a `.csv` of scans. Beam counts must equal the sensor's; NaN, inf, <= 0 and
+/// values beyond 29.96 become the no-return marker 29.96.
+pub fn read_scans(path: &Path, sensor: &SensorProfile) -> Result<Vec<Scan>> {
+    let mut scans = Vec::new();
+    for (line_no, line) in open_lines(path)? {
+        let line = line?;
+        let mut parts = line.split(',');
+        let seq = field::<u64>(path, line_no, "seq", parts.next())?;
+        let time = field::<f64>(path, line_no, "time", parts.next())?;
+        let mut ranges = Vec::with_capacity(sensor.n_beams);
+        for (i, text) in parts.enumerate() {
+            let name = format!("r_{i}");
+            let r: f32 = field(path, line_no, &name, Some(text))?;
+            ranges.push(if is_no_return(r) { NO_RETURN } else { r });
+        }
+        if ranges.len() != sensor.n_beams {
+            return Err(Error::BeamCount {
+                path: path.to_path_buf(),
+                line: line_no,
+                sensor: sensor.name.clone(),
+                expected: sensor.n_beams,
+                got: ranges.len(),
+            });
+        }
+        if let Some(prev) = scans.last().map(|s: &Scan| s.seq) {
+            if seq <= prev {
+                return Err(Error::parse(path, line_no, "seq", format!("{seq} does not increase (previous {prev})")));
+            }
+        }
+        scans.push(Scan { seq, time, ranges });
+    }
+    if scans.is_empty() {
+        return Err(Error::format(path, "no scans"));
+    }
+    Ok(scans)
+}
+
+/// Reads a `.wp/.wc/.wa` label file: `seq,[[r,phi],...]` per labelled frame.
+pub fn read_labels(path: &Path) -> Result<Vec<(u64, Vec<Polar>)>> {
+    let mut out = Vec::new();
+    for (line_no, line) in open_lines(path)? {
+        let line = line?;
+        let (seq, rest) = line
+            .split_once(',')
+            .ok_or_else(|| Error::parse(path, line_no, "seq", "expected 'seq,[[r,phi],...]'"))?;
+        let seq = field::<u64>(path, line_no, "seq", Some(seq))?;
+        let objs: Vec<[f64; 2]> = serde_json::from_str(rest.trim())
+            .map_err(|e| Error::parse(path, line_no, "annotations", format!("expected [[r,phi],...]: {e}")))?;
+        for (k, [r, phi]) in objs.iter().enumerate() {
+            if !(r.is_finite() && phi.is_finite() && *r >= 0.0) {
+                return Err(Error::parse(path, line_no, format!("annotation {k}"), format!("bad position r={r}, phi={phi}")));
+            }
+        }
+        out.push((seq, objs.into_iter().map(|[r, p]| (r, p)).collect()));
+    }
+    Ok(out)
+}
+
+/// Reads a `.odom2`: `seq,time,x,y,phi` per line.
+pub fn read_odom(path: &Path) -> Result<Vec<Odom>> {
+    let mut out: Vec<Odom> = Vec::new();
+    for (line_no, line) in open_lines(path)? {
+        let line = line?;
+        let mut p = line.split(',');
+        let seq = field(path, line_no, "seq", p.next())?;
+        let time: f64 = field(path, line_no, "time", p.next())?;
+        let x: f64 = field(path, line_no, "x", p.next())?;
+        let y: f64 = field(path, line_no, "y", p.next())?;
+        let phi: f64 = field(path, line_no, "phi", p.next())?;
+        if p.next().is_some() {
+            return Err(Error::parse(path, line_no, "line", "more than 5 fields (seq,time,x,y,phi)"));
+        }
+        if !(time.is_finite() && x.is_finite() && y.is_finite() && phi.is_finite()) {
+            return Err(Error::parse(path, line_no, "pose", "non-finite value"));
+        }
+        if out.last().is_some_and(|l| time < l.time) {
+            return Err(Error::parse(path, line_no, "time", "goes backwards"));
+        }
+        out.push(Odom { seq, time, pose: pose(x, y, phi) });
+    }
+    Ok(out)
+}
+
+fn write_file(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).map_err(|e| Error::io(path, e))
+}
+
+/// Writes scans as `seq,time,r...` with millimetre ranges, like the DROW files.
+pub fn write_scans(path: &Path, scans: &[Scan]) -> Result<()> {
+    let mut s = String::with_capacity(scans.len() * (scans.first().map_or(0, |x| x.ranges.len()) * 7 + 24));
+    for scan in scans {
+        write!(s, "{},{:.6}", scan.seq, scan.time).unwrap();
+        for r in &scan.ranges {
+            write!(s, ",{r:.3}").unwrap();
+        }
+        s.push('\n');
+    }
+    write_file(path, &s)
+}
+
+/// Writes a label file; an empty list writes `seq,[]` (a labelled frame without objects).
+pub fn write_labels(path: &Path, rows: &[(u64, &[Polar])]) -> Result<()> {
+    let mut s = String::new();
+    for (seq, objs) in rows {
+        write!(s, "{seq},[").unwrap();
+        for (k, (r, phi)) in objs.iter().enumerate() {
+            if k > 0 {
+                s.push_str(", ");
+            }
+            // `{:?}` prints the shortest representation that round-trips.
+            write!(s, "[{r:?}, {phi:?}]").unwrap();
+        }
+        s.push_str("]\n");
+    }
+    write_file(path, &s)
+}
+
+pub fn write_odom(path: &Path, odom: &[Odom]) -> Result<()> {
+    let mut s = String::new();
+    for o in odom {
+        let t = o.pose.translation;
+        writeln!(s, "{},{:.6},{:.9},{:.9},{:.9}", o.seq, o.time, t.x, t.y, heading(&o.pose)).unwrap();
+    }
+    write_file(path, &s)
+}

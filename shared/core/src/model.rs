@@ -1,0 +1,150 @@
+//! The self-describing DROW model (its description; `drow_runtime::model` runs it): an ONNX network whose metadata (`metadata_props["drow"]`,
+//! JSON) says how its input was made — cutout parameters, fusion type — and how its output is
+//! turned into detections (the tuned voting parameters). The runtime configures itself from the
+//! file and refuses input made differently.
+//!
+//! Contract: input `cutouts` float32 `[N, T, samples]`; outputs `probs` float32 `[N, 4]`
+//! (softmax over background, wheelchair, walker, person) and `votes` float32 `[N, 2]`
+//! (window-frame offset of the object centre, metres). Paper: "Network Architecture".
+
+use crate::cutout::CutoutParams;
+use crate::error::{Error, Result};
+use crate::voting::VotingParams;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Metadata key holding the model description.
+pub const METADATA_KEY: &str = "drow";
+/// Version of the metadata format this code reads.
+pub const METADATA_FORMAT: &str = "drow-model/1";
+/// Output names.
+pub const OUTPUT_PROBS: &str = "probs";
+pub const OUTPUT_VOTES: &str = "votes";
+const CLASSES: [&str; 4] = ["background", "wheelchair", "walker", "person"];
+
+/// Temporal fusion of the network (paper: "Temporal fusion").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Fusion {
+    /// One scan (T = 1).
+    None,
+    /// T scans stacked as input channels.
+    Early,
+    /// Stages 1-2 shared over time (tied weights), summed before stage 3.
+    Late,
+}
+
+/// Everything the model file says about itself.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ModelMeta {
+    pub format: String,
+    #[serde(default)]
+    pub architecture: String,
+    #[serde(default)]
+    pub name: String,
+    pub classes: Vec<String>,
+    pub cutout: CutoutParams,
+    pub fusion: Fusion,
+    pub voting: VotingParams,
+    #[serde(default)]
+    pub quantization: Option<String>,
+    #[serde(default)]
+    pub trained_on: serde_json::Value,
+    #[serde(default)]
+    pub training: serde_json::Value,
+    #[serde(default)]
+    pub metrics: serde_json::Value,
+}
+
+impl ModelMeta {
+    /// The description stored under [`METADATA_KEY`] in the model file `path` (`None`: the file
+    /// has no such entry, so it is no DROW model).
+    pub fn from_metadata(value: Option<&str>, path: &Path) -> Result<Self> {
+        let text = value.ok_or_else(|| Error::format(path, format!("not a DROW model: no '{METADATA_KEY}' metadata")))?;
+        Self::from_json(text, path)
+    }
+
+    /// Parses and checks the metadata JSON of `path`.
+    pub fn from_json(text: &str, path: &Path) -> Result<Self> {
+        let meta: ModelMeta = serde_json::from_str(text)
+            .map_err(|e| Error::format(path, format!("metadata '{METADATA_KEY}' is not a valid DROW model description: {e}")))?;
+        if meta.format != METADATA_FORMAT {
+            return Err(Error::format(path, format!("metadata format '{}', this runtime reads '{METADATA_FORMAT}'", meta.format)));
+        }
+        if meta.classes != CLASSES {
+            return Err(Error::format(path, format!("classes {:?}, expected {CLASSES:?}", meta.classes)));
+        }
+        meta.cutout.validate().map_err(|e| Error::format(path, e.to_string()))?;
+        meta.voting.validate().map_err(|e| Error::format(path, format!("voting parameters: {e}")))?;
+        if meta.fusion == Fusion::None && meta.cutout.time_steps != 1 {
+            return Err(Error::format(path, format!("fusion 'none' with time_steps = {}", meta.cutout.time_steps)));
+        }
+        Ok(meta)
+    }
+
+    /// Refuses cutouts made with other parameters than the model was trained on.
+    pub fn check_cutouts(&self, configured: &CutoutParams, path: &Path) -> Result<()> {
+        if *configured != self.cutout {
+            return Err(Error::format(
+                path,
+                format!(
+                    "model was trained on cutouts {} but the configured cutouts are {}",
+                    self.cutout.to_json(),
+                    configured.to_json()
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A shipped model under `models/` by name (e.g. `drow3-t1`), or a path as given.
+pub fn resolve_model_path(name_or_path: &str) -> PathBuf {
+    let p = PathBuf::from(name_or_path);
+    if p.exists() || name_or_path.contains('/') || name_or_path.ends_with(".onnx") {
+        return p;
+    }
+    let shipped = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models")).join(format!("{name_or_path}.onnx"));
+    if shipped.exists() {
+        shipped
+    } else {
+        p
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn meta_json(t: usize, fusion: &str) -> String {
+        let cut = CutoutParams { time_steps: t, ..Default::default() };
+        format!(
+            r#"{{"format":"drow-model/1","architecture":"drow3","name":"x","classes":["background","wheelchair","walker","person"],
+               "cutout":{},"fusion":"{fusion}","voting":{}}}"#,
+            cut.to_json(),
+            VotingParams::default().to_json()
+        )
+    }
+
+    #[test]
+    fn metadata_parses_and_checks() {
+        let p = Path::new("m.onnx");
+        let m = ModelMeta::from_json(&meta_json(5, "late"), p).unwrap();
+        assert_eq!(m.fusion, Fusion::Late);
+        assert_eq!(m.cutout.time_steps, 5);
+        let e = ModelMeta::from_json(&meta_json(5, "none"), p).unwrap_err().to_string();
+        assert!(e.contains("fusion 'none'"), "{e}");
+        let e = ModelMeta::from_json("{}", p).unwrap_err().to_string();
+        assert!(e.contains("m.onnx") && e.contains("not a valid DROW model"), "{e}");
+    }
+
+    #[test]
+    fn mismatched_cutouts_are_refused() {
+        let p = Path::new("m.onnx");
+        let m = ModelMeta::from_json(&meta_json(1, "none"), p).unwrap();
+        assert!(m.check_cutouts(&CutoutParams::default(), p).is_ok());
+        let other = CutoutParams { time_steps: 5, ..Default::default() };
+        let e = m.check_cutouts(&other, p).unwrap_err().to_string();
+        assert!(e.contains("trained on cutouts") && e.contains("\"time_steps\":5"), "{e}");
+    }
+}

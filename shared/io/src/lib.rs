@@ -1,0 +1,8 @@
+//! DROW's file formats beyond the DROW text files: ROS1 bags ([`rosbag`]), NumPy arrays
+//! ([`npy`]), training shards ([`shards`]) and the metadata inside ONNX models
+//! ([`onnx_props`]), read without ONNX Runtime.
+
+pub mod npy;
+pub mod onnx_props;
+pub mod rosbag;
+pub mod shards;

@@ -1,0 +1,335 @@
+//! Training shards: the Rust preprocessing the trainer reads, so that training and serving
+//! use the one implementation of cutouts and vote targets (train/serve parity by construction).
+//!
+//! Layout of `SHARDS/`: `manifest.json` (format `drow-shards/1`: the cutout parameters, classes,
+//! shards, class counts, sources) and per shard `NAME.cutouts.npy` float32 `(M, T, samples)`,
+//! `NAME.classes.npy` int64 `(M,)`, `NAME.offsets.npy` float32 `(M, 2)` (window-frame target
+//! offset, zero for background). Samples come from the labelled frames: every foreground beam,
+//! and every background beam or `negatives_per_frame` of them drawn at random (seeded). With
+//! `hard_negative_fraction` > 0 that share of the drawn background comes from leg-sized blobs
+//! (see [`leg_sized_blobs`]): the chair legs, posts and stands a detector confuses with legs,
+//! which uniform draws pick only in proportion to the beams they cover.
+
+use crate::npy;
+use drow_core::cutout::{CutoutBuilder, CutoutParams};
+use drow_core::dataset::{split_of, Class, Sequence};
+use drow_core::error::{Error, Result};
+use drow_core::sensor::{is_no_return, SensorProfile};
+use drow_core::targets::vote_targets;
+use rand::SeedableRng;
+use rand::seq::index::sample;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Format tag of the manifest.
+pub const FORMAT: &str = "drow-shards/1";
+
+/// What to export.
+#[derive(Clone, Debug)]
+pub struct ExportOptions {
+    pub cutout: CutoutParams,
+    /// Background beams per labelled frame (`None`: all of them).
+    pub negatives_per_frame: Option<usize>,
+    /// Share of the drawn background taken from leg-sized blobs (0: uniform draws only).
+    pub hard_negative_fraction: f64,
+    pub seed: u64,
+    /// Samples per shard file (the last shard of a group is smaller).
+    pub shard_size: usize,
+}
+
+/// One shard's entry in the manifest.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ShardEntry {
+    pub name: String,
+    pub cutouts: String,
+    pub classes: String,
+    pub offsets: String,
+    pub count: usize,
+    pub profile: String,
+    pub split: Option<String>,
+}
+
+/// One source sequence's entry in the manifest.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SourceEntry {
+    pub sequence: String,
+    pub profile: String,
+    pub split: Option<String>,
+    pub frames: usize,
+}
+
+/// `manifest.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Manifest {
+    pub format: String,
+    pub cutout: CutoutParams,
+    pub classes: Vec<String>,
+    pub shards: Vec<ShardEntry>,
+    pub class_counts: [usize; 4],
+    /// Background samples drawn as hard negatives (uniform draws that hit a blob not counted;
+    /// absent in older manifests).
+    #[serde(default)]
+    pub hard_negatives: usize,
+    pub sources: Vec<SourceEntry>,
+}
+
+/// Widest blob (m) that counts as leg-sized: a leg, a post, a chair leg; not a person's pair.
+const BLOB_MAX_WIDTH_M: f64 = 0.3;
+/// Range step (m) that separates two blobs, and by which a blob stands in front of its neighbours.
+const BLOB_JUMP_M: f32 = 0.1;
+
+/// Marks the beams on leg-sized blobs: runs of returns without a range step of
+/// [`BLOB_JUMP_M`], at most [`BLOB_MAX_WIDTH_M`] from end to end, that stand in front of the
+/// beams on either side (or of the scan's edge or a no-return).
+pub fn leg_sized_blobs(sensor: &SensorProfile, ranges: &[f32]) -> Vec<bool> {
+    let n = ranges.len();
+    let mut out = vec![false; n];
+    let mut start = 0;
+    while start < n {
+        if is_no_return(ranges[start]) {
+            start += 1;
+            continue;
+        }
+        let mut end = start;
+        while end + 1 < n && !is_no_return(ranges[end + 1]) && (ranges[end + 1] - ranges[end]).abs() < BLOB_JUMP_M {
+            end += 1;
+        }
+        let near = ranges[start..=end].iter().copied().fold(f32::INFINITY, f32::min);
+        let behind = |j: Option<usize>| j.is_none_or(|j| is_no_return(ranges[j]) || ranges[j] > near + BLOB_JUMP_M);
+        let xy = |i: usize| drow_core::geometry::rphi_to_xy(ranges[i] as f64, sensor.beam_angle(i));
+        let (a, b) = (xy(start), xy(end));
+        let width = (a.0 - b.0).hypot(a.1 - b.1);
+        if width <= BLOB_MAX_WIDTH_M && behind(start.checked_sub(1)) && behind(Some(end + 1).filter(|&j| j < n)) {
+            out[start..=end].iter_mut().for_each(|o| *o = true);
+        }
+        start = end + 1;
+    }
+    out
+}
+
+/// Samples of one (split, profile) group waiting to fill a shard.
+#[derive(Default)]
+struct Pending {
+    cutouts: Vec<f32>,
+    classes: Vec<i64>,
+    offsets: Vec<f32>,
+}
+
+struct Writer<'a> {
+    dir: &'a Path,
+    per_sample: usize,
+    shard_size: usize,
+    shards: Vec<ShardEntry>,
+}
+
+impl Writer<'_> {
+    fn flush(&mut self, key: &(Option<String>, String), p: &mut Pending, t: usize, s: usize) -> Result<()> {
+        let count = p.classes.len();
+        if count == 0 {
+            return Ok(());
+        }
+        let name = format!("shard-{:05}", self.shards.len());
+        let files = [format!("{name}.cutouts.npy"), format!("{name}.classes.npy"), format!("{name}.offsets.npy")];
+        npy::write(self.dir.join(&files[0]), &[count, t, s], &p.cutouts)?;
+        npy::write(self.dir.join(&files[1]), &[count], &p.classes)?;
+        npy::write(self.dir.join(&files[2]), &[count, 2], &p.offsets)?;
+        let [cutouts, classes, offsets] = files;
+        self.shards.push(ShardEntry { name, cutouts, classes, offsets, count, profile: key.1.clone(), split: key.0.clone() });
+        *p = Pending::default();
+        Ok(())
+    }
+
+    fn push(&mut self, key: &(Option<String>, String), p: &mut Pending, sample: (&[f32], Class, [f32; 2]), t: usize, s: usize) -> Result<()> {
+        debug_assert_eq!(sample.0.len(), self.per_sample);
+        p.cutouts.extend_from_slice(sample.0);
+        p.classes.push(sample.1 as i64);
+        p.offsets.extend_from_slice(&sample.2);
+        if p.classes.len() >= self.shard_size {
+            self.flush(key, p, t, s)?;
+        }
+        Ok(())
+    }
+}
+
+/// Exports the labelled frames of `sequences` into `out_dir` and returns the manifest.
+pub fn export(sequences: &[Sequence], opts: &ExportOptions, out_dir: &Path) -> Result<Manifest> {
+    opts.cutout.validate()?;
+    if opts.shard_size == 0 {
+        return Err(Error::Invalid("shard size must be at least 1".into()));
+    }
+    if !(0.0..=1.0).contains(&opts.hard_negative_fraction) {
+        return Err(Error::Invalid(format!("hard-negative fraction {} is not in [0, 1]", opts.hard_negative_fraction)));
+    }
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    let (t, s) = (opts.cutout.time_steps, opts.cutout.samples);
+    let per_sample = t * s;
+    let mut writer = Writer { dir: out_dir, per_sample, shard_size: opts.shard_size, shards: Vec::new() };
+    let mut pending: BTreeMap<(Option<String>, String), Pending> = BTreeMap::new();
+    let mut counts = [0usize; 4];
+    let mut hard_negatives = 0;
+    let mut sources = Vec::new();
+    let mut builders: BTreeMap<(usize, u64), CutoutBuilder> = BTreeMap::new();
+    let mut frame = Vec::new();
+
+    for (k, seq) in sequences.iter().enumerate() {
+        let split = split_of(&seq.prefix).map(str::to_string);
+        let key = (split.clone(), seq.sensor.name.clone());
+        let builder = match builders.entry((seq.sensor.n_beams, seq.sensor.fov_deg.to_bits())) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => e.insert(CutoutBuilder::new(&opts.cutout, &seq.sensor)?),
+        };
+        frame.resize(builder.output_len(), 0.0);
+        let rows = seq.labelled_rows();
+        for &row in &rows {
+            let labels = seq.labels_at(row).expect("labelled row has labels");
+            builder.sequence_row_into(seq, row, &mut frame)?;
+            let targets = vote_targets(&seq.sensor, &seq.scans[row].ranges, labels)?;
+            let background: Vec<usize> =
+                (0..seq.sensor.n_beams).filter(|&i| targets.classes[i] == Class::Background).collect();
+            let mut chosen: Vec<usize> = (0..seq.sensor.n_beams).filter(|&i| targets.classes[i] != Class::Background).collect();
+            match opts.negatives_per_frame {
+                Some(n) if n < background.len() => {
+                    // Seeded per (seed, sequence, row): the same data gives the same shards.
+                    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed ^ ((k as u64) << 32) ^ row as u64);
+                    let mut pool = background;
+                    let mut h = 0;
+                    if opts.hard_negative_fraction > 0.0 {
+                        let blobs = leg_sized_blobs(&seq.sensor, &seq.scans[row].ranges);
+                        let (hard, easy): (Vec<usize>, Vec<usize>) = pool.iter().partition(|&&i| blobs[i]);
+                        h = ((opts.hard_negative_fraction * n as f64).round() as usize).min(hard.len());
+                        let picked = sample(&mut rng, hard.len(), h).into_vec();
+                        let mut taken = vec![false; hard.len()];
+                        picked.iter().for_each(|&j| taken[j] = true);
+                        chosen.extend(picked.iter().map(|&j| hard[j]));
+                        // The rest are drawn uniformly from what is left, blobs included.
+                        pool = easy.into_iter().chain(hard.iter().zip(&taken).filter(|(_, &t)| !t).map(|(&i, _)| i)).collect();
+                        hard_negatives += h;
+                    }
+                    chosen.extend(sample(&mut rng, pool.len(), n - h).into_iter().map(|j| pool[j]));
+                }
+                _ => chosen.extend_from_slice(&background),
+            }
+            chosen.sort_unstable();
+            let p = pending.entry(key.clone()).or_default();
+            for i in chosen {
+                let c = targets.classes[i];
+                counts[c.index()] += 1;
+                writer.push(&key, p, (&frame[i * per_sample..(i + 1) * per_sample], c, targets.offsets[i]), t, s)?;
+            }
+        }
+        sources.push(SourceEntry { sequence: seq.name.clone(), profile: seq.sensor.name.clone(), split, frames: rows.len() });
+    }
+    for (key, p) in pending.iter_mut() {
+        writer.flush(key, p, t, s)?;
+    }
+    if writer.shards.is_empty() {
+        return Err(Error::Invalid("no labelled frame in the given data: nothing to export".into()));
+    }
+    let manifest = Manifest {
+        format: FORMAT.into(),
+        cutout: opts.cutout.clone(),
+        classes: Class::ALL.iter().map(|c| c.name().to_string()).collect(),
+        shards: writer.shards,
+        class_counts: counts,
+        hard_negatives,
+        sources,
+    };
+    let path = out_dir.join("manifest.json");
+    let text = serde_json::to_string_pretty(&manifest).expect("manifest serialises");
+    std::fs::write(&path, text + "\n").map_err(|e| Error::io(&path, e))?;
+    Ok(manifest)
+}
+
+#[cfg(test)]
+mod tests {
+    use drow_core::dataset::{FrameLabels, Scan};
+    use drow_core::sensor::NO_RETURN;
+    use super::*;
+
+    fn sequence(dir: &Path) -> Sequence {
+        let mut sensor = SensorProfile::drow_s300();
+        sensor.n_beams = 60;
+        sensor.fov_deg = 59.0;
+        let scans = (0..4)
+            .map(|k| Scan { seq: k, time: k as f64 * 0.08, ranges: (0..60).map(|i| 3.0 + (i % 5) as f32 * 0.1).collect() })
+            .collect();
+        let mut labels = BTreeMap::new();
+        labels.insert(2, FrameLabels { persons: vec![(3.1, 0.0)], ..Default::default() });
+        labels.insert(3, FrameLabels::default());
+        Sequence { name: "s".into(), prefix: dir.join("train/s"), sensor, scans, labels, odom: None }
+    }
+
+    #[test]
+    fn exports_all_foreground_and_sampled_background() {
+        let dir = tempfile::tempdir().unwrap();
+        let seq = sequence(dir.path());
+        let opts = ExportOptions { cutout: CutoutParams { time_steps: 2, ..Default::default() }, negatives_per_frame: Some(5), hard_negative_fraction: 0.0, seed: 1, shard_size: 8 };
+        let m = export(std::slice::from_ref(&seq), &opts, &dir.path().join("out")).unwrap();
+        let fg = vote_targets(&seq.sensor, &seq.scans[2].ranges, seq.labels_at(2).unwrap()).unwrap().foreground_count();
+        assert!(fg > 0);
+        assert_eq!(m.class_counts, [10, 0, 0, fg]);
+        assert_eq!(m.shards.iter().map(|s| s.count).sum::<usize>(), 10 + fg);
+        assert!(m.shards.iter().all(|s| s.count <= 8 && s.split.as_deref() == Some("train")));
+        let a = npy::read(dir.path().join("out").join(&m.shards[0].cutouts)).unwrap();
+        assert_eq!(a.shape, vec![m.shards[0].count, 2, 48]);
+        let bad: Vec<f64> = a.data.iter().copied().filter(|v| v.abs() > 1.0 + 1e-5).collect();
+        assert!(bad.is_empty(), "{:?}", &bad[..bad.len().min(5)]);
+        // The same seed gives the same shards.
+        let m2 = export(std::slice::from_ref(&seq), &opts, &dir.path().join("out2")).unwrap();
+        let b = npy::read(dir.path().join("out2").join(&m2.shards[0].cutouts)).unwrap();
+        assert_eq!(a.data, b.data);
+        let text = std::fs::read_to_string(dir.path().join("out/manifest.json")).unwrap();
+        assert!(text.contains("\"format\": \"drow-shards/1\"") && text.contains("\"time_steps\": 2"), "{text}");
+    }
+
+    #[test]
+    fn no_labelled_frames_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut seq = sequence(dir.path());
+        seq.labels.clear();
+        let opts = ExportOptions { cutout: CutoutParams::default(), negatives_per_frame: None, hard_negative_fraction: 0.0, seed: 0, shard_size: 100 };
+        let e = export(&[seq], &opts, &dir.path().join("o")).unwrap_err().to_string();
+        assert!(e.contains("no labelled frame"), "{e}");
+    }
+
+    #[test]
+    fn leg_sized_blobs_are_small_and_in_front() {
+        let mut sensor = SensorProfile::drow_s300();
+        sensor.n_beams = 40;
+        sensor.fov_deg = 39.0; // 1 degree per beam: 5 cm between beams at 3 m
+        let mut r = vec![3.0f32; 40];
+        r[10..13].fill(2.0); // a 10 cm post in front of the wall
+        r[25..35].fill(2.0); // a 35 cm box: too wide
+        r[0] = NO_RETURN;
+        r[1] = 2.5; // a lone return beside a no-return, in front of the wall
+        r[38..40].fill(3.5); // a gap in the wall: behind, not in front
+        let blobs = leg_sized_blobs(&sensor, &r);
+        let marked: Vec<usize> = (0..40).filter(|&i| blobs[i]).collect();
+        assert_eq!(marked, vec![1, 10, 11, 12]);
+    }
+
+    #[test]
+    fn hard_negatives_come_from_blobs() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut seq = sequence(dir.path());
+        // A leg-sized post 2 m out at beams 40-41, far from the labelled person at beam ~30.
+        for scan in &mut seq.scans {
+            scan.ranges.fill(3.0);
+            scan.ranges[40..42].fill(2.0);
+        }
+        let blobs = leg_sized_blobs(&seq.sensor, &seq.scans[2].ranges);
+        assert!(blobs[40] && blobs[41] && blobs.iter().filter(|&&b| b).count() == 2);
+        let cutout = CutoutParams::default();
+        let uniform = ExportOptions { cutout: cutout.clone(), negatives_per_frame: Some(4), hard_negative_fraction: 0.0, seed: 3, shard_size: 100 };
+        let hard = ExportOptions { hard_negative_fraction: 0.5, ..uniform.clone() };
+        let m = export(std::slice::from_ref(&seq), &hard, &dir.path().join("hard")).unwrap();
+        // Two labelled frames, two of four negatives from the post in each.
+        assert_eq!((m.hard_negatives, m.class_counts[0]), (4, 8));
+        let m0 = export(std::slice::from_ref(&seq), &uniform, &dir.path().join("uniform")).unwrap();
+        assert_eq!((m0.hard_negatives, m0.class_counts[0]), (0, 8));
+        let bad = ExportOptions { hard_negative_fraction: 1.5, ..uniform };
+        let e = export(&[seq], &bad, &dir.path().join("bad")).unwrap_err().to_string();
+        assert!(e.contains("hard-negative fraction 1.5"), "{e}");
+    }
+}

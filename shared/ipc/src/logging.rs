@@ -1,0 +1,77 @@
+//! The one logging setup of every DROW binary: `tracing` to stderr, filtered by `DROW_LOG`
+//! (same syntax as `RUST_LOG`, e.g. `DROW_LOG=debug` or `DROW_LOG=info,drow_service::stages=debug`),
+//! default `info,ort=warn` (ONNX Runtime's session chatter stays quiet).
+
+/// Default filter when `DROW_LOG` is unset or invalid.
+pub const DEFAULT_FILTER: &str = "info,ort=warn";
+
+/// Installs the stderr subscriber. Calling it twice (e.g. from tests) is harmless.
+pub fn init() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("DROW_LOG").unwrap_or_else(|_| DEFAULT_FILTER.into());
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        // Colours only on a terminal: launcher-forwarded and captured logs stay plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        // tracing reports a failed write with `eprintln!`, which panics on a closed stderr
+        // (`drow launch ... 2>&1 | head`): a log line that cannot be written is dropped instead.
+        .log_internal_errors(false)
+        .try_init();
+}
+
+/// Writes one line to stdout, dropping it when stdout is closed (a consumer such as `| head`
+/// went away): a service's exit summary must not turn a clean stop into a panic.
+/// Returns false when the line could not be written.
+pub fn print_line(line: &str) -> bool {
+    use std::io::Write;
+    writeln!(std::io::stdout().lock(), "{line}").is_ok()
+}
+
+/// [`print_line`] for stderr.
+pub fn eprint_line(line: &str) -> bool {
+    use std::io::Write;
+    writeln!(std::io::stderr().lock(), "{line}").is_ok()
+}
+
+/// Restores the default action of SIGPIPE, which Rust's runtime ignores: a one-shot command
+/// whose reader went away (`drow sensors | head -1`) then ends as `cat` does, silently, instead
+/// of panicking in `println!`. Not for long-running commands that must outlive their readers
+/// (`drow launch`, `drow demo`).
+pub fn default_sigpipe() {
+    // SAFETY: signal(2) with SIG_DFL, before any thread that writes to a pipe starts.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+}
+
+/// The exit of a binary: success, or the error (with its causes) on one stderr line
+/// `BINARY: error: ...` and a failure code — never a panic trace.
+pub fn exit<E: std::fmt::Display>(binary: &str, result: Result<(), E>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => fail(binary, e, std::process::ExitCode::FAILURE),
+    }
+}
+
+/// The exit status of a service that failed before it could handle a frame (its model, its
+/// library, its services could not be opened): sysexits' `EX_CONFIG`. The launcher restarts a
+/// stage that exits so only while the error changes; the same error again stops the set.
+pub const EXIT_STARTUP: u8 = 78;
+
+/// The life of a service: `setup` opens what it needs (the model, the ports, the source) and
+/// returns the loop, which then runs. A failure of `setup` exits with [`EXIT_STARTUP`], one of
+/// the loop with 1; either is printed as in [`exit`].
+pub fn run_service<S, E1, E2>(binary: &str, setup: impl FnOnce() -> Result<S, E1>) -> std::process::ExitCode
+where
+    S: FnOnce() -> Result<(), E2>,
+    E1: std::fmt::Display,
+    E2: std::fmt::Display,
+{
+    match setup() {
+        Ok(serve) => exit(binary, serve()),
+        Err(e) => fail(binary, e, std::process::ExitCode::from(EXIT_STARTUP)),
+    }
+}
+
+fn fail(binary: &str, e: impl std::fmt::Display, code: std::process::ExitCode) -> std::process::ExitCode {
+    eprint_line(&format!("{binary}: error: {e:#}"));
+    code
+}

@@ -1,0 +1,1010 @@
+//! Transport helpers every stage uses: iceoryx2 services of the [`crate::contract`] with the
+//! right QoS, sleeping waits, drop accounting, dead-peer cleanup and signal handling.
+//!
+//! A stage is a few lines around these types:
+//!
+//! ```no_run
+//! use crate::contract::{Cutouts, Scans, Stage, TensorShape};
+//! use crate::transport::{Next, StageNode, TransportOptions};
+//! use std::time::Duration;
+//!
+//! # fn main() -> drow_core::Result<()> {
+//! let node = StageNode::new(Stage::CutoutBuilder, "front", TransportOptions::default())?;
+//! let mut scans = node.input::<Scans>()?;
+//! let mut cutouts = node.output::<Cutouts>(450 * 48)?;
+//! loop {
+//!     match scans.next(Duration::from_millis(100))? {
+//!         Next::Frame(frame) => {
+//!             let mut header = frame.forward(); // copies the header, stamps "received"
+//!             let n = frame.payload().len();
+//!             header.shape = TensorShape::cutouts(n, 1, 48);
+//!             cutouts.publish(&header, n * 48, |out| out.fill(0.0 /* compute into shared memory */))?;
+//!         }
+//!         Next::EndOfStream(header) => break cutouts.end_of_stream(&header)?,
+//!         Next::Timeout => continue,
+//!         Next::Shutdown => break,
+//!     }
+//! }
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! **Real-time mode** ([`Mode::Realtime`]): services overflow safely and stage subscribers hold one
+//! sample, so a stage slower than the sensor always gets the newest frame; the frames it never
+//! saw show up as gaps in `frame` and are counted ([`InputStats::dropped`]) and forwarded in the
+//! header ([`crate::contract::StageRecord::dropped`]). Nothing queues up without bound.
+//!
+//! **Lossless mode** ([`Mode::Lossless`]): services never overflow; a publisher first waits for
+//! `min_subscribers` subscribers and then blocks in `send` until every subscriber has room
+//! (iceoryx2 `BackpressureStrategy::RetryUntilDelivered`), so the source runs at the pace of the
+//! slowest stage and a replay gives exactly the offline detector's results. A subscriber that
+//! stays full for `stall_timeout` (a dead process) is skipped and dead nodes are cleaned up.
+//! iceoryx2 only blocks for a subscriber that has *attached* to the publisher (done inside its
+//! receive call), so subscribers must be polling ([`Input::next`]) when a lossless stream starts:
+//! the publisher pauses briefly whenever new subscribers appear to let them attach.
+//!
+//! **Waiting.** Each publish-subscribe service has an event service of the same name; publishers
+//! notify it after each send and [`Input::next`] sleeps on its listener, so there is no busy
+//! spinning (see the `transport` bench for the hop latency). The low-latency wait
+//! ([`TransportOptions::spin`], `--spin-us`, the launch config's `spin_us`) polls, yielding the
+//! core, for a short window around the moment the next frame is due: no wake-up on the hop, for
+//! about `2 * spin / period` of a core.
+//!
+//! **Rejoining.** A stage restarted after a crash opens the same services again; [`StageNode::new`]
+//! first reclaims the resources of dead nodes, and an input that hears nothing for a second does so
+//! for its service, so the others keep running. A restarted upstream starts a new stream: the
+//! input counts a restart and estimates the frames lost meanwhile from the sensor rate.
+//!
+//! **Shutdown.** SIGINT/SIGTERM are latched ([`shutdown_requested`]); [`Input::next`] returns
+//! [`Next::Shutdown`] (also when the signal interrupts its wait), publishing returns
+//! [`Error::Shutdown`], within ~50 ms.
+
+use crate::contract::{
+    flags, monotonic_ns, service_name, validate_prefix, FrameHeader, Mode, Stage, TensorShape, Topic,
+    CONTRACT_ATTRIBUTE, CONTRACT_VERSION, MODE_ATTRIBUTE,
+};
+use drow_core::error::{Error, Result};
+use iceoryx2::port::BackpressureAction;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
+use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError};
+use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as pubsub_factory};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// The iceoryx2 service flavour of the pipeline (inter-process, shared memory).
+pub type Ipc = ipc::Service;
+
+/// Subscriber buffer of a stage in lossless mode (lets stages overlap without losing frames).
+pub const LOSSLESS_BUFFER: usize = 8;
+/// Largest subscriber buffer a real-time service offers (stages use 1: latest wins).
+pub const REALTIME_MAX_BUFFER: usize = 4;
+/// Ports per service: replicas plus restarted processes whose dead ports await cleanup.
+const MAX_PORTS: usize = 16;
+/// Samples a subscriber may hold at once (a stage holds its input while publishing).
+const MAX_BORROWED: usize = 4;
+/// Longest single sleep inside a wait, so that signals are seen promptly.
+const WAIT_SLICE: Duration = Duration::from_millis(50);
+/// Silence after which an input looks for dead peers to clean up.
+const IDLE_CLEANUP: Duration = Duration::from_secs(1);
+/// Lossless mode: pause after new subscribers appear, so that each of them (polling in
+/// [`Input::next`], at most [`WAIT_SLICE`] apart) attaches before samples are sent — iceoryx2
+/// discards rather than blocks for a subscriber that has not attached yet.
+/// Generous: on a loaded 2-core machine a freshly started process can go unscheduled that long.
+const ATTACH_GRACE: Duration = Duration::from_millis(400);
+/// Frames an out-of-order sample may lag and still count as "late" rather than a new stream.
+const REORDER_WINDOW: u64 = 64;
+
+static SHUTDOWN: AtomicBool = AtomicBool::new(false);
+
+/// True once SIGINT or SIGTERM arrived (or [`request_shutdown`] was called). Latched: iceoryx2's
+/// signal handler reports a signal only once, this keeps reporting it.
+pub fn shutdown_requested() -> bool {
+    if SHUTDOWN.load(Ordering::Relaxed) {
+        return true;
+    }
+    if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+        SHUTDOWN.store(true, Ordering::Relaxed);
+        return true;
+    }
+    false
+}
+
+/// Installs the SIGINT/SIGTERM handler now (it is otherwise installed on first use).
+pub fn install_signal_handler() {
+    shutdown_requested();
+}
+
+/// Asks every wait of this process to end as if a termination signal had arrived.
+pub fn request_shutdown() {
+    SHUTDOWN.store(true, Ordering::Relaxed);
+}
+
+/// Sleeps `d` in short slices; false if a shutdown was requested meanwhile.
+pub fn sleep_unless_shutdown(d: Duration) -> bool {
+    let end = Instant::now() + d;
+    loop {
+        if shutdown_requested() {
+            return false;
+        }
+        let now = Instant::now();
+        if now >= end {
+            return true;
+        }
+        std::thread::sleep((end - now).min(Duration::from_millis(20)));
+    }
+}
+
+/// How a stage talks to its neighbours.
+#[derive(Clone, Debug)]
+pub struct TransportOptions {
+    /// QoS of the pipeline; every stage of one prefix must use the same.
+    pub mode: Mode,
+    /// Contract version announced and required; only tests set anything but
+    /// [`CONTRACT_VERSION`].
+    pub contract_version: u32,
+    /// Lossless mode: subscribers a publisher waits for before its first sample.
+    pub min_subscribers: usize,
+    /// Lossless mode: how long a full subscriber may block a publisher before it is skipped
+    /// (it is presumably dead) and dead nodes are cleaned up.
+    pub stall_timeout: Duration,
+    /// Subscriber buffer; default 1 (real-time, latest wins) or [`LOSSLESS_BUFFER`].
+    pub buffer: Option<usize>,
+    /// Low-latency wait: how long an input polls (yielding the core between polls) on either
+    /// side of the moment its next frame is due, instead of sleeping on the event listener
+    /// ([`Duration::ZERO`], the default: always sleep). See [`Input::next`].
+    pub spin: Duration,
+}
+
+impl Default for TransportOptions {
+    fn default() -> Self {
+        TransportOptions {
+            mode: Mode::Realtime,
+            contract_version: CONTRACT_VERSION,
+            min_subscribers: 1,
+            stall_timeout: Duration::from_secs(5),
+            buffer: None,
+            spin: Duration::ZERO,
+        }
+    }
+}
+
+impl TransportOptions {
+    /// Defaults for a mode.
+    pub fn with_mode(mode: Mode) -> Self {
+        TransportOptions { mode, ..Default::default() }
+    }
+}
+
+/// One stage's iceoryx2 node under a prefix: the factory of its inputs and outputs.
+pub struct StageNode {
+    node: Node<Ipc>,
+    stage: Stage,
+    prefix: String,
+    options: TransportOptions,
+}
+
+impl StageNode {
+    /// Creates the node (named after the stage) and reclaims what dead nodes left behind.
+    pub fn new(stage: Stage, prefix: &str, options: TransportOptions) -> Result<Self> {
+        validate_prefix(prefix)?;
+        install_signal_handler();
+        // iceoryx2 warns on stdout about routine things (no config file); our own log says what
+        // matters. IOX2_LOG_LEVEL=Warn/Info/Debug brings its messages back.
+        iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
+        let name = NodeName::new(&format!("drow-{}", stage.name()))
+            .map_err(|e| Error::Transport { service: prefix.to_string(), msg: format!("node name: {e:?}") })?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<Ipc>()
+            .map_err(|e| Error::Transport {
+                service: prefix.to_string(),
+                msg: format!("cannot create iceoryx2 node ({e:?}); is /dev/shm writable?"),
+            })?;
+        let cleaned = node.try_cleanup_dead_nodes();
+        if cleaned.cleanups > 0 {
+            tracing::info!("reclaimed the resources of {} dead iceoryx2 node(s)", cleaned.cleanups);
+        }
+        Ok(StageNode { node, stage, prefix: prefix.to_string(), options })
+    }
+
+    /// The stage this node stamps into headers.
+    pub fn stage(&self) -> Stage {
+        self.stage
+    }
+
+    /// The service prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// The options it was created with.
+    pub fn options(&self) -> &TransportOptions {
+        &self.options
+    }
+
+    /// The underlying iceoryx2 node, for anything beyond the pipeline's topics.
+    pub fn iceoryx2_node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    /// Subscribes to a topic (creating its services if this stage is first).
+    pub fn input<T: Topic>(&self) -> Result<Input<T>> {
+        let name = service_name::<T>(&self.prefix);
+        let service = self.open_pubsub::<T>(&name)?;
+        let events = self.open_events(&name)?;
+        let default_buffer = match self.options.mode {
+            Mode::Realtime => 1,
+            Mode::Lossless => LOSSLESS_BUFFER,
+        };
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(self.options.buffer.unwrap_or(default_buffer))
+            .create()
+            .map_err(|e| transport_error(&name, format!("cannot create subscriber: {e:?}")))?;
+        let listener = events
+            .listener_builder()
+            .create()
+            .map_err(|e| transport_error(&name, format!("cannot create listener: {e:?}")))?;
+        Ok(Input {
+            name,
+            stage: self.stage,
+            contract_version: self.options.contract_version,
+            service,
+            subscriber,
+            listener,
+            gaps: GapTracker::default(),
+            last_activity: Instant::now(),
+            last_cleanup: Instant::now(),
+            pace: Pace::new(self.options.spin),
+        })
+    }
+
+    /// Creates this stage's publisher of a topic. `initial_len` is the usual payload length
+    /// (elements); longer payloads still work (the segment grows by powers of two).
+    pub fn output<T: Topic>(&self, initial_len: usize) -> Result<Output<T>> {
+        let name = service_name::<T>(&self.prefix);
+        let service = self.open_pubsub::<T>(&name)?;
+        let events = self.open_events(&name)?;
+        let stalls = Arc::new(AtomicU64::new(0));
+        let mut builder = service
+            .publisher_builder()
+            .initial_max_slice_len(initial_len.max(1))
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(2);
+        if self.options.mode == Mode::Lossless {
+            let stall_timeout = self.options.stall_timeout;
+            let stall_count = stalls.clone();
+            builder = builder.backpressure_strategy(BackpressureStrategy::RetryUntilDelivered).set_backpressure_handler(
+                move |info: &iceoryx2::port::BackpressureInfo| {
+                    if shutdown_requested() {
+                        BackpressureAction::DiscardDataAndFail
+                    } else if info.elapsed_time > stall_timeout {
+                        stall_count.fetch_add(1, Ordering::Relaxed);
+                        BackpressureAction::DiscardData
+                    } else {
+                        BackpressureAction::Retry
+                    }
+                },
+            );
+        }
+        let publisher = builder.create().map_err(|e| transport_error(&name, format!("cannot create publisher: {e:?}")))?;
+        let notifier = events
+            .notifier_builder()
+            .create()
+            .map_err(|e| transport_error(&name, format!("cannot create notifier: {e:?}")))?;
+        Ok(Output {
+            name,
+            stage: self.stage,
+            options: self.options.clone(),
+            service,
+            publisher,
+            notifier,
+            stalls,
+            stalls_seen: 0,
+            published: 0,
+            attached_subscribers: 0,
+        })
+    }
+
+    fn verifier(&self, service: &str) -> Result<AttributeVerifier> {
+        let key = |k: &str| AttributeKey::try_from(k).map_err(|e| transport_error(service, format!("attribute key: {e:?}")));
+        let value = |v: &str| AttributeValue::try_from(v).map_err(|e| transport_error(service, format!("attribute value: {e:?}")));
+        let (contract_key, contract_value) = (key(CONTRACT_ATTRIBUTE)?, value(&self.options.contract_version.to_string())?);
+        let (mode_key, mode_value) = (key(MODE_ATTRIBUTE)?, value(self.options.mode.as_str())?);
+        AttributeVerifier::new()
+            .require(&contract_key, &contract_value)
+            .and_then(|v| v.require(&mode_key, &mode_value))
+            .map_err(|e| transport_error(service, format!("attributes: {e:?}")))
+    }
+
+    fn open_pubsub<T: Topic>(&self, name: &str) -> Result<pubsub_factory::PortFactory<Ipc, [T::Item], FrameHeader>> {
+        let service_name = ServiceName::new(name).map_err(|e| transport_error(name, format!("bad service name: {e:?}")))?;
+        let verifier = self.verifier(name)?;
+        let lossless = self.options.mode == Mode::Lossless;
+        let deadline = Instant::now() + Duration::from_secs(2);
+        loop {
+            let result = self
+                .node
+                .service_builder(&service_name)
+                .publish_subscribe::<[T::Item]>()
+                .user_header::<FrameHeader>()
+                .enable_safe_overflow(!lossless)
+                .subscriber_max_buffer_size(if lossless { LOSSLESS_BUFFER } else { REALTIME_MAX_BUFFER })
+                .history_size(0)
+                .subscriber_max_borrowed_samples(MAX_BORROWED)
+                .max_publishers(MAX_PORTS)
+                .max_subscribers(MAX_PORTS)
+                .max_nodes(2 * MAX_PORTS)
+                .open_or_create_with_attributes(&verifier);
+            match result {
+                Ok(service) => return Ok(service),
+                // Another process is creating or removing the service right now: try again.
+                Err(PublishSubscribeOpenOrCreateError::SystemInFlux)
+                | Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IsMarkedForDestruction,
+                ))
+                | Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::DoesNotExist,
+                )) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
+                Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IncompatibleAttributes,
+                )) => return Err(self.explain_attribute_mismatch(name, &service_name)),
+                Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IncompatibleTypes,
+                )) => {
+                    return Err(transport_error(
+                        name,
+                        "payload or header type differs from this build's contract (a peer from another build?)",
+                    ))
+                }
+                Err(e) => return Err(transport_error(name, format!("cannot open or create: {e:?}"))),
+            }
+        }
+    }
+
+    fn open_events(&self, name: &str) -> Result<event_factory::PortFactory<Ipc>> {
+        let service_name = ServiceName::new(name).map_err(|e| transport_error(name, format!("bad service name: {e:?}")))?;
+        let deadline = Instant::now() + Duration::from_secs(2);
+        loop {
+            match self
+                .node
+                .service_builder(&service_name)
+                .event()
+                .max_notifiers(MAX_PORTS)
+                .max_listeners(MAX_PORTS)
+                .max_nodes(2 * MAX_PORTS)
+                .open_or_create()
+            {
+                Ok(events) => return Ok(events),
+                Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
+                Err(e) => return Err(transport_error(name, format!("cannot open or create its event service: {e:?}"))),
+            }
+        }
+    }
+
+    /// Names the attribute that differs, reading the existing service's attributes.
+    fn explain_attribute_mismatch(&self, name: &str, service_name: &ServiceName) -> Error {
+        let details = <Ipc as iceoryx2::service::Service>::details(
+            service_name,
+            self.node.config(),
+            MessagingPattern::PublishSubscribe,
+        );
+        let attr = |key: &str| -> Option<String> {
+            let details = details.as_ref().ok()?.as_ref()?;
+            let key = AttributeKey::try_from(key).ok()?;
+            details.static_details.attributes().key_value(&key, 0).map(|v| v.to_string())
+        };
+        let theirs_version = attr(CONTRACT_ATTRIBUTE).unwrap_or_else(|| "(none)".to_string());
+        if theirs_version != self.options.contract_version.to_string() {
+            return Error::ContractMismatch {
+                service: name.to_string(),
+                ours: self.options.contract_version,
+                theirs: theirs_version,
+            };
+        }
+        let theirs_mode = attr(MODE_ATTRIBUTE).unwrap_or_else(|| "(none)".to_string());
+        transport_error(
+            name,
+            format!(
+                "the running pipeline uses {theirs_mode} mode but this stage was started in {} mode; start all stages of a prefix in one mode",
+                self.options.mode
+            ),
+        )
+    }
+}
+
+fn transport_error(service: &str, msg: impl Into<String>) -> Error {
+    Error::Transport { service: service.to_string(), msg: msg.into() }
+}
+
+/// Refuses a header from another contract version.
+pub fn check_header(service: &str, header: &FrameHeader, ours: u32) -> Result<()> {
+    if header.contract_version != ours {
+        return Err(Error::ContractMismatch {
+            service: service.to_string(),
+            ours,
+            theirs: header.contract_version.to_string(),
+        });
+    }
+    Ok(())
+}
+
+/// A stage's publisher of one topic.
+pub struct Output<T: Topic> {
+    name: String,
+    stage: Stage,
+    options: TransportOptions,
+    service: pubsub_factory::PortFactory<Ipc, [T::Item], FrameHeader>,
+    publisher: Publisher<Ipc, [T::Item], FrameHeader>,
+    notifier: Notifier<Ipc>,
+    stalls: Arc<AtomicU64>,
+    stalls_seen: u64,
+    published: u64,
+    attached_subscribers: usize,
+}
+
+impl<T: Topic> Output<T> {
+    /// The service name, `drow/<prefix>/<topic>`.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Subscribers connected now.
+    pub fn subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+
+    /// Samples sent so far (end-of-stream markers included).
+    pub fn published(&self) -> u64 {
+        self.published
+    }
+
+    /// Times a stalled (presumably dead) subscriber was skipped in lossless mode.
+    pub fn stalls(&self) -> u64 {
+        self.stalls.load(Ordering::Relaxed)
+    }
+
+    /// Waits until at least `n` subscribers are connected; false on timeout (`Duration::MAX`:
+    /// no timeout).
+    pub fn wait_for_subscribers(&self, n: usize, timeout: Duration) -> Result<bool> {
+        let end = Instant::now().checked_add(timeout);
+        let mut announced = false;
+        while self.subscribers() < n {
+            if shutdown_requested() {
+                return Err(Error::Shutdown);
+            }
+            if end.is_some_and(|end| Instant::now() >= end) {
+                return Ok(false);
+            }
+            if !announced && timeout > Duration::from_secs(1) {
+                tracing::info!("{}: waiting for {n} subscriber(s) (lossless mode)", self.name);
+                announced = true;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        Ok(true)
+    }
+
+    /// Publishes one sample: loans `len` elements of shared memory (zeroed), lets `fill` write
+    /// them in place, stamps the header (`contract_version`, this stage's `published_ns`) and
+    /// sends. `header.shape` must describe `len` elements. Returns the number of receivers.
+    pub fn publish(&mut self, header: &FrameHeader, len: usize, fill: impl FnOnce(&mut [T::Item])) -> Result<usize> {
+        if !header.is_end_of_stream() && header.shape.element_count() != len {
+            return Err(transport_error(
+                &self.name,
+                format!(
+                    "frame {}: payload of {len} elements does not match its shape {:?}",
+                    header.frame,
+                    header.shape.dims()
+                ),
+            ));
+        }
+        if self.options.mode == Mode::Lossless {
+            self.wait_for_subscribers(self.options.min_subscribers, Duration::MAX)?;
+            let n = self.subscribers();
+            if n > self.attached_subscribers {
+                let _ = self.notifier.notify();
+                if !sleep_unless_shutdown(ATTACH_GRACE) {
+                    return Err(Error::Shutdown);
+                }
+            }
+            self.attached_subscribers = n;
+        }
+        let mut sample = self
+            .publisher
+            .loan_slice(len)
+            .map_err(|e| transport_error(&self.name, format!("cannot loan {len} elements: {e:?}")))?;
+        fill(sample.payload_mut());
+        let h = sample.user_header_mut();
+        *h = *header;
+        h.contract_version = self.options.contract_version;
+        if let Some(rec) = h.stage_mut(self.stage) {
+            rec.published_ns = monotonic_ns();
+        }
+        let receivers = match sample.send() {
+            Ok(n) => n,
+            Err(_) if shutdown_requested() => return Err(Error::Shutdown),
+            Err(e) => return Err(transport_error(&self.name, format!("send failed: {e:?}"))),
+        };
+        self.published += 1;
+        // A failed wake-up only costs the listener its next timeout slice; the sample is out.
+        let _ = self.notifier.notify();
+        let stalls = self.stalls();
+        if stalls != self.stalls_seen {
+            self.stalls_seen = stalls;
+            let cleaned = self.service.try_cleanup_dead_nodes();
+            tracing::warn!(
+                "{}: a subscriber stayed full for {:?} and was skipped; reclaimed {} dead node(s)",
+                self.name,
+                self.options.stall_timeout,
+                cleaned.cleanups
+            );
+        }
+        Ok(receivers)
+    }
+
+    /// Publishes a copy of `data`.
+    pub fn publish_slice(&mut self, header: &FrameHeader, data: &[T::Item]) -> Result<usize> {
+        self.publish(header, data.len(), |out| out.copy_from_slice(data))
+    }
+
+    /// Sends the end-of-stream marker after a stream's last frame. `header.frame` must be the
+    /// number of frames of the stream (a forwarded end-of-stream header already is).
+    pub fn end_of_stream(&mut self, header: &FrameHeader) -> Result<usize> {
+        let mut h = *header;
+        h.flags |= flags::END_OF_STREAM;
+        h.shape = TensorShape::default();
+        self.publish(&h, 0, |_| {})
+    }
+}
+
+/// What [`Input::next`] found.
+pub enum Next<T: Topic> {
+    /// A frame.
+    Frame(Frame<T>),
+    /// The upstream stream ended; forward the header with [`Output::end_of_stream`].
+    EndOfStream(FrameHeader),
+    /// Nothing arrived within the timeout.
+    Timeout,
+    /// SIGINT/SIGTERM: finish up and exit.
+    Shutdown,
+}
+
+/// A received sample, still in shared memory.
+pub struct Frame<T: Topic> {
+    sample: Sample<Ipc, [T::Item], FrameHeader>,
+    stage: Stage,
+    received_ns: u64,
+    dropped: u64,
+}
+
+impl<T: Topic> Frame<T> {
+    /// The header as published.
+    pub fn header(&self) -> &FrameHeader {
+        self.sample.user_header()
+    }
+
+    /// The payload, in the publisher's shared memory.
+    pub fn payload(&self) -> &[T::Item] {
+        self.sample.payload()
+    }
+
+    /// When this process took the frame (`CLOCK_MONOTONIC` ns).
+    pub fn received_ns(&self) -> u64 {
+        self.received_ns
+    }
+
+    /// The header for this stage's output: a copy with this stage's `received_ns` and drop count
+    /// stamped (the stage sets `shape`; [`Output::publish`] stamps `published_ns`).
+    pub fn forward(&self) -> FrameHeader {
+        let mut h = *self.header();
+        if let Some(rec) = h.stage_mut(self.stage) {
+            rec.received_ns = self.received_ns;
+            rec.published_ns = 0;
+            rec.dropped = self.dropped;
+        }
+        h
+    }
+}
+
+/// Counters of an input.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct InputStats {
+    /// Frames received (end-of-stream markers not included).
+    pub received: u64,
+    /// Frames never seen: gaps in `frame` within a stream, plus the estimate of frames lost
+    /// while the upstream was restarting.
+    pub dropped: u64,
+    /// Frames that arrived after a later one (sharded replicas); each cancels one counted drop.
+    pub late: u64,
+    /// Times the upstream started a new stream (a restarted publisher).
+    pub restarts: u64,
+    /// End-of-stream markers received.
+    pub ended: u64,
+}
+
+/// Drop accounting from the `(stream_id, frame)` sequence of received headers.
+#[derive(Clone, Debug, Default)]
+pub struct GapTracker {
+    stream: Option<u64>,
+    next_frame: u64,
+    last_rx_ns: u64,
+    stats: InputStats,
+}
+
+impl GapTracker {
+    /// The counters so far.
+    pub fn stats(&self) -> InputStats {
+        self.stats
+    }
+
+    /// Accounts one received header (frame or end-of-stream) taken at `rx_ns`.
+    pub fn observe(&mut self, h: &FrameHeader, rx_ns: u64) {
+        let same_stream = self.stream == Some(h.stream_id);
+        if !same_stream {
+            if self.stream.is_some() {
+                self.stats.restarts += 1;
+                // Frames the sensor produced while its publisher was down (new stream's own
+                // missing first frames included).
+                let outage_s = rx_ns.saturating_sub(self.last_rx_ns) as f64 * 1e-9;
+                let by_time = (outage_s * h.sensor.rate_hz).round() as u64;
+                self.stats.dropped += by_time.saturating_sub(1).max(h.frame);
+            } else {
+                self.stats.dropped += h.frame;
+            }
+            self.stream = Some(h.stream_id);
+            self.next_frame = h.frame;
+        }
+        self.last_rx_ns = rx_ns;
+        if h.is_end_of_stream() {
+            // `frame` of the marker is the stream's length: trailing frames lost count too.
+            self.stats.dropped += h.frame.saturating_sub(self.next_frame);
+            self.next_frame = self.next_frame.max(h.frame);
+            self.stats.ended += 1;
+            return;
+        }
+        self.stats.received += 1;
+        if h.frame >= self.next_frame {
+            self.stats.dropped += h.frame - self.next_frame;
+            self.next_frame = h.frame + 1;
+        } else if self.next_frame - h.frame <= REORDER_WINDOW {
+            self.stats.late += 1;
+            self.stats.dropped = self.stats.dropped.saturating_sub(1);
+        } else {
+            // Far behind within the same stream: the publisher rewound; follow it.
+            self.next_frame = h.frame + 1;
+        }
+    }
+}
+
+/// A stage's subscriber of one topic.
+pub struct Input<T: Topic> {
+    name: String,
+    stage: Stage,
+    contract_version: u32,
+    service: pubsub_factory::PortFactory<Ipc, [T::Item], FrameHeader>,
+    subscriber: Subscriber<Ipc, [T::Item], FrameHeader>,
+    listener: Listener<Ipc>,
+    gaps: GapTracker,
+    last_activity: Instant,
+    last_cleanup: Instant,
+    pace: Pace,
+}
+
+/// When the next frame of an input is due, for the low-latency wait: frames of a sensor stream
+/// come periodically, so the input sleeps until shortly before the next one is due and polls
+/// through a window of `spin` either side of it. Waking from the listener costs a scheduler
+/// round trip (tens of us idle, milliseconds on a loaded machine); a polling thread is already
+/// running when the sample lands. A frame outside the window still wakes the listener.
+#[derive(Clone, Debug)]
+struct Pace {
+    spin: Duration,
+    last: Option<Instant>,
+    /// Smoothed time between frames.
+    period: Option<Duration>,
+    /// The window around the current due time passed without a frame: sleep until one comes.
+    missed: bool,
+}
+
+impl Pace {
+    fn new(spin: Duration) -> Self {
+        Pace { spin, last: None, period: None, missed: false }
+    }
+
+    fn arrived(&mut self, now: Instant) {
+        if let Some(last) = self.last {
+            let dt = now - last;
+            // 1/8 smoothing: follows a changed rate within a few frames, ignores one late frame.
+            self.period = Some(self.period.map_or(dt, |p| (p * 7 + dt) / 8));
+        }
+        self.last = Some(now);
+        self.missed = false;
+    }
+
+    /// What to do at `now`.
+    fn plan(&mut self, now: Instant) -> Wait {
+        if self.spin.is_zero() || self.missed {
+            return Wait::Sleep(None);
+        }
+        let (Some(last), Some(period)) = (self.last, self.period) else { return Wait::Sleep(None) };
+        let due = last + period;
+        let (open, close) = (due.checked_sub(self.spin).unwrap_or(due), due + self.spin);
+        if now < open {
+            Wait::Sleep(Some(open))
+        } else if now < close {
+            Wait::Poll
+        } else {
+            self.missed = true;
+            Wait::Sleep(None)
+        }
+    }
+}
+
+/// One step of [`Input::next`]'s wait.
+enum Wait {
+    /// Sleep on the listener, at most until the instant given (the next window opens).
+    Sleep(Option<Instant>),
+    /// Poll the subscriber again (inside the window).
+    Poll,
+}
+
+impl<T: Topic> Input<T> {
+    /// The service name, `drow/<prefix>/<topic>`.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> InputStats {
+        self.gaps.stats()
+    }
+
+    /// Publishers connected now.
+    pub fn publishers(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+
+    /// The next frame, sleeping until one arrives, the timeout passes or a signal comes.
+    /// A header of another contract version or a payload that contradicts its shape is an error.
+    ///
+    /// With [`TransportOptions::spin`] set, the wait polls instead of sleeping within `spin` of
+    /// the moment the next frame is due (the last arrival plus the smoothed period).
+    pub fn next(&mut self, timeout: Duration) -> Result<Next<T>> {
+        let end = Instant::now().checked_add(timeout).unwrap_or_else(|| Instant::now() + Duration::from_secs(86_400 * 365));
+        loop {
+            if shutdown_requested() {
+                return Ok(Next::Shutdown);
+            }
+            let received = self
+                .subscriber
+                .receive()
+                .map_err(|e| transport_error(&self.name, format!("receive failed: {e:?}")))?;
+            if let Some(sample) = received {
+                let received_ns = monotonic_ns();
+                self.last_activity = Instant::now();
+                self.pace.arrived(self.last_activity);
+                let header = *sample.user_header();
+                check_header(&self.name, &header, self.contract_version)?;
+                self.gaps.observe(&header, received_ns);
+                if header.is_end_of_stream() {
+                    return Ok(Next::EndOfStream(header));
+                }
+                let expected = header.shape.element_count();
+                if sample.payload().len() != expected {
+                    return Err(transport_error(
+                        &self.name,
+                        format!(
+                            "frame {} (seq {}): payload has {} elements but its shape {:?} implies {expected}",
+                            header.frame,
+                            header.seq,
+                            sample.payload().len(),
+                            header.shape.dims()
+                        ),
+                    ));
+                }
+                let dropped = self.gaps.stats().dropped;
+                return Ok(Next::Frame(Frame { sample, stage: self.stage, received_ns, dropped }));
+            }
+            let now = Instant::now();
+            if now >= end {
+                return Ok(Next::Timeout);
+            }
+            if now - self.last_activity > IDLE_CLEANUP && now - self.last_cleanup > IDLE_CLEANUP {
+                // A silent upstream may have died: free its ports so a restarted one can join.
+                self.last_cleanup = now;
+                self.service.try_cleanup_dead_nodes();
+            }
+            let mut slice = (end - now).min(WAIT_SLICE);
+            match self.pace.plan(now) {
+                Wait::Poll => {
+                    // Other runnable threads (the upstream stage, on few cores) go first.
+                    std::thread::yield_now();
+                    continue;
+                }
+                Wait::Sleep(Some(open)) => slice = slice.min(open - now),
+                Wait::Sleep(None) => {}
+            }
+            match self.listener.timed_wait(|_| {}, slice) {
+                // A signal cut the wait short: SIGINT/SIGTERM is seen at the top of the loop
+                // (`Next::Shutdown`); any other signal only restarts the wait.
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(transport_error(&self.name, format!("waiting for a notification failed: {e:?}"))),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::contract::{Scans, SensorGeometry};
+    use drow_core::sensor::SensorProfile;
+    use super::*;
+
+    fn header(stream: u64, frame: u64) -> FrameHeader {
+        let mut g = SensorGeometry::from_profile(&SensorProfile::drow_s300());
+        g.rate_hz = 10.0;
+        FrameHeader::new(stream, frame, frame, 0, g)
+    }
+
+    #[test]
+    fn gaps_late_frames_restarts_and_trailing_losses_are_counted() {
+        let mut g = GapTracker::default();
+        for f in [0, 1, 2, 5, 6] {
+            g.observe(&header(7, f), f * 100_000_000);
+        }
+        assert_eq!((g.stats().received, g.stats().dropped), (5, 2), "frames 3 and 4 missing");
+        g.observe(&header(7, 4), 700_000_000);
+        assert_eq!((g.stats().late, g.stats().dropped), (1, 1), "a late frame is not a drop");
+        // Publisher restarted 1 s after the last frame at 10 Hz: ~9 frames lost meanwhile.
+        g.observe(&header(8, 0), 1_700_000_000);
+        assert_eq!((g.stats().restarts, g.stats().dropped), (1, 10));
+        let mut eos = header(8, 3);
+        eos.flags |= flags::END_OF_STREAM;
+        g.observe(&eos, 1_800_000_000);
+        assert_eq!((g.stats().ended, g.stats().dropped, g.stats().received), (1, 12, 7), "frames 1, 2 never came");
+    }
+
+    #[test]
+    fn a_late_joiner_counts_what_it_missed() {
+        let mut g = GapTracker::default();
+        g.observe(&header(1, 10), 0);
+        assert_eq!(g.stats().dropped, 10);
+    }
+
+    #[test]
+    fn other_contract_versions_are_refused_naming_both() {
+        let mut h = header(1, 0);
+        assert!(check_header("drow/x/scans", &h, CONTRACT_VERSION).is_ok());
+        h.contract_version = CONTRACT_VERSION + 1;
+        let e = check_header("drow/x/scans", &h, CONTRACT_VERSION).unwrap_err().to_string();
+        assert!(e.contains("drow/x/scans") && e.contains(&format!("version {}", CONTRACT_VERSION + 1)), "{e}");
+        assert!(e.contains(&format!("version {CONTRACT_VERSION}")), "{e}");
+    }
+
+    fn unique_prefix(tag: &str) -> String {
+        format!("unit-{tag}-{}-{}", std::process::id(), monotonic_ns())
+    }
+
+    #[test]
+    fn in_process_round_trip_with_header_stamps() {
+        let prefix = unique_prefix("rt");
+        let ingest = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::default()).unwrap();
+        let consumer = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions::default()).unwrap();
+        let mut input = consumer.input::<Scans>().unwrap();
+        let mut output = ingest.output::<Scans>(3).unwrap();
+        let mut h = header(42, 0);
+        h.shape = TensorShape::scan(3);
+        h.stages[0].received_ns = monotonic_ns();
+        assert_eq!(output.publish_slice(&h, &[1.0, 2.0, 3.0]).unwrap(), 1);
+        let Next::Frame(frame) = input.next(Duration::from_secs(2)).unwrap() else { panic!("no frame") };
+        assert_eq!(frame.payload(), &[1.0, 2.0, 3.0]);
+        let got = frame.header();
+        assert_eq!((got.stream_id, got.frame), (42, 0));
+        assert!(got.stages[0].published_ns >= got.stages[0].received_ns);
+        let fwd = frame.forward();
+        assert!(fwd.stages[1].received_ns >= got.stages[0].published_ns);
+        // A payload that contradicts its shape is refused at the publisher.
+        let e = output.publish_slice(&h, &[1.0]).unwrap_err().to_string();
+        assert!(e.contains("does not match its shape"), "{e}");
+        drop(frame);
+        let mut eos = header(42, 1);
+        eos.stages = h.stages;
+        output.end_of_stream(&eos).unwrap();
+        assert!(matches!(input.next(Duration::from_secs(2)).unwrap(), Next::EndOfStream(e) if e.frame == 1));
+        assert!(matches!(input.next(Duration::from_millis(10)).unwrap(), Next::Timeout));
+    }
+
+    #[test]
+    fn realtime_latest_wins_and_counts_drops() {
+        let prefix = unique_prefix("latest");
+        let a = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::default()).unwrap();
+        let b = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions::default()).unwrap();
+        let mut input = b.input::<Scans>().unwrap();
+        let mut output = a.output::<Scans>(1).unwrap();
+        for f in 0..5 {
+            let mut h = header(1, f);
+            h.shape = TensorShape::scan(1);
+            output.publish_slice(&h, &[f as f32]).unwrap();
+        }
+        let Next::Frame(frame) = input.next(Duration::from_secs(1)).unwrap() else { panic!() };
+        assert_eq!(frame.header().frame, 4, "the newest frame wins");
+        assert_eq!(input.stats().dropped, 4);
+        assert_eq!(frame.forward().stages[1].dropped, 4);
+    }
+
+    /// Set in the child process of [`a_signal_during_a_wait_is_a_clean_shutdown`].
+    const SIGNAL_CHILD: &str = "DROW_TEST_SIGNAL_CHILD";
+
+    /// The signal latch is process-wide, so the test re-runs itself in a child process: the
+    /// child waits in `next` while a helper thread sends SIGTERM to exactly the waiting thread
+    /// (so that the signal interrupts the listener's wait, not some other thread).
+    #[test]
+    fn a_signal_during_a_wait_is_a_clean_shutdown() {
+        if std::env::var_os(SIGNAL_CHILD).is_some() {
+            let node = StageNode::new(Stage::CutoutBuilder, &unique_prefix("sig"), TransportOptions::default()).unwrap();
+            let mut input = node.input::<Scans>().unwrap();
+            // SAFETY: pthread_self has no preconditions.
+            let waiter = unsafe { libc::pthread_self() } as usize;
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_millis(300));
+                // SAFETY: the waiting thread lives until `next` returns, which needs this signal.
+                unsafe { libc::pthread_kill(waiter as libc::pthread_t, libc::SIGTERM) };
+            });
+            match input.next(Duration::from_secs(20)) {
+                Ok(Next::Shutdown) => println!("child: clean shutdown"),
+                Ok(Next::Timeout) => panic!("the signal did not end the wait"),
+                Ok(_) => panic!("unexpected sample"),
+                Err(e) => panic!("a signal during the wait is an error: {e}"),
+            }
+            return;
+        }
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", "transport::tests::a_signal_during_a_wait_is_a_clean_shutdown", "--nocapture", "--test-threads=1"])
+            .env(SIGNAL_CHILD, "1")
+            .output()
+            .unwrap();
+        let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success() && stdout.contains("child: clean shutdown"), "child failed:\n{stdout}\n{stderr}");
+    }
+
+    #[test]
+    fn the_low_latency_wait_polls_only_around_the_due_time() {
+        let ms = Duration::from_millis;
+        let t0 = Instant::now();
+        let mut never = Pace::new(Duration::ZERO);
+        never.arrived(t0);
+        never.arrived(t0 + ms(10));
+        assert!(matches!(never.plan(t0 + ms(20)), Wait::Sleep(None)), "spin 0: always sleep");
+
+        let mut p = Pace::new(ms(1));
+        p.arrived(t0);
+        assert!(matches!(p.plan(t0 + ms(1)), Wait::Sleep(None)), "no period known yet");
+        p.arrived(t0 + ms(10));
+        assert!(matches!(p.plan(t0 + ms(12)), Wait::Sleep(Some(open)) if open == t0 + ms(19)), "sleep until the window opens");
+        assert!(matches!(p.plan(t0 + ms(19)), Wait::Poll));
+        assert!(matches!(p.plan(t0 + ms(20) + Duration::from_micros(900)), Wait::Poll));
+        assert!(matches!(p.plan(t0 + ms(21)), Wait::Sleep(None)), "window passed");
+        assert!(matches!(p.plan(t0 + ms(20)), Wait::Sleep(None)), "a missed window stays missed");
+        p.arrived(t0 + ms(26));
+        // Period smoothed: (10 * 7 + 16) / 8 = 10.75 ms, so the next frame is due at 36.75 ms.
+        assert!(matches!(p.plan(t0 + ms(36)), Wait::Poll), "a new frame opens a new window");
+    }
+
+    #[test]
+    fn mode_mismatch_is_named() {
+        let prefix = unique_prefix("mode");
+        let a = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
+        let _out = a.output::<Scans>(1).unwrap();
+        let b = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions::default()).unwrap();
+        let e = b.input::<Scans>().err().unwrap().to_string();
+        assert!(e.contains("lossless mode") && e.contains("realtime mode"), "{e}");
+    }
+}

@@ -1,0 +1,206 @@
+//! ONNX Runtime, loaded dynamically (`ort` with `load-dynamic`): finding the shared library,
+//! the process-wide environment, and a session that runs the DROW network on a cutout tensor.
+//!
+//! The library is searched, in order: the path given by the caller (config), `ORT_DYLIB_PATH`,
+//! then `.venv/libonnxruntime.so` of the project checkout containing the executable or the
+//! current directory (where `scripts/setup.sh` links it).
+
+use drow_core::error::{Error, Result};
+use ort::session::Session;
+use ort::value::TensorRef;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+/// Execution provider choice for a session.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Device {
+    /// CPU kernels (default).
+    #[default]
+    Cpu,
+    /// The CUDA execution provider (needs `onnxruntime-gpu`'s library); an error if unavailable.
+    Cuda,
+}
+
+/// How to open a session.
+#[derive(Clone, Debug, Default)]
+pub struct RuntimeOptions {
+    /// Explicit path of `libonnxruntime.so`.
+    pub dylib: Option<PathBuf>,
+    /// Intra-op threads (0 = ONNX Runtime's default, all cores).
+    pub threads: usize,
+    pub device: Device,
+}
+
+static ENV: OnceLock<std::result::Result<ort::environment::Environment, String>> = OnceLock::new();
+
+/// Finds ONNX Runtime's shared library (see the module doc for the order).
+pub fn find_dylib(explicit: Option<&Path>) -> Result<PathBuf> {
+    if let Some(p) = explicit {
+        return if p.exists() {
+            Ok(p.to_path_buf())
+        } else {
+            Err(Error::Invalid(format!("ONNX Runtime library {} does not exist", p.display())))
+        };
+    }
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+        let p = PathBuf::from(p);
+        return if p.exists() {
+            Ok(p)
+        } else {
+            Err(Error::Invalid(format!("ORT_DYLIB_PATH={} does not exist", p.display())))
+        };
+    }
+    let starts = [std::env::current_exe().ok(), std::env::current_dir().ok()];
+    for start in starts.into_iter().flatten() {
+        for dir in start.ancestors() {
+            let candidate = dir.join(".venv/libonnxruntime.so");
+            if candidate.exists() {
+                return Ok(candidate);
+            }
+        }
+    }
+    Err(Error::Invalid(
+        "ONNX Runtime library not found: run scripts/setup.sh (it installs it into .venv), \
+         or set ORT_DYLIB_PATH to a libonnxruntime.so"
+            .into(),
+    ))
+}
+
+/// The process-wide ONNX Runtime environment (ONNX Runtime allows only one per process).
+pub fn environment(dylib: Option<&Path>) -> Result<&'static ort::environment::Environment> {
+    let env = ENV.get_or_init(|| {
+        let path = find_dylib(dylib).map_err(|e| e.to_string())?;
+        let builder = ort::init_from(&path).map_err(|e| format!("loading ONNX Runtime from {}: {e}", path.display()))?;
+        builder.with_name("drow").build().map_err(|e| format!("ONNX Runtime environment: {e}"))
+    });
+    env.as_ref().map_err(|e| Error::Invalid(e.clone()))
+}
+
+/// An ONNX model loaded into an ONNX Runtime session, with its input/output names checked.
+pub struct OnnxSession {
+    session: Session,
+    path: PathBuf,
+    input: String,
+    outputs: Vec<String>,
+    input_shape: Vec<i64>,
+}
+
+fn model_err(path: &Path, msg: impl std::fmt::Display) -> Error {
+    Error::Format { path: path.to_path_buf(), msg: msg.to_string() }
+}
+
+impl OnnxSession {
+    /// Opens `path`. The model must have one float tensor input and the named outputs.
+    pub fn open(path: &Path, opts: &RuntimeOptions, required_outputs: &[&str]) -> Result<Self> {
+        if !path.exists() {
+            return Err(model_err(path, "model file does not exist"));
+        }
+        let env = environment(opts.dylib.as_deref())?;
+        let mut builder = Session::builder(env).map_err(|e| model_err(path, e))?;
+        if opts.threads > 0 {
+            builder = builder.with_intra_threads(opts.threads).map_err(|e| model_err(path, e))?;
+        }
+        if opts.device == Device::Cuda {
+            use ort::ep::ExecutionProvider;
+            let cuda = ort::ep::CUDA::default();
+            if !ort::ep::CUDA::is_available().unwrap_or(false) {
+                return Err(Error::Invalid(
+                    "CUDA execution provider requested but this ONNX Runtime has none \
+                     (install onnxruntime-gpu and point ORT_DYLIB_PATH at its library)"
+                        .into(),
+                ));
+            }
+            builder = builder
+                .with_execution_providers([cuda.build().error_on_failure()])
+                .map_err(|e| model_err(path, e))?;
+        }
+        let session = builder
+            .commit_from_file(path)
+            .map_err(|e| model_err(path, format!("ONNX Runtime cannot load it (not an ONNX model?): {e}")))?;
+        let inputs = session.inputs();
+        if inputs.len() != 1 {
+            return Err(model_err(path, format!("expected one input, the model has {}", inputs.len())));
+        }
+        let input = inputs[0].name().to_string();
+        let input_shape = match inputs[0].dtype() {
+            ort::value::ValueType::Tensor { ty: ort::value::TensorElementType::Float32, shape, .. } => shape.to_vec(),
+            other => return Err(model_err(path, format!("input '{input}' must be a float32 tensor, is {other:?}"))),
+        };
+        let names: Vec<String> = session.outputs().iter().map(|o| o.name().to_string()).collect();
+        for req in required_outputs {
+            if !names.iter().any(|n| n == req) {
+                return Err(model_err(path, format!("model has no output '{req}' (outputs: {})", names.join(", "))));
+            }
+        }
+        Ok(OnnxSession { session, path: path.to_path_buf(), input, outputs: names, input_shape })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The input's declared shape (-1 for dynamic dimensions).
+    pub fn input_shape(&self) -> &[i64] {
+        &self.input_shape
+    }
+
+    pub fn output_names(&self) -> &[String] {
+        &self.outputs
+    }
+
+    /// A custom metadata value of the model (`metadata_props`).
+    pub fn metadata(&self, key: &str) -> Result<Option<String>> {
+        let meta = self.session.metadata().map_err(|e| model_err(&self.path, e))?;
+        Ok(meta.custom(key))
+    }
+
+    /// Runs the model on `input` of `shape`, copying each requested output into its buffer
+    /// (which must have exactly the output's element count).
+    pub fn run(&mut self, input: &[f32], shape: &[usize], outputs: &mut [(&str, &mut [f32])]) -> Result<()> {
+        let tensor = TensorRef::from_array_view((shape.to_vec(), input)).map_err(|e| model_err(&self.path, e))?;
+        let result = self
+            .session
+            .run(ort::inputs![self.input.as_str() => tensor])
+            .map_err(|e| model_err(&self.path, format!("inference failed: {e}")))?;
+        for (name, buf) in outputs.iter_mut() {
+            let value = result.get(*name).ok_or_else(|| model_err(&self.path, format!("no output '{name}'")))?;
+            let (_, data) = value
+                .try_extract_tensor::<f32>()
+                .map_err(|e| model_err(&self.path, format!("output '{name}': {e}")))?;
+            if data.len() != buf.len() {
+                return Err(model_err(
+                    &self.path,
+                    format!("output '{name}' has {} values, expected {}", data.len(), buf.len()),
+                ));
+            }
+            buf.copy_from_slice(data);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_file_that_is_not_onnx_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("model.onnx");
+        std::fs::write(&p, b"this is not a protobuf").unwrap();
+        let err = OnnxSession::open(&p, &RuntimeOptions::default(), &["probs"]).err().expect("must fail").to_string();
+        assert!(err.contains("model.onnx") && err.contains("cannot load"), "{err}");
+        let err = OnnxSession::open(&dir.path().join("none.onnx"), &RuntimeOptions::default(), &[])
+            .err()
+            .expect("must fail")
+            .to_string();
+        assert!(err.contains("does not exist"), "{err}");
+    }
+
+    #[test]
+    fn explicit_missing_dylib_is_named() {
+        let err = find_dylib(Some(Path::new("/nonexistent/libonnxruntime.so"))).unwrap_err().to_string();
+        assert!(err.contains("/nonexistent/libonnxruntime.so"), "{err}");
+    }
+}

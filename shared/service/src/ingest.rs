@@ -1,0 +1,632 @@
+//! Scan sources and the replay loop of the `scan-ingest` service: the entry of the pipeline
+//! (paper Sec. "Deep Person Detection": the network consumes one laser scan at a time).
+//!
+//! Sources: a DROW-format sequence ([`SequenceSource`]), a ROS1 bag ([`BagSource`],
+//! `sensor_msgs/LaserScan` plus `nav_msgs/Odometry` when the bag has it) and the live scan
+//! simulator ([`SimSource`], endless, with its drifting odometry). Each is replayed at its
+//! recorded pace — for the simulator, the sensor's rate — (optionally sped up) or as fast as the
+//! pipeline takes it; recordings optionally loop.
+//!
+//! **Beam-count changes.** The first scan fixes the stream's geometry. A later scan with another
+//! beam count (or a bag message that does not decode) is *skipped*: logged with where it was,
+//! counted in [`IngestSummary::skipped`] and in the header's `stages[0].dropped`, never sent —
+//! downstream tensors assume one geometry, and a live robot should not stop for one bad scan.
+
+use drow_core::dataset::{interpolate_pose, Odom, Sequence};
+use drow_core::error::{Error, Result};
+use drow_core::pose::{pose, Pose};
+use drow_core::sensor::SensorProfile;
+use drow_io::rosbag::{check_type, decode_raw, BagReader, LaserScan, Odometry as RosOdometry, RosMessage};
+use drow_ipc::contract::{FrameHeader, FrameId, Odometry, Scans, SensorGeometry, TensorShape};
+use drow_ipc::transport::{shutdown_requested, sleep_unless_shutdown, Output};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// One scan as a source produced it, before it is published.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SourceScan {
+    /// The source's scan number (DROW `seq`, ROS header seq).
+    pub seq: u64,
+    /// Sensor time, seconds (recording time column or ROS stamp); paces replays.
+    pub time_s: f64,
+    /// Ranges in the DROW convention (beam 0 rightmost, no-return 29.96).
+    pub ranges: Vec<f32>,
+    /// Geometry of this scan.
+    pub geometry: SensorGeometry,
+    /// Pose at the scan's time, when the source has odometry.
+    pub odom: Option<Pose>,
+}
+
+/// A source could not produce a usable scan here, but the stream can go on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Skipped {
+    /// Where and what, e.g. "bag x.bag: LaserScan at byte 812: field ranges: ...".
+    pub reason: String,
+}
+
+/// A stream of scans.
+pub trait ScanSource {
+    /// What is being replayed, for logs.
+    fn describe(&self) -> String;
+    /// The next scan; `Ok(None)` at the end; `Err(Skipped)` inside the `Ok` for a bad scan.
+    fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>>;
+    /// Starts over from the first scan (for looping).
+    fn rewind(&mut self) -> Result<()>;
+}
+
+/// Replays a DROW-format sequence (`PREFIX.csv` and its `.odom2`, `.sensor.json`).
+pub struct SequenceSource {
+    sequence: Sequence,
+    geometry: SensorGeometry,
+    row: usize,
+}
+
+impl SequenceSource {
+    /// Loads the sequence; `sensor` is assumed when it has no `.sensor.json`.
+    pub fn open(prefix: &Path, sensor: Option<&SensorProfile>) -> Result<Self> {
+        let sequence = Sequence::load(prefix, sensor)?;
+        let geometry = SensorGeometry::from_profile(&sequence.sensor);
+        Ok(SequenceSource { sequence, geometry, row: 0 })
+    }
+
+    /// The loaded sequence.
+    pub fn sequence(&self) -> &Sequence {
+        &self.sequence
+    }
+}
+
+impl ScanSource for SequenceSource {
+    fn describe(&self) -> String {
+        format!("sequence {} ({} scans)", self.sequence.prefix.display(), self.sequence.scans.len())
+    }
+
+    fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>> {
+        let Some(scan) = self.sequence.scans.get(self.row) else { return Ok(None) };
+        let out = SourceScan {
+            seq: scan.seq,
+            time_s: scan.time,
+            ranges: scan.ranges.clone(),
+            geometry: self.geometry,
+            odom: self.sequence.pose_at(self.row),
+        };
+        self.row += 1;
+        Ok(Some(Ok(out)))
+    }
+
+    fn rewind(&mut self) -> Result<()> {
+        self.row = 0;
+        Ok(())
+    }
+}
+
+/// Replays the `LaserScan`s of one topic of a ROS1 bag, with odometry from a
+/// `nav_msgs/Odometry` topic (named, or the bag's first such topic) interpolated at each scan.
+pub struct BagSource {
+    path: PathBuf,
+    topic: String,
+    reader: BagReader,
+    conns: Vec<u32>,
+    odom: Option<Vec<Odom>>,
+    odom_topic: Option<String>,
+    rate_hz: f64,
+}
+
+impl BagSource {
+    /// Opens the bag; a missing topic (or odometry topic, when named) is an error listing the
+    /// topics present. `rate_hz` is assumed for scans whose `scan_time` is 0.
+    pub fn open(path: &Path, topic: &str, odom_topic: Option<&str>, rate_hz: f64) -> Result<Self> {
+        let reader = BagReader::open(path)?;
+        let conns = reader.require_topic(topic)?;
+        for c in &conns {
+            check_type::<LaserScan>(path, c)?;
+        }
+        let conns = conns.iter().map(|c| c.id).collect();
+        let odom_topic = match odom_topic {
+            Some(t) => {
+                reader.require_topic(t)?;
+                Some(t.to_string())
+            }
+            None => reader.connections().find(|c| c.msg_type == RosOdometry::TYPE).map(|c| c.topic.clone()),
+        };
+        let odom = odom_topic.as_deref().map(|t| read_odometry(path, t)).transpose()?;
+        Ok(BagSource { path: path.to_path_buf(), topic: topic.to_string(), reader, conns, odom, odom_topic, rate_hz })
+    }
+
+    /// The odometry topic in use, if any.
+    pub fn odom_topic(&self) -> Option<&str> {
+        self.odom_topic.as_deref()
+    }
+}
+
+/// Every pose of an odometry topic, by header stamp (record time when the stamp is 0).
+fn read_odometry(path: &Path, topic: &str) -> Result<Vec<Odom>> {
+    let mut reader = BagReader::open(path)?;
+    let ids: Vec<u32> = reader.require_topic(topic)?.iter().map(|c| c.id).collect();
+    for id in &ids {
+        check_type::<RosOdometry>(path, reader.connection(*id).expect("listed"))?;
+    }
+    let mut out = Vec::new();
+    while let Some(m) = reader.next_message()? {
+        if !ids.contains(&m.conn) {
+            continue;
+        }
+        let o = decode_raw::<RosOdometry>(path, topic, &m)?;
+        let stamp = if o.msg.header.stamp_ns != 0 { o.msg.header.stamp_ns } else { o.time_ns };
+        out.push(Odom {
+            seq: o.msg.header.seq as u64,
+            time: stamp as f64 * 1e-9,
+            pose: pose(o.msg.pose.position[0], o.msg.pose.position[1], o.msg.pose.yaw()),
+        });
+    }
+    out.sort_by(|a, b| a.time.total_cmp(&b.time));
+    Ok(out)
+}
+
+impl ScanSource for BagSource {
+    fn describe(&self) -> String {
+        let odom = self.odom_topic.as_deref().map(|t| format!(", odometry from {t}")).unwrap_or_default();
+        format!("bag {} topic {}{odom}", self.path.display(), self.topic)
+    }
+
+    fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>> {
+        loop {
+            let Some(m) = self.reader.next_message()? else {
+                if let Some(stop) = self.reader.stopped() {
+                    tracing::warn!("bag {} is damaged, replay ends early: {stop}", self.path.display());
+                }
+                return Ok(None);
+            };
+            if !self.conns.contains(&m.conn) {
+                continue;
+            }
+            let scan = match decode_raw::<LaserScan>(&self.path, &self.topic, &m) {
+                Ok(s) => s,
+                Err(e) => return Ok(Some(Err(Skipped { reason: e.to_string() }))),
+            };
+            let stamp_ns = if scan.msg.header.stamp_ns != 0 { scan.msg.header.stamp_ns } else { scan.time_ns };
+            let time_s = stamp_ns as f64 * 1e-9;
+            return Ok(Some(Ok(SourceScan {
+                seq: scan.msg.header.seq as u64,
+                time_s,
+                ranges: scan.msg.to_drow(),
+                geometry: scan.msg.geometry(self.rate_hz),
+                odom: self.odom.as_deref().map(|o| interpolate_pose(o, time_s)),
+            })));
+        }
+    }
+
+    fn rewind(&mut self) -> Result<()> {
+        self.reader = BagReader::open(&self.path)?;
+        Ok(())
+    }
+}
+
+/// The live scan simulator ([`drow_sim::Simulator`]) as an endless source; its scan times
+/// advance by one sensor period per scan, so the recorded pacing runs it at the sensor's rate.
+pub struct SimSource {
+    world: drow_sim::WorldConfig,
+    profile: SensorProfile,
+    seed: u64,
+    sim: drow_sim::Simulator,
+    geometry: SensorGeometry,
+}
+
+impl SimSource {
+    /// A simulation of `world` scanned by `profile`, seeded.
+    pub fn new(world: drow_sim::WorldConfig, profile: SensorProfile, seed: u64) -> Self {
+        let sim = drow_sim::Simulator::new(&world, profile.clone(), seed);
+        let geometry = SensorGeometry::from_profile(&profile);
+        SimSource { world, profile, seed, sim, geometry }
+    }
+}
+
+impl ScanSource for SimSource {
+    fn describe(&self) -> String {
+        format!("simulator (world {}, sensor {}, seed {})", self.world.name, self.profile.name, self.seed)
+    }
+
+    fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>> {
+        let f = self.sim.step();
+        Ok(Some(Ok(SourceScan {
+            seq: f.seq,
+            time_s: f.time,
+            ranges: f.ranges,
+            geometry: self.geometry,
+            odom: Some(f.odom.pose),
+        })))
+    }
+
+    fn rewind(&mut self) -> Result<()> {
+        self.sim = drow_sim::Simulator::new(&self.world, self.profile.clone(), self.seed);
+        Ok(())
+    }
+}
+
+/// Which source to replay and how — the `[source]` table of a launch config and the
+/// source options of `scan-ingest`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceConfig {
+    /// `sequence` (a DROW-format recording), `bag` (ROS1 bag) or `sim` (live simulator).
+    pub kind: SourceKind,
+    /// Sequence prefix (or its `.csv`) or bag file; relative to the working directory.
+    /// Not used by `sim`.
+    #[serde(default)]
+    pub path: PathBuf,
+    /// Sim: world preset or TOML file (default care-home-aisle).
+    #[serde(default)]
+    pub world: Option<String>,
+    /// Sim: sensor profile name or TOML file (default: the config's sensor).
+    #[serde(default)]
+    pub profile: Option<String>,
+    /// Sim: seed (default 0).
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Bag: the `sensor_msgs/LaserScan` topic.
+    #[serde(default)]
+    pub topic: Option<String>,
+    /// Bag: the `nav_msgs/Odometry` topic (default: the bag's first, if any).
+    #[serde(default)]
+    pub odom_topic: Option<String>,
+    /// Replay speed factor over the recorded pace (default 1).
+    #[serde(default)]
+    pub speed: Option<f64>,
+    /// Replay as fast as the pipeline takes it.
+    #[serde(default)]
+    pub fast: bool,
+    /// Start over at the end.
+    #[serde(default, rename = "loop")]
+    pub looping: bool,
+}
+
+/// Kinds of [`SourceConfig`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SourceKind {
+    /// A DROW-format sequence.
+    Sequence,
+    /// A ROS1 bag.
+    Bag,
+    /// The live scan simulator.
+    Sim,
+}
+
+impl SourceConfig {
+    /// Checks the combination of fields; `what` names the place (file) in errors.
+    pub fn validate(&self, what: &Path) -> Result<()> {
+        if self.kind == SourceKind::Bag && self.topic.is_none() {
+            return Err(Error::config(what, "source: kind = \"bag\" needs topic = \"...\" (the LaserScan topic)"));
+        }
+        if self.kind == SourceKind::Sequence && (self.topic.is_some() || self.odom_topic.is_some()) {
+            return Err(Error::config(what, "source: topic/odom_topic apply to kind = \"bag\" only"));
+        }
+        let sim_only = self.world.is_some() || self.profile.is_some() || self.seed.is_some();
+        if self.kind != SourceKind::Sim && sim_only {
+            return Err(Error::config(what, "source: world/profile/seed apply to kind = \"sim\" only"));
+        }
+        if self.kind == SourceKind::Sim && (self.topic.is_some() || self.odom_topic.is_some() || self.looping) {
+            return Err(Error::config(what, "source: kind = \"sim\" is endless and takes no topic, odom_topic or loop"));
+        }
+        if self.kind != SourceKind::Sim && self.path.as_os_str().is_empty() {
+            return Err(Error::config(what, "source: path = \"...\" is missing"));
+        }
+        if let Some(s) = self.speed {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(Error::config(what, format!("source: speed = {s} (need > 0)")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The pacing it asks for.
+    pub fn pacing(&self) -> Pacing {
+        if self.fast {
+            Pacing::Fast
+        } else {
+            Pacing::Recorded { speed: self.speed.unwrap_or(1.0) }
+        }
+    }
+
+    /// The `scan-ingest` arguments that select this source.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = match self.kind {
+            SourceKind::Sequence => vec!["--sequence".to_string(), self.path.display().to_string()],
+            SourceKind::Bag => vec!["--bag".to_string(), self.path.display().to_string()],
+            SourceKind::Sim => vec!["--source".to_string(), "sim".to_string()],
+        };
+        for (flag, value) in [("--world", &self.world), ("--profile", &self.profile)] {
+            if let Some(v) = value {
+                a.extend([flag.to_string(), v.clone()]);
+            }
+        }
+        if let Some(seed) = self.seed {
+            a.extend(["--seed".to_string(), seed.to_string()]);
+        }
+        if let Some(t) = &self.topic {
+            a.extend(["--topic".to_string(), t.clone()]);
+        }
+        if let Some(t) = &self.odom_topic {
+            a.extend(["--odom-topic".to_string(), t.clone()]);
+        }
+        if let Some(s) = self.speed {
+            a.extend(["--speed".to_string(), s.to_string()]);
+        }
+        if self.fast {
+            a.push("--fast".to_string());
+        }
+        if self.looping {
+            a.push("--loop".to_string());
+        }
+        a
+    }
+
+    /// Opens the source; `sensor` is the geometry of a sequence without `.sensor.json`, the
+    /// rate assumed for bag scans without `scan_time`, and the simulated scanner unless
+    /// `profile` names another.
+    pub fn open(&self, sensor: &SensorProfile) -> Result<Box<dyn ScanSource>> {
+        Ok(match self.kind {
+            SourceKind::Sequence => Box::new(SequenceSource::open(&self.path, Some(sensor))?),
+            SourceKind::Bag => Box::new(BagSource::open(
+                &self.path,
+                self.topic.as_deref().unwrap_or_default(),
+                self.odom_topic.as_deref(),
+                sensor.rate_hz,
+            )?),
+            SourceKind::Sim => {
+                let world = drow_sim::WorldConfig::load(self.world.as_deref().unwrap_or("care-home-aisle"))?;
+                let profile = match &self.profile {
+                    Some(p) => SensorProfile::load(p)?,
+                    None => sensor.clone(),
+                };
+                Box::new(SimSource::new(world, profile, self.seed.unwrap_or(0)))
+            }
+        })
+    }
+}
+
+/// How fast a recording is replayed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pacing {
+    /// At the pace of the scan times, `speed` times faster.
+    Recorded {
+        /// Speed factor (> 0).
+        speed: f64,
+    },
+    /// As fast as the pipeline takes it (with lossless mode: exactly as fast as the slowest stage).
+    Fast,
+}
+
+/// Options of [`run`].
+#[derive(Clone, Debug)]
+pub struct IngestOptions {
+    /// Replay pace.
+    pub pacing: Pacing,
+    /// Start over at the end of the source.
+    pub looping: bool,
+    /// Stop after this many frames.
+    pub max_frames: Option<u64>,
+    /// Frame id put into every header.
+    pub frame_id: FrameId,
+    /// Identifies this run's stream (a restart must use another).
+    pub stream_id: u64,
+}
+
+impl Default for IngestOptions {
+    fn default() -> Self {
+        IngestOptions {
+            pacing: Pacing::Recorded { speed: 1.0 },
+            looping: false,
+            max_frames: None,
+            frame_id: FrameId::default(),
+            stream_id: new_stream_id(),
+        }
+    }
+}
+
+/// A stream id unlikely to repeat: wall-clock ns mixed with the process id.
+pub fn new_stream_id() -> u64 {
+    let ns = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
+    ns ^ ((std::process::id() as u64) << 40)
+}
+
+/// What a replay did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct IngestSummary {
+    /// Frames published.
+    pub sent: u64,
+    /// Scans not published (beam count changed, undecodable message).
+    pub skipped: u64,
+    /// Times the source was started over.
+    pub loops: u64,
+    /// True if the source ended (an end-of-stream marker was sent); false on a signal or limit.
+    pub completed: bool,
+    /// Wall time of the replay.
+    pub elapsed: Duration,
+    /// Lossless mode: times a stalled subscriber was skipped.
+    pub stalls: u64,
+}
+
+impl std::fmt::Display for IngestSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let secs = self.elapsed.as_secs_f64();
+        write!(
+            f,
+            "sent {} frames in {secs:.2} s ({:.1} Hz), dropped {} (skipped scans), loops {}, stalled subscribers {}{}",
+            self.sent,
+            if secs > 0.0 { self.sent as f64 / secs } else { 0.0 },
+            self.skipped,
+            self.loops,
+            self.stalls,
+            if self.completed { ", source finished" } else { "" }
+        )
+    }
+}
+
+/// Replays `source` into `output` until it ends (then sends end-of-stream), a limit is reached
+/// or a termination signal arrives.
+pub fn run(source: &mut dyn ScanSource, output: &mut Output<Scans>, options: &IngestOptions) -> Result<IngestSummary> {
+    let start = Instant::now();
+    let mut summary = IngestSummary::default();
+    let mut geometry: Option<SensorGeometry> = None;
+    // Recording time that maps to `start`; advanced by one recording length per loop.
+    let mut time_origin: Option<f64> = None;
+    let (mut loop_offset, mut first_time, mut last_time) = (0.0f64, None::<f64>, 0.0f64);
+    let mut last_header: Option<FrameHeader> = None;
+    loop {
+        if shutdown_requested() || options.max_frames.is_some_and(|m| summary.sent >= m) {
+            break;
+        }
+        let scan = match source.next_scan()? {
+            Some(Ok(s)) => s,
+            Some(Err(skipped)) => {
+                summary.skipped += 1;
+                tracing::error!("skipped a scan: {}", skipped.reason);
+                continue;
+            }
+            None if options.looping && summary.sent > 0 => {
+                source.rewind()?;
+                summary.loops += 1;
+                let period = geometry.map_or(0.1, |g| 1.0 / g.rate_hz.max(1e-3));
+                loop_offset += last_time - first_time.unwrap_or(last_time) + period;
+                continue;
+            }
+            None => {
+                summary.completed = true;
+                break;
+            }
+        };
+        let g = *geometry.get_or_insert(scan.geometry);
+        if scan.ranges.len() != g.n_beams as usize {
+            summary.skipped += 1;
+            tracing::error!(
+                "{}: scan seq {} has {} beams but the stream has {}; skipped",
+                source.describe(),
+                scan.seq,
+                scan.ranges.len(),
+                g.n_beams
+            );
+            continue;
+        }
+        first_time.get_or_insert(scan.time_s);
+        last_time = scan.time_s;
+        if let Pacing::Recorded { speed } = options.pacing {
+            let t = scan.time_s + loop_offset;
+            let origin = *time_origin.get_or_insert(t);
+            let due = Duration::from_secs_f64(((t - origin) / speed).max(0.0));
+            if let Some(wait) = due.checked_sub(start.elapsed()) {
+                if !sleep_unless_shutdown(wait) {
+                    break;
+                }
+            }
+        }
+        let mut header = FrameHeader::new(
+            options.stream_id,
+            summary.sent,
+            scan.seq,
+            (scan.time_s.max(0.0) * 1e9) as u64,
+            g,
+        );
+        header.frame_id = options.frame_id;
+        header.shape = TensorShape::scan(scan.ranges.len());
+        if let Some(pose) = scan.odom {
+            header.odom = Odometry::from_pose(&pose);
+        }
+        header.stages[0].received_ns = drow_ipc::contract::monotonic_ns();
+        header.stages[0].dropped = summary.skipped;
+        match output.publish_slice(&header, &scan.ranges) {
+            Ok(_) => {}
+            Err(Error::Shutdown) => break,
+            Err(e) => return Err(e),
+        }
+        summary.sent += 1;
+        last_header = Some(header);
+    }
+    if summary.completed {
+        let mut eos = last_header.unwrap_or_else(|| FrameHeader::new(options.stream_id, 0, 0, 0, geometry.unwrap_or_default()));
+        eos.frame = summary.sent;
+        eos.stages[0].dropped = summary.skipped;
+        match output.end_of_stream(&eos) {
+            Ok(_) | Err(Error::Shutdown) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    summary.elapsed = start.elapsed();
+    summary.stalls = output.stalls();
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use drow_io::rosbag::BagWriter;
+    use super::*;
+
+
+    #[test]
+    fn bag_source_reads_scans_with_interpolated_odometry() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("o.bag");
+        let mut w = BagWriter::new();
+        let s = w.connection::<LaserScan>("/scan");
+        let o = w.connection::<RosOdometry>("/odom");
+        for i in 0..3u32 {
+            let mut odom = RosOdometry::default();
+            odom.header.stamp_ns = 1_000_000_000 + i as u64 * 200_000_000;
+            odom.pose.position = [i as f64 * 2.0, 0.0, 0.0];
+            w.message(o, odom.header.stamp_ns, odom.encode());
+        }
+        for i in 0..3u32 {
+            w.message(s, 1_000_000_000 + i as u64 * 100_000_000, LaserScan::ramp(i, 5).encode());
+        }
+        w.write(&p).unwrap();
+        let mut src = BagSource::open(&p, "/scan", None, 10.0).unwrap();
+        assert_eq!(src.odom_topic(), Some("/odom"), "the bag's odometry topic is found");
+        let mut got = Vec::new();
+        while let Some(s) = src.next_scan().unwrap() {
+            got.push(s.unwrap());
+        }
+        assert_eq!(got.len(), 3);
+        assert_eq!(got[1].seq, 1);
+        let x = got[1].odom.unwrap().translation.x;
+        assert!((x - 1.0).abs() < 1e-9, "pose interpolated at the scan time: {x}");
+        src.rewind().unwrap();
+        assert_eq!(src.next_scan().unwrap().unwrap().unwrap().seq, 0);
+        let e = BagSource::open(&p, "/scan", Some("/wheel_odom"), 10.0).err().unwrap().to_string();
+        assert!(e.contains("/wheel_odom") && e.contains("/odom (nav_msgs/Odometry)"), "{e}");
+        let e = BagSource::open(&p, "/odom", None, 10.0).err().unwrap().to_string();
+        assert!(e.contains("expected sensor_msgs/LaserScan"), "{e}");
+    }
+
+    #[test]
+    fn source_config_validates_and_renders_arguments() {
+        let c: SourceConfig = toml::from_str("kind = \"bag\"\npath = \"x.bag\"\ntopic = \"/scan\"\nloop = true\nspeed = 2.0").unwrap();
+        c.validate(Path::new("l.toml")).unwrap();
+        assert_eq!(c.to_args(), ["--bag", "x.bag", "--topic", "/scan", "--speed", "2", "--loop"]);
+        assert_eq!(c.pacing(), Pacing::Recorded { speed: 2.0 });
+        let c: SourceConfig = toml::from_str("kind = \"bag\"\npath = \"x.bag\"").unwrap();
+        assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("needs topic"));
+        let e = toml::from_str::<SourceConfig>("kind = \"sequence\"\npath = \"x\"\nbogus = 1").unwrap_err().to_string();
+        assert!(e.contains("bogus"), "{e}");
+        let c: SourceConfig = toml::from_str("kind = \"sim\"\nworld = \"office\"\nseed = 3").unwrap();
+        c.validate(Path::new("l.toml")).unwrap();
+        assert_eq!(c.to_args(), ["--source", "sim", "--world", "office", "--seed", "3"]);
+        let c: SourceConfig = toml::from_str("kind = \"sim\"\nloop = true").unwrap();
+        assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("endless"));
+        let c: SourceConfig = toml::from_str("kind = \"sequence\"\nseed = 1\npath = \"x\"").unwrap();
+        assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("sim"));
+    }
+
+    #[test]
+    fn sim_source_is_endless_with_odometry_and_sensor_time() {
+        let c: SourceConfig = toml::from_str("kind = \"sim\"\nprofile = \"sick-s300\"").unwrap();
+        let mut src = c.open(&SensorProfile::load("hokuyo-leigh").unwrap()).unwrap();
+        assert!(src.describe().contains("sick-s300"), "{}", src.describe());
+        let a = src.next_scan().unwrap().unwrap().unwrap();
+        let b = src.next_scan().unwrap().unwrap().unwrap();
+        assert_eq!((a.ranges.len(), a.geometry.n_beams), (450, 450));
+        assert!(a.odom.is_some());
+        assert!((b.time_s - a.time_s - 1.0 / 12.5).abs() < 1e-9, "one sensor period apart");
+        src.rewind().unwrap();
+        assert_eq!(src.next_scan().unwrap().unwrap().unwrap(), a, "seeded: a rewind repeats the scans");
+    }
+}

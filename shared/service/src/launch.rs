@@ -1,0 +1,721 @@
+//! The launcher: starts a configured set of DROW services as child processes, restarts the ones
+//! that die (exponential backoff) and stops them all cleanly on SIGINT/SIGTERM.
+//!
+//! A config (`config/launch/*.toml`, all fields checked, unknown ones refused):
+//!
+//! ```toml
+//! prefix = "front"              # services drow/front/scans, ...
+//! sensor = "sick-s300"          # profile name or TOML file
+//! mode = "realtime"             # or "lossless" (evaluation replays)
+//! model = "models/drow3.onnx"   # for {model}
+//! threads = 2                   # for {threads}
+//! stop_timeout_ms = 3000        # SIGTERM, then SIGKILL after this long
+//! spin_us = 0                   # low-latency wait of the stages' inputs (--spin-us), us
+//!
+//! [source]                      # what scan-ingest replays ({source})
+//! kind = "sequence"             # or "bag" (with topic = "/scan", odom_topic = ...)
+//! path = "../shared/data/leigh/leigh_pos1"
+//! loop = true
+//!
+//! [restart]
+//! initial_backoff_ms = 200
+//! max_backoff_ms = 10000
+//! when = "on-failure"           # or "always", "never"
+//!
+//! [[stage]]
+//! binary = "scan-ingest"
+//! args = ["{source}", "--sensor", "{sensor}"]
+//!
+//! [[stage]]
+//! binary = "inference-worker"
+//! args = ["--model", "{model}", "--threads", "{threads}"]
+//! replicas = 2
+//! ```
+//!
+//! **The stage contract.** Every stage binary accepts `--prefix P --mode M`, which the launcher
+//! puts first. `args` may use the placeholders `{prefix} {mode} {sensor} {model} {threads}
+//! {replica} {replicas}`; an argument that is exactly `{source}` expands to the source's
+//! `scan-ingest` options. Children also get `DROW_PREFIX`, `DROW_MODE`, `DROW_REPLICA` (0-based),
+//! `DROW_REPLICAS` and `DROW_SPIN_US` (`spin_us`) in their environment: replicas of one stage
+//! shard frames by `frame % replicas == replica`. Binaries are looked up next to the running `drow` executable
+//! unless `binary` contains a `/`. Relative paths (source, model) are relative to the working
+//! directory. Each child's stderr is forwarded line by line, prefixed with `[stage.replica]`.
+
+use crate::ingest::SourceConfig;
+use drow_core::error::{Error, Result};
+use drow_ipc::contract::{validate_prefix, Mode};
+use drow_ipc::logging::EXIT_STARTUP;
+use serde::Deserialize;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// A launch configuration file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchConfig {
+    /// Service prefix of the whole set.
+    pub prefix: String,
+    /// Sensor profile name or TOML path.
+    pub sensor: String,
+    /// QoS of the pipeline.
+    #[serde(default = "default_mode")]
+    pub mode: Mode,
+    /// The scans to replay.
+    pub source: SourceConfig,
+    /// ONNX model, for `{model}`.
+    #[serde(default)]
+    pub model: Option<PathBuf>,
+    /// Threads per inference worker, for `{threads}`.
+    #[serde(default = "default_threads")]
+    pub threads: usize,
+    /// Restart policy for every stage (a stage may override `when`).
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// How long stopping children may take before they are killed, ms.
+    #[serde(default = "default_stop_timeout")]
+    pub stop_timeout_ms: u64,
+    /// Low-latency wait of every stage's inputs, us (`--spin-us`; 0: always sleep).
+    #[serde(default)]
+    pub spin_us: u64,
+    /// The stages, in start order.
+    #[serde(rename = "stage", default)]
+    pub stages: Vec<StageConfig>,
+}
+
+fn default_mode() -> Mode {
+    Mode::Realtime
+}
+fn default_threads() -> usize {
+    1
+}
+fn default_stop_timeout() -> u64 {
+    3000
+}
+fn default_replicas() -> usize {
+    1
+}
+
+/// One stage of the set.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StageConfig {
+    /// Binary name (next to `drow`) or path.
+    pub binary: String,
+    /// Label in logs (default: the binary's file name).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Arguments after `--prefix P --mode M`, with placeholders.
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// How many copies to run.
+    #[serde(default = "default_replicas")]
+    pub replicas: usize,
+    /// Overrides `restart.when` for this stage.
+    #[serde(default)]
+    pub restart: Option<RestartWhen>,
+}
+
+impl StageConfig {
+    /// The label of the stage in logs.
+    pub fn label(&self) -> String {
+        self.name.clone().unwrap_or_else(|| {
+            Path::new(&self.binary).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| self.binary.clone())
+        })
+    }
+}
+
+/// When a child that exited is started again.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartWhen {
+    /// Whenever it exits.
+    Always,
+    /// When it exits with an error or is killed by a signal (a finished replay stays finished).
+    OnFailure,
+    /// Never.
+    Never,
+}
+
+/// Exponential backoff between restarts.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartPolicy {
+    /// First delay, ms.
+    #[serde(default = "default_initial_backoff")]
+    pub initial_backoff_ms: u64,
+    /// Longest delay, ms; the delay doubles per restart up to this.
+    #[serde(default = "default_max_backoff")]
+    pub max_backoff_ms: u64,
+    /// When to restart.
+    #[serde(default = "default_when")]
+    pub when: RestartWhen,
+}
+
+fn default_initial_backoff() -> u64 {
+    200
+}
+fn default_max_backoff() -> u64 {
+    10_000
+}
+fn default_when() -> RestartWhen {
+    RestartWhen::OnFailure
+}
+
+impl Default for RestartPolicy {
+    fn default() -> Self {
+        RestartPolicy {
+            initial_backoff_ms: default_initial_backoff(),
+            max_backoff_ms: default_max_backoff(),
+            when: default_when(),
+        }
+    }
+}
+
+impl LaunchConfig {
+    /// Reads and checks a config file; errors name the file and the field.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Parses and checks config text; `path` names it in errors.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
+        let config: LaunchConfig = toml::from_str(text).map_err(|e| Error::config(path, e.to_string()))?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        validate_prefix(&self.prefix).map_err(|e| Error::config(path, format!("prefix: {e}")))?;
+        drow_core::sensor::SensorProfile::load(&self.sensor).map_err(|e| Error::config(path, format!("sensor: {e}")))?;
+        self.source.validate(path)?;
+        if self.stages.is_empty() {
+            return Err(Error::config(path, "no [[stage]] to run"));
+        }
+        if self.threads == 0 {
+            return Err(Error::config(path, "threads = 0 (need at least 1)"));
+        }
+        let r = &self.restart;
+        if r.initial_backoff_ms == 0 || r.max_backoff_ms < r.initial_backoff_ms {
+            return Err(Error::config(
+                path,
+                format!("restart: need 0 < initial_backoff_ms <= max_backoff_ms (got {} and {})", r.initial_backoff_ms, r.max_backoff_ms),
+            ));
+        }
+        for (i, s) in self.stages.iter().enumerate() {
+            if s.replicas == 0 {
+                return Err(Error::config(path, format!("stage {} ({}): replicas = 0", i + 1, s.label())));
+            }
+            // Render once so that placeholder errors show up before anything starts.
+            self.render_args(s, 0).map_err(|m| Error::config(path, format!("stage {} ({}): {m}", i + 1, s.label())))?;
+        }
+        Ok(())
+    }
+
+    /// The command-line arguments of replica `replica` of `stage`.
+    pub fn render_args(&self, stage: &StageConfig, replica: usize) -> std::result::Result<Vec<String>, String> {
+        let mut out = vec!["--prefix".to_string(), self.prefix.clone(), "--mode".to_string(), self.mode.to_string()];
+        for arg in &stage.args {
+            if arg == "{source}" {
+                out.extend(self.source.to_args());
+                continue;
+            }
+            let mut rendered = String::new();
+            let mut rest = arg.as_str();
+            while let Some(open) = rest.find('{') {
+                rendered.push_str(&rest[..open]);
+                let close = rest[open..].find('}').ok_or_else(|| format!("argument '{arg}': unclosed '{{'"))? + open;
+                let key = &rest[open + 1..close];
+                let value = match key {
+                    "prefix" => self.prefix.clone(),
+                    "mode" => self.mode.to_string(),
+                    "sensor" => self.sensor.clone(),
+                    "threads" => self.threads.to_string(),
+                    "replica" => replica.to_string(),
+                    "replicas" => stage.replicas.to_string(),
+                    "model" => match &self.model {
+                        Some(m) => m.display().to_string(),
+                        None => return Err(format!("argument '{arg}' uses {{model}} but the config has no model = \"...\"")),
+                    },
+                    "source" => return Err("{source} must be an argument of its own".to_string()),
+                    other => {
+                        return Err(format!(
+                            "argument '{arg}': unknown placeholder {{{other}}} (known: prefix mode sensor model threads replica replicas source)"
+                        ))
+                    }
+                };
+                rendered.push_str(&value);
+                rest = &rest[close + 1..];
+            }
+            rendered.push_str(rest);
+            out.push(rendered);
+        }
+        Ok(out)
+    }
+}
+
+/// The directory of sibling binaries: the one holding the running executable.
+pub fn sibling_dir() -> Result<PathBuf> {
+    let exe = std::env::current_exe().map_err(|e| Error::Invalid(format!("cannot locate the running executable: {e}")))?;
+    Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
+}
+
+/// One process the supervisor keeps running.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Planned {
+    /// `stage.replica` label, e.g. `inference-worker.1`.
+    pub label: String,
+    /// The executable.
+    pub program: PathBuf,
+    /// Its arguments.
+    pub args: Vec<String>,
+    /// Extra environment.
+    pub env: Vec<(String, String)>,
+    /// Restart rule.
+    pub when: RestartWhen,
+}
+
+impl Planned {
+    /// The executable's file name, as a DROW service names itself in its error line.
+    fn binary_name(&self) -> String {
+        self.program.file_name().map_or_else(|| self.program.display().to_string(), |n| n.to_string_lossy().into_owned())
+    }
+
+    /// The command line, shell-like, for logs and `--dry-run`.
+    pub fn command_line(&self) -> String {
+        std::iter::once(self.program.display().to_string()).chain(self.args.iter().cloned()).collect::<Vec<_>>().join(" ")
+    }
+}
+
+/// The processes a config starts, binaries resolved in `bin_dir` (see [`check_binaries`]).
+pub fn plan(config: &LaunchConfig, config_path: &Path, bin_dir: &Path) -> Result<Vec<Planned>> {
+    let mut out = Vec::new();
+    for stage in &config.stages {
+        let program = if stage.binary.contains('/') { PathBuf::from(&stage.binary) } else { bin_dir.join(&stage.binary) };
+        for replica in 0..stage.replicas {
+            let args = config.render_args(stage, replica).map_err(|m| Error::config(config_path, m))?;
+            out.push(Planned {
+                label: format!("{}.{replica}", stage.label()),
+                program: program.clone(),
+                args,
+                env: vec![
+                    ("DROW_PREFIX".into(), config.prefix.clone()),
+                    ("DROW_MODE".into(), config.mode.to_string()),
+                    ("DROW_REPLICA".into(), replica.to_string()),
+                    ("DROW_REPLICAS".into(), stage.replicas.to_string()),
+                    (crate::stages::SPIN_ENV.into(), config.spin_us.to_string()),
+                ],
+                when: stage.restart.unwrap_or(config.restart.when),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Refuses to start a set whose binaries are not all there, naming each missing stage and where
+/// it was looked for.
+pub fn check_binaries(plans: &[Planned], config_path: &Path) -> Result<()> {
+    let mut missing: Vec<String> = plans
+        .iter()
+        .filter(|p| !p.program.is_file())
+        .map(|p| format!("{} ({})", p.label.rsplit_once('.').map_or(p.label.as_str(), |(s, _)| s), p.program.display()))
+        .collect();
+    missing.dedup();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    Err(Error::config(
+        config_path,
+        format!(
+            "cannot start stage(s) {}: binary not found — not built (yet)? Build with `cargo build --release --bins`, or remove the stage",
+            missing.join(", ")
+        ),
+    ))
+}
+
+/// How each supervised process ended.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LaunchSummary {
+    /// Per process: label, restarts, and the last exit (None if it was still running at stop).
+    pub processes: Vec<(String, u32, Option<String>)>,
+    /// True if the set was stopped by a signal (rather than every process finishing).
+    pub stopped_by_signal: bool,
+    /// True if some process ended with a failure and was not restarted.
+    pub failed: bool,
+}
+
+/// A stage that failed to start this many times in a row with the same error stops the set:
+/// retrying will not heal a missing library, model or file.
+pub const STARTUP_ATTEMPTS: u32 = 3;
+
+struct Slot {
+    plan: Planned,
+    child: Option<Child>,
+    started: Instant,
+    restarts: u32,
+    backoff: Duration,
+    next_start: Option<Instant>,
+    last_exit: Option<ExitStatus>,
+    /// The last `BINARY: error: ...` line the running child wrote (its stderr thread fills it).
+    error_line: Arc<Mutex<Option<String>>>,
+    /// The thread forwarding the running child's stderr.
+    forwarder: Option<std::thread::JoinHandle<()>>,
+    /// The start-up failure (exit [`EXIT_STARTUP`]) of the last runs, and how often in a row.
+    startup_failure: Option<(String, u32)>,
+}
+
+impl Slot {
+    /// Records an exit; the start-up error, when it is the same as the last
+    /// [`STARTUP_ATTEMPTS`] - 1 ones, so that the set must stop.
+    fn startup_failed_for_good(&mut self, status: &ExitStatus) -> Option<String> {
+        if status.code() != Some(i32::from(EXIT_STARTUP)) {
+            self.startup_failure = None;
+            return None;
+        }
+        // The child's last lines may still be in its pipe: give the forwarder a moment to read
+        // them (it ends when the pipe closes; a grandchild could hold it open, so not forever).
+        if let Some(forwarder) = self.forwarder.take() {
+            let deadline = Instant::now() + Duration::from_millis(200);
+            while !forwarder.is_finished() && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        let error = self.error_line.lock().ok().and_then(|mut e| e.take()).unwrap_or_else(|| describe(status));
+        let count = match &self.startup_failure {
+            Some((last, n)) if *last == error => n + 1,
+            _ => 1,
+        };
+        self.startup_failure = Some((error.clone(), count));
+        (count >= STARTUP_ATTEMPTS).then_some(error)
+    }
+}
+
+fn describe(status: &ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => format!("signal {s}"),
+        _ => status.to_string(),
+    }
+}
+
+fn spawn(plan: &Planned, error_line: &Arc<Mutex<Option<String>>>) -> std::io::Result<(Child, Option<std::thread::JoinHandle<()>>)> {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = Command::new(&plan.program);
+    cmd.args(&plan.args).envs(plan.env.iter().cloned()).stdin(Stdio::null()).stderr(Stdio::piped());
+    // SAFETY: prctl is async-signal-safe; it only asks the kernel to SIGTERM the child when the
+    // launcher dies, so that a crashed launcher leaves no orphans.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    let mut child = cmd.spawn()?;
+    let forwarder = child.stderr.take().map(|stderr| {
+        let label = plan.label.clone();
+        let (error_line, error_prefix) = (error_line.clone(), format!("{}: error: ", plan.binary_name()));
+        std::thread::spawn(move || {
+            // Keeps draining even when the launcher's own stderr is closed: a child must never
+            // block on (or die of) a full log pipe because nobody reads the launcher's output.
+            for line in std::io::BufReader::new(stderr).lines().map_while(std::result::Result::ok) {
+                if let Some(error) = line.strip_prefix(&error_prefix) {
+                    if let Ok(mut slot) = error_line.lock() {
+                        *slot = Some(error.to_string());
+                    }
+                }
+                drow_ipc::logging::eprint_line(&format!("[{label}] {line}"));
+            }
+        })
+    });
+    Ok((child, forwarder))
+}
+
+fn signal(child: &Child, sig: libc::c_int) {
+    // SAFETY: kill(2) on the pid of a child we have not reaped yet (so it cannot be reused).
+    unsafe { libc::kill(child.id() as libc::pid_t, sig) };
+}
+
+/// Runs the planned processes until every one has finished for good, or until `stop()` says so
+/// (pass [`drow_ipc::transport::shutdown_requested`] for SIGINT/SIGTERM); then SIGTERM to all, wait up to
+/// `stop_timeout`, SIGKILL what is left.
+pub fn supervise(
+    plans: Vec<Planned>,
+    policy: &RestartPolicy,
+    stop_timeout: Duration,
+    stop: impl Fn() -> bool,
+) -> Result<LaunchSummary> {
+    let initial = Duration::from_millis(policy.initial_backoff_ms);
+    let max = Duration::from_millis(policy.max_backoff_ms);
+    let now = Instant::now();
+    let mut slots: Vec<Slot> = plans
+        .into_iter()
+        .map(|plan| Slot {
+            plan,
+            child: None,
+            started: now,
+            restarts: 0,
+            backoff: initial,
+            next_start: Some(now),
+            last_exit: None,
+            error_line: Arc::default(),
+            forwarder: None,
+            startup_failure: None,
+        })
+        .collect();
+    let mut failed = false;
+    let mut cannot_start = None;
+    let stopped_by_signal = loop {
+        if stop() {
+            break true;
+        }
+        if cannot_start.is_some() {
+            break true;
+        }
+        let now = Instant::now();
+        for slot in &mut slots {
+            if let Some(child) = &mut slot.child {
+                let status = match child.try_wait() {
+                    Ok(Some(status)) => status,
+                    Ok(None) => continue,
+                    Err(e) => return Err(Error::Invalid(format!("{}: cannot wait for pid {}: {e}", slot.plan.label, child.id()))),
+                };
+                slot.child = None;
+                slot.last_exit = Some(status);
+                if let Some(error) = slot.startup_failed_for_good(&status) {
+                    tracing::error!("{} cannot start: {error}; stopping the set", slot.plan.label);
+                    cannot_start = Some((slot.plan.label.clone(), error));
+                    break;
+                }
+                let restart = match slot.plan.when {
+                    RestartWhen::Always => true,
+                    RestartWhen::OnFailure => !status.success(),
+                    RestartWhen::Never => false,
+                };
+                // A child that ran for a good while before dying starts again from the shortest delay.
+                if now - slot.started > max {
+                    slot.backoff = initial;
+                }
+                if restart {
+                    tracing::warn!("{} exited ({}); restarting in {:?}", slot.plan.label, describe(&status), slot.backoff);
+                    slot.next_start = Some(now + slot.backoff);
+                    slot.backoff = (slot.backoff * 2).min(max);
+                } else if status.success() {
+                    tracing::info!("{} finished", slot.plan.label);
+                } else {
+                    tracing::error!("{} failed ({}); not restarted (restart = never)", slot.plan.label, describe(&status));
+                    failed = true;
+                }
+            } else if slot.next_start.is_some_and(|t| now >= t) {
+                slot.next_start = None;
+                match spawn(&slot.plan, &slot.error_line) {
+                    Ok((child, forwarder)) => {
+                        slot.forwarder = forwarder;
+                        if slot.last_exit.is_some() {
+                            slot.restarts += 1;
+                        }
+                        tracing::info!("started {} (pid {}): {}", slot.plan.label, child.id(), slot.plan.command_line());
+                        slot.child = Some(child);
+                        slot.started = now;
+                    }
+                    Err(e) => {
+                        tracing::error!("cannot start {} ({}): {e}; retrying in {:?}", slot.plan.label, slot.plan.program.display(), slot.backoff);
+                        slot.next_start = Some(now + slot.backoff);
+                        slot.backoff = (slot.backoff * 2).min(max);
+                    }
+                }
+            }
+        }
+        if slots.iter().all(|s| s.child.is_none() && s.next_start.is_none()) {
+            break false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    if stopped_by_signal {
+        stop_all(&mut slots, stop_timeout);
+    }
+    if let Some((label, error)) = cannot_start {
+        return Err(Error::Invalid(format!(
+            "{label} cannot start: {error} (the same error {STARTUP_ATTEMPTS} times in a row, no frame handled); the set was stopped"
+        )));
+    }
+    Ok(LaunchSummary {
+        processes: slots.iter().map(|s| (s.plan.label.clone(), s.restarts, s.last_exit.as_ref().map(describe))).collect(),
+        stopped_by_signal,
+        failed,
+    })
+}
+
+fn stop_all(slots: &mut [Slot], timeout: Duration) {
+    let running: Vec<&mut Slot> = slots.iter_mut().filter(|s| s.child.is_some()).collect();
+    tracing::info!("stopping {} process(es)", running.len());
+    for slot in slots.iter() {
+        if let Some(c) = &slot.child {
+            signal(c, libc::SIGTERM);
+        }
+    }
+    let deadline = Instant::now() + timeout;
+    loop {
+        let mut alive = 0;
+        for slot in slots.iter_mut() {
+            if let Some(child) = &mut slot.child {
+                match child.try_wait() {
+                    Ok(Some(status)) => {
+                        slot.last_exit = Some(status);
+                        slot.child = None;
+                    }
+                    _ => alive += 1,
+                }
+            }
+        }
+        if alive == 0 {
+            return;
+        }
+        if Instant::now() >= deadline {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for slot in slots.iter_mut() {
+        if let Some(mut child) = slot.child.take() {
+            tracing::warn!("{} did not stop within {timeout:?}; killing it", slot.plan.label);
+            signal(&child, libc::SIGKILL);
+            slot.last_exit = child.wait().ok();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = r#"
+prefix = "front"
+sensor = "sick-s300"
+model = "m.onnx"
+threads = 2
+[source]
+kind = "sequence"
+path = "data/x"
+loop = true
+"#;
+
+    fn config(stages: &str) -> Result<LaunchConfig> {
+        LaunchConfig::from_toml(&format!("{BASE}{stages}"), Path::new("l.toml"))
+    }
+
+    #[test]
+    fn placeholders_render() {
+        let c = config("[[stage]]\nbinary = \"inference-worker\"\nargs = [\"--model\", \"{model}\", \"--shard={replica}/{replicas}\", \"{source}\"]\nreplicas = 2\n").unwrap();
+        let args = c.render_args(&c.stages[0], 1).unwrap();
+        assert_eq!(
+            args,
+            ["--prefix", "front", "--mode", "realtime", "--model", "m.onnx", "--shard=1/2", "--sequence", "data/x", "--loop"]
+        );
+    }
+
+    #[test]
+    fn config_errors_name_file_and_field() {
+        let e = config("[[stage]]\nbinary = \"x\"\nargs = [\"{nope}\"]\n").unwrap_err().to_string();
+        assert!(e.contains("l.toml") && e.contains("{nope}") && e.contains("stage 1 (x)"), "{e}");
+        let e = config("[[stage]]\nbinary = \"x\"\nreplica = 2\n").unwrap_err().to_string();
+        assert!(e.contains("l.toml") && e.contains("replica"), "{e}");
+        let e = config("[[stage]]\nbinary = \"x\"\nreplicas = 0\n").unwrap_err().to_string();
+        assert!(e.contains("replicas = 0"), "{e}");
+        let e = config("").unwrap_err().to_string();
+        assert!(e.contains("no [[stage]]"), "{e}");
+        let e = LaunchConfig::from_toml(&format!("{}[[stage]]\nbinary = \"x\"\n", BASE.replace("front", "a b")), Path::new("l.toml")).unwrap_err().to_string();
+        assert!(e.contains("prefix"), "{e}");
+        let e = LaunchConfig::from_toml(&format!("{}\n[[stage]]\nbinary = \"x\"\n", BASE.replace("model = \"m.onnx\"", "")), Path::new("l.toml"))
+            .map(|c| c.render_args(&StageConfig { args: vec!["{model}".into()], ..c.stages[0].clone() }, 0))
+            .unwrap()
+            .unwrap_err();
+        assert!(e.contains("no model"), "{e}");
+    }
+
+    #[test]
+    fn spin_us_reaches_every_child() {
+        let c = LaunchConfig::from_toml(&format!("spin_us = 300\n{BASE}[[stage]]\nbinary = \"a\"\n[[stage]]\nbinary = \"b\"\nreplicas = 2\n"), Path::new("l.toml")).unwrap();
+        let plans = plan(&c, Path::new("l.toml"), Path::new("/bin")).unwrap();
+        assert_eq!(plans.len(), 3);
+        assert!(plans.iter().all(|p| p.env.contains(&("DROW_SPIN_US".to_string(), "300".to_string()))), "{plans:#?}");
+    }
+
+    #[test]
+    fn missing_binaries_are_named() {
+        let c = config("[[stage]]\nbinary = \"scan-ingest\"\n[[stage]]\nbinary = \"cutout-builder\"\n").unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("scan-ingest"), "").unwrap();
+        let plans = plan(&c, Path::new("l.toml"), dir.path()).unwrap();
+        assert_eq!(plans.len(), 2);
+        let e = check_binaries(&plans, Path::new("l.toml")).unwrap_err().to_string();
+        assert!(e.contains("cutout-builder") && !e.contains("scan-ingest ("), "{e}");
+        assert!(e.contains("not built"), "{e}");
+    }
+
+    #[test]
+    fn supervisor_restarts_failures_with_backoff_and_leaves_finished_processes() {
+        let plans = vec![
+            Planned {
+                label: "fails.0".into(),
+                program: "/bin/sh".into(),
+                args: vec!["-c".into(), "exit 3".into()],
+                env: vec![],
+                when: RestartWhen::OnFailure,
+            },
+            Planned {
+                label: "done.0".into(),
+                program: "/bin/sh".into(),
+                args: vec!["-c".into(), "exit 0".into()],
+                env: vec![],
+                when: RestartWhen::OnFailure,
+            },
+        ];
+        let policy = RestartPolicy { initial_backoff_ms: 10, max_backoff_ms: 40, when: RestartWhen::OnFailure };
+        let mut once = plans.clone();
+        once[0].when = RestartWhen::Never;
+        let summary = supervise(once, &policy, Duration::from_secs(1), || false).unwrap();
+        assert!(summary.failed && !summary.stopped_by_signal);
+        assert_eq!(summary.processes[0], ("fails.0".to_string(), 0, Some("exit code 3".to_string())));
+        assert_eq!(summary.processes[1], ("done.0".to_string(), 0, Some("exit code 0".to_string())));
+
+        // With on-failure the failing process is restarted until the set is stopped.
+        let start = Instant::now();
+        let summary = supervise(plans, &policy, Duration::from_secs(1), || start.elapsed() > Duration::from_millis(400)).unwrap();
+        assert!(summary.stopped_by_signal);
+        let restarts = summary.processes[0].1;
+        // 10+20+40+40+... ms delays within 400 ms: several restarts, but far fewer than without backoff.
+        assert!((3..=14).contains(&restarts), "{restarts} restarts");
+        assert_eq!(summary.processes[1].1, 0, "a finished process is not restarted");
+    }
+
+    fn sh(label: &str, script: &str) -> Planned {
+        Planned { label: label.into(), program: "/bin/sh".into(), args: vec!["-c".into(), script.into()], env: vec![], when: RestartWhen::OnFailure }
+    }
+
+    #[test]
+    fn the_same_start_up_failure_again_stops_the_set_with_its_error() {
+        let plans = vec![sh("broken.0", "echo 'sh: error: model m.onnx: No such file' >&2; exit 78"), sh("healthy.0", "exec sleep 30")];
+        let policy = RestartPolicy { initial_backoff_ms: 10, max_backoff_ms: 40, when: RestartWhen::OnFailure };
+        let start = Instant::now();
+        let e = supervise(plans, &policy, Duration::from_secs(2), || start.elapsed() > Duration::from_secs(20)).unwrap_err().to_string();
+        assert!(e.contains("broken.0 cannot start") && e.contains("model m.onnx: No such file") && e.contains("3 times"), "{e}");
+        assert!(start.elapsed() < Duration::from_secs(5), "stopped at once, not after the deadline: {:?}", start.elapsed());
+    }
+
+    #[test]
+    fn start_up_failures_that_change_or_a_crash_later_are_restarted() {
+        // A different error each time (the cause may be healing: a peer coming up) is retried.
+        let changing = sh("changing.0", "echo \"sh: error: attempt $(date +%s%N)\" >&2; exit 78");
+        // An error after start-up (exit 1) is an ordinary crash: restarted with backoff.
+        let crashing = sh("crashing.0", "echo 'sh: error: lost the peer' >&2; exit 1");
+        let policy = RestartPolicy { initial_backoff_ms: 10, max_backoff_ms: 40, when: RestartWhen::OnFailure };
+        let start = Instant::now();
+        let summary = supervise(vec![changing, crashing], &policy, Duration::from_secs(1), || start.elapsed() > Duration::from_millis(500)).unwrap();
+        assert!(summary.stopped_by_signal);
+        assert!(summary.processes.iter().all(|p| p.1 >= STARTUP_ATTEMPTS), "{:?}", summary.processes);
+    }
+}
