@@ -1,9 +1,9 @@
 //! `scan-ingest`: the first DROW service. Replays a DROW-format sequence or a ROS1 bag and
 //! publishes its scans (with odometry in the header) on `drow/<prefix>/scans`.
 //!
-//! `scan-ingest --prefix front --sequence ../shared/data/leigh/leigh_pos1 --loop`
-//! `scan-ingest --prefix front --bag x.bag --topic /scan --mode lossless --fast`
-//! `scan-ingest --prefix demo --source sim --world office --profile sick-s300 --seed 1`
+//! `scan-ingest --prefix front --path ../shared/data/leigh/leigh_pos1 --loop` (`--kind sequence`)
+//! `scan-ingest --prefix front --kind bag --path x.bag --topic /scan --mode lossless --fast`
+//! `scan-ingest --prefix demo --kind sim --world office --profile sick-s300 --seed 1`
 //!
 //! Exits on SIGINT/SIGTERM or when the source ends, printing a one-line summary.
 
@@ -12,13 +12,11 @@ use clap::Parser;
 use drow_core::sensor::SensorProfile;
 use drow_ipc::contract::{FrameId, Mode, Scans, Stage};
 use drow_ipc::transport::{StageNode, TransportOptions};
-use drow_service::ingest::{self, IngestOptions, SourceConfig, SourceKind};
-use std::path::PathBuf;
+use drow_service::ingest::{self, IngestOptions, SourceConfig};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(group(clap::ArgGroup::new("input").required(true).args(["sequence", "bag", "source"])))]
-#[command(name = "scan-ingest", version, about = "Publish laser scans from a recording or ROS1 bag on drow/<prefix>/scans")]
+#[command(name = "scan-ingest", version, about = "Publish laser scans from a recording, a ROS1 bag or the simulator on drow/<prefix>/scans")]
 struct Args {
     /// Service prefix: services are drow/<prefix>/scans, .../cutouts, ...
     #[arg(long, default_value = "default")]
@@ -26,42 +24,12 @@ struct Args {
     /// realtime (latest frame wins) or lossless (wait for the pipeline; for evaluation replays).
     #[arg(long, default_value = "realtime")]
     mode: Mode,
-    /// Replay a DROW-format sequence (prefix or .csv).
-    #[arg(long, conflicts_with_all = ["bag", "source"])]
-    sequence: Option<PathBuf>,
-    /// Replay a ROS1 bag (needs --topic).
-    #[arg(long, requires = "topic", conflicts_with = "source")]
-    bag: Option<PathBuf>,
-    /// A live source instead of a recording: `sim` (the scan simulator, at the sensor's rate).
-    #[arg(long, value_parser = ["sim"])]
-    source: Option<String>,
-    /// Simulator: world preset (care-home-aisle, office, open-hall) or world TOML.
-    #[arg(long, requires = "source")]
-    world: Option<String>,
-    /// Simulator: sensor profile (default: --sensor).
-    #[arg(long, requires = "source")]
-    profile: Option<String>,
-    /// Simulator: seed.
-    #[arg(long, requires = "source")]
-    seed: Option<u64>,
-    /// The bag's sensor_msgs/LaserScan topic.
-    #[arg(long)]
-    topic: Option<String>,
-    /// The bag's nav_msgs/Odometry topic (default: its first Odometry topic, if any).
-    #[arg(long)]
-    odom_topic: Option<String>,
+    /// The source: the fields of a launch config's `[source]` table, as flags.
+    #[command(flatten)]
+    source: SourceConfig,
     /// Sensor profile (name or TOML) of a sequence without .sensor.json; rate for bags.
     #[arg(long, default_value = "sick-s300")]
     sensor: String,
-    /// Replay speed over the recorded pace.
-    #[arg(long, conflicts_with = "fast")]
-    speed: Option<f64>,
-    /// Replay as fast as the pipeline takes it.
-    #[arg(long)]
-    fast: bool,
-    /// Start over at the end of the source.
-    #[arg(long = "loop")]
-    looping: bool,
     /// Stop after this many frames.
     #[arg(long)]
     max_frames: Option<u64>,
@@ -75,23 +43,7 @@ struct Args {
 
 /// Opens the source and the port; returns the replay loop.
 fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
-    let kind = match (&args.bag, &args.source) {
-        (Some(_), _) => SourceKind::Bag,
-        (None, Some(_)) => SourceKind::Sim,
-        (None, None) => SourceKind::Sequence,
-    };
-    let source = SourceConfig {
-        kind,
-        path: args.bag.clone().or(args.sequence.clone()).unwrap_or_default(),
-        world: args.world.clone(),
-        profile: args.profile.clone(),
-        seed: args.seed,
-        topic: args.topic.clone(),
-        odom_topic: args.odom_topic.clone(),
-        speed: args.speed,
-        fast: args.fast,
-        looping: args.looping,
-    };
+    let source = args.source;
     source.validate(std::path::Path::new("command line"))?;
     let sensor = SensorProfile::load(&args.sensor)?;
     let mut scans = source.open(&sensor)?;

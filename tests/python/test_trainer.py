@@ -77,3 +77,22 @@ def test_bf16_warning_is_silent_where_the_cpu_flags_are_unknown(tmp_path):
     assert bf16_cpu_warning(str(tmp_path / "absent")) is None
     (tmp_path / "no-flags").write_text("processor\t: 0\n")
     assert bf16_cpu_warning(str(tmp_path / "no-flags")) is None
+
+
+def test_voting_defaults_are_read_from_the_rust_config():
+    """The trainer's voting defaults are config/voting.toml's (Rust's `VotingParams::default()`),
+    support_votes included, not a copy."""
+    import tomllib
+
+    from drow_train.metadata import VOTING_DEFAULTS, VOTING_TOML, load_voting, validate_voting
+    from drow_train import DrowTrainError
+
+    with open(VOTING_TOML, "rb") as handle:
+        assert VOTING_DEFAULTS == tomllib.load(handle)
+    assert "support_votes" in VOTING_DEFAULTS and load_voting(None) == VOTING_DEFAULTS
+    tuned = dict(VOTING_DEFAULTS, support_votes=2.89)
+    assert validate_voting(tuned, "t") == tuned
+    with pytest.raises(DrowTrainError, match="'blur_win' must be like 11"):
+        validate_voting(dict(VOTING_DEFAULTS, blur_win=1.5), "t")
+    with pytest.raises(DrowTrainError, match="unknown voting field"):
+        validate_voting(dict(VOTING_DEFAULTS, blur=1), "t")

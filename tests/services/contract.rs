@@ -12,7 +12,7 @@ fn a_subscriber_of_another_version_is_refused_naming_both_versions() {
     let bag = dir.path().join("v.bag");
     write_scan_bag(&bag, &[8; 10]);
     let prefix = unique_prefix("version");
-    let mut ingest = spawn_ingest(&["--prefix", &prefix, "--bag", bag.to_str().unwrap(), "--topic", "/scan", "--loop"]);
+    let mut ingest = spawn_ingest(&["--prefix", &prefix, "--kind", "bag", "--path", bag.to_str().unwrap(), "--topic", "/scan", "--loop"]);
     // The running publisher (another process) owns the service: wait for its frames.
     let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
     assert!(next_frame(&mut input, Duration::from_secs(5)).is_some(), "scan-ingest publishes");

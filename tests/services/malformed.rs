@@ -9,7 +9,7 @@ fn a_missing_topic_is_one_line_listing_the_topics_present() {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("m.bag");
     write_scan_bag(&bag, &[4; 3]);
-    let (ok, _, err) = run_ingest(&["--prefix", &unique_prefix("topic"), "--bag", bag.to_str().unwrap(), "--topic", "/front_scan"]);
+    let (ok, _, err) = run_ingest(&["--prefix", &unique_prefix("topic"), "--kind", "bag", "--path", bag.to_str().unwrap(), "--topic", "/front_scan"]);
     assert!(!ok);
     let lines: Vec<&str> = err.lines().filter(|l| l.contains("error")).collect();
     assert_eq!(lines.len(), 1, "{err}");
@@ -25,7 +25,7 @@ fn a_truncated_bag_replays_the_complete_scans_and_says_where_it_stopped() {
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let prefix = unique_prefix("truncated");
     let (_node, mut input) = subscribe(&prefix, Mode::Lossless);
-    let run = replay(&mut input, &["--prefix", &prefix, "--mode", "lossless", "--fast", "--bag", cut.to_str().unwrap(), "--topic", "/scan"], Duration::ZERO);
+    let run = replay(&mut input, &["--prefix", &prefix, "--mode", "lossless", "--fast", "--kind", "bag", "--path", cut.to_str().unwrap(), "--topic", "/scan"], Duration::ZERO);
     let (out, err) = (run.stdout, run.stderr);
     assert!(run.ok, "{err}");
     assert!(err.contains("damaged") && err.contains("stopped at byte"), "{err}");
@@ -49,7 +49,7 @@ fn a_scan_whose_beam_count_changes_is_skipped_counted_and_logged() {
     write_scan_bag(&bag, &beams);
     let prefix = unique_prefix("beams");
     let (_node, mut input) = subscribe(&prefix, Mode::Lossless);
-    let run = replay(&mut input, &["--prefix", &prefix, "--mode", "lossless", "--fast", "--bag", bag.to_str().unwrap(), "--topic", "/scan"], Duration::ZERO);
+    let run = replay(&mut input, &["--prefix", &prefix, "--mode", "lossless", "--fast", "--kind", "bag", "--path", bag.to_str().unwrap(), "--topic", "/scan"], Duration::ZERO);
     let (out, err) = (run.stdout, run.stderr);
     assert!(run.ok, "{err}");
     assert!(err.contains("scan seq 4 has 11 beams but the stream has 12; skipped"), "{err}");

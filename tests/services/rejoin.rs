@@ -11,7 +11,7 @@ fn a_killed_and_restarted_publisher_is_rejoined_and_the_gap_counted() {
     let bag = dir.path().join("r.bag");
     write_scan_bag(&bag, &[16; 40]);
     let prefix = unique_prefix("rejoin");
-    let args = ["--prefix", prefix.as_str(), "--bag", bag.to_str().unwrap(), "--topic", "/scan", "--loop"];
+    let args = ["--prefix", prefix.as_str(), "--kind", "bag", "--path", bag.to_str().unwrap(), "--topic", "/scan", "--loop"];
     let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
     let mut first = spawn_ingest(&args);
     let a = next_frame(&mut input, Duration::from_secs(5)).expect("first publisher's frames");

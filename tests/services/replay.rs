@@ -15,7 +15,7 @@ fn lossless_replay_of_leigh_pos1_delivers_every_scan_exactly_in_order() {
     // A consumer slower than the source: back-pressure must hold the source, not drop frames.
     let run = replay(
         &mut input,
-        &["--prefix", &prefix, "--mode", "lossless", "--fast", "--sequence", prefix_path.to_str().unwrap()],
+        &["--prefix", &prefix, "--mode", "lossless", "--fast", "--path", prefix_path.to_str().unwrap()],
         Duration::from_micros(500),
     );
     assert!(run.ok, "scan-ingest failed: {}", run.stderr);
@@ -56,7 +56,7 @@ fn recorded_pace_and_speed_factor_are_kept() {
     let prefix = unique_prefix("pace");
     let (_node, mut input) = subscribe(&prefix, Mode::Lossless);
     let start = std::time::Instant::now();
-    let run = replay(&mut input, &["--prefix", &prefix, "--mode", "lossless", "--bag", bag.to_str().unwrap(), "--topic", "/scan", "--speed", "0.5"], Duration::ZERO);
+    let run = replay(&mut input, &["--prefix", &prefix, "--mode", "lossless", "--kind", "bag", "--path", bag.to_str().unwrap(), "--topic", "/scan", "--speed", "0.5"], Duration::ZERO);
     let elapsed = start.elapsed();
     assert!(run.ok, "{}", run.stderr);
     assert!(run.stdout.contains("sent 20 frames"), "{}", run.stdout);

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import pathlib
+import tomllib
 
 import onnx
 
@@ -16,15 +18,22 @@ ARCHITECTURE = "drow3"
 METADATA_KEY = "drow"
 QUANTIZATIONS = (None, "int8-qdq")
 
-# The paper's hyper-parameters of joint voting, tuned on the DROW validation set.
-VOTING_DEFAULTS = {
-    "blur_sigma": 2.23409276092903,
-    "blur_win": 11,
-    "bin_size": 0.04566379529562327,
-    "vote_collect_radius": 0.6351825665330302,
-    "min_thresh": 0.0027015322261551397,
-    "class_weights": [0.89740097838073, 0.3280190481521334, 0.4575675717820713],
-}
+# The joint-voting defaults are Rust's: `config/voting.toml` (the paper's tuned values), which
+# `drow` embeds as `VotingParams::default()`. Read, not copied, so the two cannot drift.
+VOTING_TOML = pathlib.Path(__file__).resolve().parents[3] / "config" / "voting.toml"
+
+
+def _load_voting_defaults() -> dict:
+    try:
+        with open(VOTING_TOML, "rb") as handle:
+            return tomllib.load(handle)
+    except FileNotFoundError:
+        raise DrowTrainError(f"{VOTING_TOML}: the voting defaults file is missing") from None
+    except tomllib.TOMLDecodeError as err:
+        raise DrowTrainError(f"{VOTING_TOML}: invalid TOML: {err}") from None
+
+
+VOTING_DEFAULTS = _load_voting_defaults()
 TRAINING_FIELDS = ("steps", "batch_size", "wall_s", "device", "seed", "precision")
 
 
@@ -34,30 +43,34 @@ def default_name(fusion: str, time_steps: int) -> str:
     return f"drow3-{tag}t{time_steps}"
 
 
-def _positive_number(value, key: str, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise DrowTrainError(f"{where}: field '{key}' must be a positive number, got {value!r}")
-    return value
+def _same_kind(value, default) -> bool:
+    """JSON value of the kind of `default`: a number for a number (an int for an int), a string
+    for a string, a list of such for a list."""
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(value, bool) and isinstance(default, bool)
+    if isinstance(default, int):
+        return isinstance(value, int)
+    if isinstance(default, float):
+        return isinstance(value, (int, float)) and math.isfinite(value)
+    if isinstance(default, list):
+        return isinstance(value, list) and len(value) == len(default) and all(_same_kind(v, d) for v, d in zip(value, default))
+    return isinstance(value, type(default))
 
 
 def validate_voting(voting: dict, where: str) -> dict:
-    """Checks a complete voting object; raises naming the field."""
-    for key in VOTING_DEFAULTS:
+    """Checks that a voting object has the fields of config/voting.toml, each of its kind; raises
+    naming the field. The rules on the values (odd windows, positive sizes, ...) are Rust's
+    (`VotingParams::validate`), applied whenever `drow` loads the exported model."""
+    if not isinstance(voting, dict):
+        raise DrowTrainError(f"{where}: voting parameters must be an object")
+    unknown = sorted(set(voting) - set(VOTING_DEFAULTS))
+    if unknown:
+        raise DrowTrainError(f"{where}: unknown voting field(s) {unknown}; known: {sorted(VOTING_DEFAULTS)}")
+    for key, default in VOTING_DEFAULTS.items():
         if key not in voting:
             raise DrowTrainError(f"{where}: field '{key}' is missing")
-    for key in ("blur_sigma", "bin_size", "vote_collect_radius"):
-        _positive_number(voting[key], key, where)
-    if isinstance(voting["min_thresh"], bool) or not isinstance(voting["min_thresh"], (int, float)) \
-            or not math.isfinite(voting["min_thresh"]) or voting["min_thresh"] < 0:
-        raise DrowTrainError(f"{where}: field 'min_thresh' must be a number >= 0, got {voting['min_thresh']!r}")
-    win = voting["blur_win"]
-    if isinstance(win, bool) or not isinstance(win, int) or win < 1 or win % 2 == 0:
-        raise DrowTrainError(f"{where}: field 'blur_win' must be an odd positive integer, got {win!r}")
-    weights = voting["class_weights"]
-    if not isinstance(weights, list) or len(weights) != len(CLASSES) - 1:
-        raise DrowTrainError(f"{where}: field 'class_weights' must list {len(CLASSES) - 1} numbers (wc, wa, wp)")
-    for index, weight in enumerate(weights):
-        _positive_number(weight, f"class_weights[{index}]", where)
+        if not _same_kind(voting[key], default):
+            raise DrowTrainError(f"{where}: field '{key}' must be like {default!r} (config/voting.toml), got {voting[key]!r}")
     return voting
 
 
@@ -75,9 +88,6 @@ def load_voting(path: str | None) -> dict:
         raise DrowTrainError(f"{path}: line {err.lineno} column {err.colno}: invalid JSON: {err.msg}") from None
     if not isinstance(override, dict):
         raise DrowTrainError(f"{path}: must be a JSON object of voting parameters")
-    unknown = sorted(set(override) - set(VOTING_DEFAULTS))
-    if unknown:
-        raise DrowTrainError(f"{path}: unknown voting field(s) {unknown}; known: {sorted(VOTING_DEFAULTS)}")
     voting.update(override)
     return validate_voting(voting, path)
 

@@ -27,6 +27,8 @@ FUSIONS = ("none", "early", "late")
 NUM_CLASSES = 4
 LEAKY_SLOPE = 0.1
 STAGE_CHANNELS = ((64, 64, 128), (128, 128, 256), (256, 256, 512), (256, 128))
+# Stages 1-3 each halve the cutout (max-pooling by 2): fewer samples leave nothing to pool.
+MIN_SAMPLES = 8
 
 
 def conv_bn_leaky(in_channels: int, out_channels: int) -> nn.Sequential:

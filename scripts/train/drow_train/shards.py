@@ -31,6 +31,7 @@ CUTOUT_FIELDS = {
     "variant": str,
     "odometry": str,
 }
+# The names Rust's `Variant` and `Odometry` serialise to: the format's vocabulary.
 CUTOUT_CHOICES = {"variant": ("fixed", "naive"), "odometry": ("none", "rotation")}
 # Rows checked at once when scanning values, so huge memory-mapped shards stay cheap.
 _CHECK_CHUNK = 1 << 16
@@ -102,7 +103,10 @@ def _read_manifest(root: str) -> dict:
 
 
 def validate_cutout(cutout: object, where: str) -> dict:
-    """Checks a manifest `cutout` object (also embedded verbatim in model metadata)."""
+    """Checks that a manifest `cutout` object (also embedded verbatim in model metadata) has the
+    fields of the format, each of its type and vocabulary. The rules on the values are Rust's
+    (`CutoutParams::validate`), which `drow dataset export` applied when it wrote the manifest and
+    `drow` applies again to every model it loads; the network's own need is `model.MIN_SAMPLES`."""
     if not isinstance(cutout, dict):
         raise _fail(where, "field 'cutout' must be an object")
     for key, kind in CUTOUT_FIELDS.items():
@@ -120,8 +124,6 @@ def validate_cutout(cutout: object, where: str) -> dict:
     for key, choices in CUTOUT_CHOICES.items():
         if cutout[key] not in choices:
             raise _fail(where, f"field 'cutout.{key}' must be one of {list(choices)}, got {cutout[key]!r}")
-    if cutout["time_steps"] < 1 or cutout["samples"] < 8:
-        raise _fail(where, "field 'cutout': need time_steps >= 1 and samples >= 8")
     return cutout
 
 

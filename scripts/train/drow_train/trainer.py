@@ -18,7 +18,7 @@ import torch.nn.functional as F
 from . import DrowTrainError, artifacts, evaluate
 from .augment import augment_batch
 from .metadata import build_metadata, default_name, load_voting
-from .model import Drow3, network_config, parameter_count
+from .model import MIN_SAMPLES, Drow3, network_config, parameter_count
 from .shards import Pool, load_shards, split_data, subsampled, truncated
 
 CHECKPOINT_FORMAT = "drow-checkpoint/1"
@@ -159,6 +159,8 @@ def train(options: TrainOptions) -> dict:
     if len(pool) == 0:
         raise DrowTrainError(f"{options.shards}: the training shards hold no cutouts")
     time_steps = train_set.time_steps
+    if train_set.samples < MIN_SAMPLES:
+        raise DrowTrainError(f"{options.shards}: cutouts of {train_set.samples} samples; the DROW3 network needs at least {MIN_SAMPLES}")
     fusion = options.fusion or ("none" if time_steps == 1 else "late")
     name = options.name or default_name(fusion, time_steps)
     steps = options.steps if options.steps is not None else default_steps(options, time_steps)

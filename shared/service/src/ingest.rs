@@ -243,45 +243,57 @@ impl ScanSource for SimSource {
     }
 }
 
-/// Which source to replay and how — the `[source]` table of a launch config and the
-/// source options of `scan-ingest`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Which source to replay and how — the `[source]` table of a launch config and, flag for field,
+/// the source options of `scan-ingest` (`--kind bag --path x.bag --topic /scan --loop`): clap
+/// derives the flags from this struct and [`SourceConfig::to_args`] writes them from its serde
+/// fields, so the two cannot drift apart.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
     /// `sequence` (a DROW-format recording), `bag` (ROS1 bag) or `sim` (live simulator).
+    #[arg(long, value_enum, default_value = "sequence")]
     pub kind: SourceKind,
     /// Sequence prefix (or its `.csv`) or bag file; relative to the working directory.
     /// Not used by `sim`.
     #[serde(default)]
-    pub path: PathBuf,
-    /// Sim: world preset or TOML file (default care-home-aisle).
+    #[arg(long)]
+    pub path: Option<PathBuf>,
+    /// Sim: world preset (care-home-aisle, office, open-hall) or world TOML (default care-home-aisle).
     #[serde(default)]
+    #[arg(long)]
     pub world: Option<String>,
-    /// Sim: sensor profile name or TOML file (default: the config's sensor).
+    /// Sim: sensor profile name or TOML file (default: the sensor).
     #[serde(default)]
+    #[arg(long)]
     pub profile: Option<String>,
     /// Sim: seed (default 0).
     #[serde(default)]
+    #[arg(long)]
     pub seed: Option<u64>,
     /// Bag: the `sensor_msgs/LaserScan` topic.
     #[serde(default)]
+    #[arg(long)]
     pub topic: Option<String>,
     /// Bag: the `nav_msgs/Odometry` topic (default: the bag's first, if any).
     #[serde(default)]
+    #[arg(long)]
     pub odom_topic: Option<String>,
     /// Replay speed factor over the recorded pace (default 1).
     #[serde(default)]
+    #[arg(long)]
     pub speed: Option<f64>,
     /// Replay as fast as the pipeline takes it.
     #[serde(default)]
+    #[arg(long)]
     pub fast: bool,
     /// Start over at the end.
     #[serde(default, rename = "loop")]
+    #[arg(long = "loop")]
     pub looping: bool,
 }
 
 /// Kinds of [`SourceConfig`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum SourceKind {
     /// A DROW-format sequence.
@@ -308,7 +320,7 @@ impl SourceConfig {
         if self.kind == SourceKind::Sim && (self.topic.is_some() || self.odom_topic.is_some() || self.looping) {
             return Err(Error::config(what, "source: kind = \"sim\" is endless and takes no topic, odom_topic or loop"));
         }
-        if self.kind != SourceKind::Sim && self.path.as_os_str().is_empty() {
+        if self.kind != SourceKind::Sim && self.path.as_deref().is_none_or(|p| p.as_os_str().is_empty()) {
             return Err(Error::config(what, "source: path = \"...\" is missing"));
         }
         if let Some(s) = self.speed {
@@ -328,47 +340,33 @@ impl SourceConfig {
         }
     }
 
-    /// The `scan-ingest` arguments that select this source.
+    /// The `scan-ingest` arguments that select this source: each set field as its flag.
     pub fn to_args(&self) -> Vec<String> {
-        let mut a = match self.kind {
-            SourceKind::Sequence => vec!["--sequence".to_string(), self.path.display().to_string()],
-            SourceKind::Bag => vec!["--bag".to_string(), self.path.display().to_string()],
-            SourceKind::Sim => vec!["--source".to_string(), "sim".to_string()],
+        let serde_json::Value::Object(fields) = serde_json::to_value(self).expect("a struct of plain fields") else {
+            unreachable!("a struct serialises to an object")
         };
-        for (flag, value) in [("--world", &self.world), ("--profile", &self.profile)] {
-            if let Some(v) = value {
-                a.extend([flag.to_string(), v.clone()]);
+        let mut args = Vec::new();
+        for (name, value) in fields {
+            let flag = format!("--{}", name.replace('_', "-"));
+            match value {
+                serde_json::Value::Null | serde_json::Value::Bool(false) => {}
+                serde_json::Value::Bool(true) => args.push(flag),
+                serde_json::Value::String(s) => args.extend([flag, s]),
+                other => args.extend([flag, other.to_string()]),
             }
         }
-        if let Some(seed) = self.seed {
-            a.extend(["--seed".to_string(), seed.to_string()]);
-        }
-        if let Some(t) = &self.topic {
-            a.extend(["--topic".to_string(), t.clone()]);
-        }
-        if let Some(t) = &self.odom_topic {
-            a.extend(["--odom-topic".to_string(), t.clone()]);
-        }
-        if let Some(s) = self.speed {
-            a.extend(["--speed".to_string(), s.to_string()]);
-        }
-        if self.fast {
-            a.push("--fast".to_string());
-        }
-        if self.looping {
-            a.push("--loop".to_string());
-        }
-        a
+        args
     }
 
     /// Opens the source; `sensor` is the geometry of a sequence without `.sensor.json`, the
     /// rate assumed for bag scans without `scan_time`, and the simulated scanner unless
     /// `profile` names another.
     pub fn open(&self, sensor: &SensorProfile) -> Result<Box<dyn ScanSource>> {
+        let path = || self.path.as_deref().ok_or_else(|| Error::Invalid("source: no path".into()));
         Ok(match self.kind {
-            SourceKind::Sequence => Box::new(SequenceSource::open(&self.path, Some(sensor))?),
+            SourceKind::Sequence => Box::new(SequenceSource::open(path()?, Some(sensor))?),
             SourceKind::Bag => Box::new(BagSource::open(
-                &self.path,
+                path()?,
                 self.topic.as_deref().unwrap_or_default(),
                 self.odom_topic.as_deref(),
                 sensor.rate_hz,
@@ -597,11 +595,22 @@ mod tests {
         assert!(e.contains("expected sensor_msgs/LaserScan"), "{e}");
     }
 
+    /// `args` parsed as `scan-ingest` parses its source options.
+    fn parsed(args: &[String]) -> SourceConfig {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            source: SourceConfig,
+        }
+        <Cli as clap::Parser>::parse_from(std::iter::once("scan-ingest".to_string()).chain(args.iter().cloned())).source
+    }
+
     #[test]
     fn source_config_validates_and_renders_arguments() {
         let c: SourceConfig = toml::from_str("kind = \"bag\"\npath = \"x.bag\"\ntopic = \"/scan\"\nloop = true\nspeed = 2.0").unwrap();
         c.validate(Path::new("l.toml")).unwrap();
-        assert_eq!(c.to_args(), ["--bag", "x.bag", "--topic", "/scan", "--speed", "2", "--loop"]);
+        assert_eq!(c.to_args(), ["--kind", "bag", "--loop", "--path", "x.bag", "--speed", "2.0", "--topic", "/scan"]);
+        assert_eq!(parsed(&c.to_args()), c, "the flags parse back into the same source");
         assert_eq!(c.pacing(), Pacing::Recorded { speed: 2.0 });
         let c: SourceConfig = toml::from_str("kind = \"bag\"\npath = \"x.bag\"").unwrap();
         assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("needs topic"));
@@ -609,7 +618,8 @@ mod tests {
         assert!(e.contains("bogus"), "{e}");
         let c: SourceConfig = toml::from_str("kind = \"sim\"\nworld = \"office\"\nseed = 3").unwrap();
         c.validate(Path::new("l.toml")).unwrap();
-        assert_eq!(c.to_args(), ["--source", "sim", "--world", "office", "--seed", "3"]);
+        assert_eq!(c.to_args(), ["--kind", "sim", "--seed", "3", "--world", "office"]);
+        assert_eq!(parsed(&c.to_args()), c);
         let c: SourceConfig = toml::from_str("kind = \"sim\"\nloop = true").unwrap();
         assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("endless"));
         let c: SourceConfig = toml::from_str("kind = \"sequence\"\nseed = 1\npath = \"x\"").unwrap();

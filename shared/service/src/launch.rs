@@ -359,11 +359,13 @@ struct Slot {
     backoff: Duration,
     next_start: Option<Instant>,
     last_exit: Option<ExitStatus>,
-    /// The last `BINARY: error: ...` line the running child wrote (its stderr thread fills it).
+    /// The last `BINARY: error: ...` (or clap's `error: ...`) line the running child wrote (its
+    /// stderr thread fills it).
     error_line: Arc<Mutex<Option<String>>>,
     /// The thread forwarding the running child's stderr.
     forwarder: Option<std::thread::JoinHandle<()>>,
-    /// The start-up failure (exit [`EXIT_STARTUP`]) of the last runs, and how often in a row.
+    /// The start-up failure (exit [`EXIT_STARTUP`], or 2 for a refused command line) of the
+    /// last runs, and how often in a row.
     startup_failure: Option<(String, u32)>,
 }
 
@@ -371,7 +373,8 @@ impl Slot {
     /// Records an exit; the start-up error, when it is the same as the last
     /// [`STARTUP_ATTEMPTS`] - 1 ones, so that the set must stop.
     fn startup_failed_for_good(&mut self, status: &ExitStatus) -> Option<String> {
-        if status.code() != Some(i32::from(EXIT_STARTUP)) {
+        // 2: the command line was refused (clap's usage error) — no retry changes that either.
+        if !matches!(status.code(), Some(c) if c == i32::from(EXIT_STARTUP) || c == 2) {
             self.startup_failure = None;
             return None;
         }
@@ -422,7 +425,7 @@ fn spawn(plan: &Planned, error_line: &Arc<Mutex<Option<String>>>) -> std::io::Re
             // Keeps draining even when the launcher's own stderr is closed: a child must never
             // block on (or die of) a full log pipe because nobody reads the launcher's output.
             for line in std::io::BufReader::new(stderr).lines().map_while(std::result::Result::ok) {
-                if let Some(error) = line.strip_prefix(&error_prefix) {
+                if let Some(error) = line.strip_prefix(&error_prefix).or_else(|| line.strip_prefix("error: ")) {
                     if let Ok(mut slot) = error_line.lock() {
                         *slot = Some(error.to_string());
                     }
@@ -613,7 +616,7 @@ loop = true
         let args = c.render_args(&c.stages[0], 1).unwrap();
         assert_eq!(
             args,
-            ["--prefix", "front", "--mode", "realtime", "--model", "m.onnx", "--shard=1/2", "--sequence", "data/x", "--loop"]
+            ["--prefix", "front", "--mode", "realtime", "--model", "m.onnx", "--shard=1/2", "--kind", "sequence", "--loop", "--path", "data/x"]
         );
     }
 
@@ -704,6 +707,10 @@ loop = true
         let e = supervise(plans, &policy, Duration::from_secs(2), || start.elapsed() > Duration::from_secs(20)).unwrap_err().to_string();
         assert!(e.contains("broken.0 cannot start") && e.contains("model m.onnx: No such file") && e.contains("3 times"), "{e}");
         assert!(start.elapsed() < Duration::from_secs(5), "stopped at once, not after the deadline: {:?}", start.elapsed());
+        // A refused command line (clap's usage error, exit 2) cannot heal either.
+        let plans = vec![sh("usage.0", "echo \"error: unexpected argument '--bogus' found\" >&2; exit 2")];
+        let e = supervise(plans, &policy, Duration::from_secs(2), || start.elapsed() > Duration::from_secs(20)).unwrap_err().to_string();
+        assert!(e.contains("usage.0 cannot start: unexpected argument '--bogus' found"), "{e}");
     }
 
     #[test]
