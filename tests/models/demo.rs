@@ -20,22 +20,31 @@ fn the_demo_detects_persons_with_the_shipped_int8_model_and_reports_latency() {
     assert!(stdout.contains("latency (ms)") && stdout.contains("detections (by voting-publisher)"), "latency report:\n{stdout}");
 }
 
+/// `drow demo --duration 60` as `configure` sets it up, run until it exits (at most 30 s,
+/// `why` it should stop by then): its status, its stderr and the prefix of its services.
+fn demo_until_it_stops(configure: impl FnOnce(&mut Command), why: &str) -> (std::process::ExitStatus, String, String) {
+    let mut command = Command::new(bin("drow"));
+    command.args(["demo", "--duration", "60"]).stderr(std::process::Stdio::piped());
+    configure(&mut command);
+    let mut demo = command.spawn().expect("drow demo starts");
+    let prefix = format!("demo-{}", demo.id());
+    let stderr = demo.stderr.take().unwrap();
+    let stderr = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
+    let status = wait_with_timeout(&mut demo, Duration::from_secs(30)).expect(why);
+    (status, stderr.join().unwrap(), prefix)
+}
+
 #[test]
 fn a_closed_stdout_ends_the_demo_cleanly_with_its_services_stopped() {
     // `drow demo | head` once the reader has gone: the read end is closed before the start.
     let (reader, writer) = std::io::pipe().expect("pipe");
     drop(reader);
-    let mut demo = Command::new(bin("drow"))
-        .args(["demo", "--duration", "60"])
-        .stdout(writer)
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("drow demo starts");
-    let prefix = format!("demo-{}", demo.id());
-    let stderr = demo.stderr.take().unwrap();
-    let stderr = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
-    let status = wait_with_timeout(&mut demo, Duration::from_secs(30)).expect("drow demo stops once nobody reads its output");
-    let stderr = stderr.join().unwrap();
+    let (status, stderr, prefix) = demo_until_it_stops(
+        |c| {
+            c.stdout(writer);
+        },
+        "drow demo stops once nobody reads its output",
+    );
     assert!(!stderr.contains("panicked"), "drow demo panicked on a closed stdout:\n{stderr}");
     assert!(status.success(), "{status:?}\n{stderr}");
     assert_eq!(processes_with(&prefix), Vec::<u32>::new(), "services of {prefix} outlived the demo");
@@ -45,18 +54,12 @@ fn a_closed_stdout_ends_the_demo_cleanly_with_its_services_stopped() {
 fn a_service_that_cannot_start_stops_the_demo_with_its_error() {
     // ONNX Runtime's library is missing: the inference worker fails the same way at every start.
     let missing = tempfile::tempdir().unwrap().path().join("libonnxruntime.so");
-    let mut demo = Command::new(bin("drow"))
-        .args(["demo", "--duration", "60"])
-        .env("ORT_DYLIB_PATH", &missing)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("drow demo starts");
-    let prefix = format!("demo-{}", demo.id());
-    let stderr = demo.stderr.take().unwrap();
-    let stderr = std::thread::spawn(move || std::io::read_to_string(stderr).unwrap_or_default());
-    let status = wait_with_timeout(&mut demo, Duration::from_secs(30)).expect("drow demo stops long before its 60 s");
-    let stderr = stderr.join().unwrap();
+    let (status, stderr, prefix) = demo_until_it_stops(
+        |c| {
+            c.env("ORT_DYLIB_PATH", &missing).stdout(std::process::Stdio::null());
+        },
+        "drow demo stops long before its 60 s",
+    );
     assert!(!status.success(), "a set that cannot start must fail: {status:?}\n{stderr}");
     let last = stderr.lines().last().unwrap_or_default();
     assert!(

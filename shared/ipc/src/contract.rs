@@ -329,6 +329,11 @@ impl Odometry {
     pub fn from_pose(pose: &Pose) -> Self {
         Self::new(pose.translation.x, pose.translation.y, heading(pose))
     }
+    /// The heading if valid, as sent (the cutouts' odometry rotation uses it as it is, so that a
+    /// replay through the services cuts what `drow detect` cuts, bit for bit).
+    pub fn heading(&self) -> Option<f64> {
+        (self.valid != 0).then_some(self.phi)
+    }
     /// The pose if valid.
     pub fn pose(&self) -> Option<Pose> {
         (self.valid != 0).then(|| pose(self.x, self.y, self.phi))

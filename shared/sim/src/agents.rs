@@ -158,8 +158,7 @@ impl Agent {
     }
 
     fn at(&self, along: f64, left: f64) -> P2 {
-        let (c, s) = (self.heading.cos(), self.heading.sin());
-        (self.pos.0 + c * along - s * left, self.pos.1 + s * along + c * left)
+        super::furniture::to_world(self.pos, self.heading, (along, left))
     }
 
     /// Collision circle: centre and radius.

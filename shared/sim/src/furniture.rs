@@ -88,11 +88,11 @@ pub struct Template {
     pub half: (f64, f64),
 }
 
-/// Rotates by `angle` and moves to `c`.
+/// `p` of a body at `c` turned by `angle`, in the world: the body's pose applied to it.
 #[inline]
 pub fn to_world(c: P2, angle: f64, p: P2) -> P2 {
-    let (s, co) = angle.sin_cos();
-    (c.0 + co * p.0 - s * p.1, c.1 + s * p.0 + co * p.1)
+    let q = drow_core::pose::pose(c.0, c.1, angle) * nalgebra::Point2::new(p.0, p.1);
+    (q.x, q.y)
 }
 
 /// `g` rotated by `angle` and moved to `c`.

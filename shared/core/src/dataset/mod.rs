@@ -223,7 +223,10 @@ pub fn interpolate_pose(odom: &[Odom], t: f64) -> Pose {
         (Some(a), Some(b)) => {
             let span = b.time - a.time;
             let w = if span > 0.0 { (t - a.time) / span } else { 0.0 };
-            crate::pose::interpolate(&a.pose, &b.pose, w)
+            // Rebuilt from (x, y, heading), the form the frame header carries: the offline
+            // detector and the services then see bit-identical poses and headings.
+            let p = crate::pose::interpolate(&a.pose, &b.pose, w);
+            crate::pose::pose(p.translation.x, p.translation.y, crate::pose::heading(&p))
         }
     }
 }

@@ -58,7 +58,7 @@ pub fn run(input: &mut Input<Scans>, output: &mut Output<Cutouts>, params: &Cuto
         }
         let stream = history.as_mut().expect("set above");
         let _span = tracing::debug_span!("cutouts", frame = h.frame).entered();
-        let heading = h.odom.pose().map_or(0.0, |p| drow_core::pose::heading(&p));
+        let heading = h.odom.heading().unwrap_or(0.0);
         if let Err(e) = stream.cutouts.push(ranges, heading) {
             reject(summary, h, &e.to_string());
             return Ok(Flow::Continue);
