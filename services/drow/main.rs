@@ -27,6 +27,8 @@ enum Command {
     Detect(commands::detect::Args),
     /// Score detections against labelled sequences: per-class and agnostic AUC, peak-F1, EER.
     Eval(commands::eval::Args),
+    /// Track detections of every frame over time (identities, velocities); tracks as detections.
+    Track(commands::track::Args),
     /// Tune a model's voting parameters on validation data and write them into its metadata.
     TuneVoting(commands::tune_voting::Args),
     /// Simulate DROW datasets (or print a dataset's statistics with --stats).
@@ -55,6 +57,7 @@ fn main() -> ExitCode {
         Command::Dataset(a) => commands::dataset::run(a),
         Command::Detect(a) => commands::detect::run(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::Track(a) => commands::track::run(a),
         Command::TuneVoting(a) => commands::tune_voting::run(a),
         Command::Sim(a) => commands::sim::run(a),
         Command::Render(a) => commands::render::run(a),

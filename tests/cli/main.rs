@@ -5,3 +5,4 @@ mod cutouts;
 mod eval;
 mod pipes;
 mod sim;
+mod track;

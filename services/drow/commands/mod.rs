@@ -10,4 +10,5 @@ pub mod profile;
 pub mod render;
 pub mod sensors;
 pub mod sim;
+pub mod track;
 pub mod tune_voting;

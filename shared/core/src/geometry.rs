@@ -23,6 +23,12 @@ pub fn drow_to_ros(x: f64, y: f64) -> (f64, f64) {
     (y, -x)
 }
 
+/// ROS sensor frame (x forward, y left) -> DROW cartesian (x right, y forward).
+#[inline]
+pub fn ros_to_drow(x: f64, y: f64) -> (f64, f64) {
+    (-y, x)
+}
+
 /// Offset of a target at `(r_obj, phi_obj)` in the window frame of a beam at `(r_i, phi_i)`.
 #[inline]
 pub fn global_to_win(r_i: f64, phi_i: f64, r_obj: f64, phi_obj: f64) -> (f64, f64) {

@@ -20,7 +20,10 @@
 //! resets the tracks (a warning, counted) instead of corrupting them.
 
 use crate::config::{load_toml, parse_toml};
+use crate::dataset::Sequence;
+use crate::detections::Detection;
 use crate::error::Result;
+use crate::geometry::{drow_to_ros, ros_to_drow};
 use crate::pose::Pose;
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Point2, Vector2, Vector4};
 use pathfinding::prelude::{kuhn_munkres_min, Matrix};
@@ -336,6 +339,101 @@ impl Tracker {
     }
 }
 
+/// One track in one frame, as `drow track` writes it (JSON lines).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrackRecord {
+    /// Sequence file name without extension, and the scan's `seq`.
+    pub sequence: String,
+    pub seq: u64,
+    pub id: u64,
+    pub state: TrackState,
+    /// Position in the sensor frame, DROW convention (x right, y forward), metres.
+    pub x: f64,
+    pub y: f64,
+    /// Position (m) and velocity (m/s) in the odometry frame.
+    pub x_odom: f64,
+    pub y_odom: f64,
+    pub vx: f64,
+    pub vy: f64,
+    /// Smoothed class distribution, and the score ([the module](self)).
+    pub probs: [f64; 4],
+    pub score: f64,
+    /// Supported frames, and seconds since the track was born.
+    pub hits: u32,
+    pub age_s: f64,
+}
+
+impl TrackRecord {
+    /// The track as a detection that `drow eval` scores: its position, and its smoothed class
+    /// distribution with the foreground scaled by support and motion (so each class's score is
+    /// its probability times the evidence), the rest on the background.
+    pub fn as_detection(&self) -> Detection {
+        let foreground = 1.0 - self.probs[0];
+        let evidence = if foreground > 0.0 { self.score / foreground } else { 0.0 };
+        let mut probs = self.probs.map(|p| p * evidence);
+        probs[0] = 1.0 - probs[1..].iter().sum::<f64>();
+        Detection { sequence: self.sequence.clone(), seq: self.seq, x: self.x, y: self.y, probs, votes: None }
+    }
+}
+
+/// How [`track_sequence`] went.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SequenceReport {
+    pub frames: usize,
+    /// Frames of the sequence that had detections in the input.
+    pub frames_with_detections: usize,
+    pub tracks: u64,
+    pub resets: u64,
+    pub skipped: usize,
+}
+
+/// Tracks every scan of `seq` (its time stamps, and its odometry where it has one) through the
+/// detections of its frames (`detections`: DROW-frame positions, any order, frames without one
+/// are frames with nothing seen); one record per track and frame.
+pub fn track_sequence(seq: &Sequence, detections: &[&Detection], params: &TrackerParams) -> Result<(Vec<TrackRecord>, SequenceReport)> {
+    let mut by_row: Vec<Vec<TrackInput>> = vec![Vec::new(); seq.scans.len()];
+    for d in detections {
+        let row = seq
+            .row_of_seq(d.seq)
+            .ok_or_else(|| crate::Error::Invalid(format!("{}: a detection of seq {} names no scan of the sequence", seq.name, d.seq)))?;
+        let (x, y) = drow_to_ros(d.x, d.y);
+        by_row[row].push(TrackInput { x, y, probs: d.probs });
+    }
+    let mut tracker = Tracker::new(params.clone())?;
+    let mut report = SequenceReport { frames: seq.scans.len(), ..Default::default() };
+    let mut out = Vec::new();
+    for (row, dets) in by_row.iter().enumerate() {
+        let scan = &seq.scans[row];
+        let pose = seq.pose_at(row).unwrap_or_else(Pose::identity);
+        report.frames_with_detections += usize::from(!dets.is_empty());
+        report.skipped += tracker.update(scan.time, &pose, dets).skipped;
+        for t in tracker.tracks() {
+            let (p, _) = t.in_sensor_frame(&pose);
+            let (x, y) = ros_to_drow(p.x, p.y);
+            let (po, v) = (t.position(), t.velocity());
+            out.push(TrackRecord {
+                sequence: seq.name.clone(),
+                seq: scan.seq,
+                id: t.id,
+                state: t.state,
+                x,
+                y,
+                x_odom: po.x,
+                y_odom: po.y,
+                vx: v.x,
+                vy: v.y,
+                probs: t.probs,
+                score: t.score,
+                hits: t.hits,
+                age_s: scan.time - t.born_s,
+            });
+        }
+    }
+    report.tracks = tracker.next_id - 1;
+    report.resets = tracker.resets;
+    Ok((out, report))
+}
+
 /// Constant-velocity prediction over `dt` seconds with white-noise acceleration `q` (m/s^2).
 fn predict(track: &mut Track, dt: f64, q: f64) {
     if dt <= 0.0 {
@@ -503,4 +601,33 @@ mod tests {
         let r = t.update(1.0, &Pose::identity(), &[TrackInput { x: 1.0, y: 1.0, probs: [0.95, 0.0, 0.0, 0.05] }]);
         assert_eq!(r.started, 0);
     }
+
+    #[test]
+    fn a_sequence_is_tracked_frame_by_frame_and_confirmed_tracks_read_as_detections() {
+        use crate::dataset::Scan;
+        let sensor = crate::sensor::SensorProfile::drow_s300();
+        let scans: Vec<Scan> = (0..20).map(|k| Scan { seq: 100 + k, time: k as f64 * 0.08, ranges: vec![5.0; sensor.n_beams] }).collect();
+        let seq = Sequence { name: "walk".into(), prefix: "walk".into(), sensor, scans, labels: Default::default(), odom: None };
+        // A person walking to the right (DROW x) 2 m ahead; frames 5 and 6 saw nothing.
+        let dets: Vec<Detection> = (0..20u64)
+            .filter(|k| !(5..7).contains(k))
+            .map(|k| Detection { sequence: "walk".into(), seq: 100 + k, x: 0.1 * k as f64, y: 2.0, probs: [0.2, 0.0, 0.0, 0.8], votes: None })
+            .collect();
+        let refs: Vec<&Detection> = dets.iter().collect();
+        let (records, report) = track_sequence(&seq, &refs, &params()).unwrap();
+        assert_eq!((report.frames, report.frames_with_detections, report.tracks, report.resets), (20, 18, 1, 0));
+        assert_eq!(records.len(), 20, "one track in every frame, coasting through the gap");
+        let last = records.last().unwrap();
+        assert_eq!((last.seq, last.id, last.state), (119, 1, TrackState::Confirmed));
+        assert!((last.x - 1.9).abs() < 0.05 && (last.y - 2.0).abs() < 0.05, "{last:?}");
+        // DROW x right is odometry -y here (no odometry: the sensor frame, ROS convention).
+        assert!((last.vy + 1.25).abs() < 0.15 && last.vx.abs() < 0.15, "{last:?}");
+        let d = last.as_detection();
+        assert!((d.probs.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!((d.probs[3] - last.score * last.probs[3] / (1.0 - last.probs[0])).abs() < 1e-12);
+        let bad = [Detection { seq: 7, ..dets[0].clone() }];
+        let e = track_sequence(&seq, &[&bad[0]], &params()).unwrap_err().to_string();
+        assert!(e.contains("walk") && e.contains("seq 7"), "{e}");
+    }
+
 }
