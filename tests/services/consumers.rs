@@ -42,7 +42,7 @@ fn the_rust_and_python_consumers_receive_detections() {
     });
     let rust = {
         let prefix = prefix.clone();
-        std::thread::spawn(move || consumer_example::run(consumer_example::Args { prefix, mode: Mode::Realtime, count: 3 }))
+        std::thread::spawn(move || consumer_example::run(consumer_example::Args { prefix, mode: Mode::Realtime, count: 3, timeout: 20.0 }))
     };
     let rust_result = rust.join().unwrap();
     let py_out = py.map(|mut child| {

@@ -1,7 +1,7 @@
 //! A consumer of a running DROW service set: subscribes to `drow/<prefix>/detections` and prints
 //! every frame's detections (ROS frame: x forward, y left).
 //!
-//! `cargo run --example consumer -- --prefix demo-1234 [--mode realtime] [--count N]`
+//! `cargo run --example consumer -- --prefix demo-1234 [--mode realtime] [--count N] [--timeout S]`
 //!
 //! This is the whole recipe of docs/services.md: a `StageNode` of `Stage::External`, an input of
 //! the `Detections` topic, and `next()` in a loop; the payload is read in place from shared memory.
@@ -24,6 +24,9 @@ pub struct Args {
     /// Exit after this many frames (0: until Ctrl-C).
     #[arg(long, default_value_t = 0)]
     pub count: u64,
+    /// Give up (an error) when no frame arrived for this long, seconds (0: wait for ever).
+    #[arg(long, default_value_t = 0.0)]
+    pub timeout: f64,
 }
 
 const CLASSES: [&str; 4] = ["background", "wheelchair", "walker", "person"];
@@ -33,7 +36,11 @@ pub fn run(args: Args) -> drow_core::Result<()> {
     let node = StageNode::new(Stage::External, &args.prefix, TransportOptions::with_mode(args.mode))?;
     let mut detections = node.input::<Detections>()?;
     let mut frames = 0;
+    let mut last = std::time::Instant::now();
     while args.count == 0 || frames < args.count {
+        if args.timeout > 0.0 && last.elapsed().as_secs_f64() > args.timeout {
+            return Err(drow_core::Error::Invalid(format!("no detections on drow/{}/detections for {} s", args.prefix, args.timeout)));
+        }
         match detections.next(Duration::from_millis(200))? {
             Next::Frame(frame) => {
                 let h = frame.header();
@@ -46,6 +53,7 @@ pub fn run(args: Args) -> drow_core::Result<()> {
                 let e2e_ms = h.latency_to(Stage::VotingPublisher).unwrap_or(0) as f64 * 1e-6;
                 println!("frame {} seq {} [{}] {} detections, {e2e_ms:.1} ms: {}", h.frame, h.seq, h.frame_id.as_str(), frame.payload().len(), items.join("; "));
                 frames += 1;
+                last = std::time::Instant::now();
             }
             Next::EndOfStream(h) => println!("end of stream after {} frames", h.frame),
             Next::Timeout => {}
