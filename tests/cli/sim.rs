@@ -36,7 +36,7 @@ fn same_arguments_give_byte_identical_files() {
     sim(b.path(), 3, 120, &["--profile", "mix"]);
     let mut names: Vec<_> = std::fs::read_dir(a.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     names.sort();
-    assert_eq!(names.len(), 3 * 7, "csv wp wc wa odom2 sensor.json sim.json per sequence: {names:?}");
+    assert_eq!(names.len(), 3 * 8, "csv wp wc wa odom2 sensor.json sim.json ids.jsonl per sequence: {names:?}");
     for n in &names {
         assert_eq!(std::fs::read(a.path().join(n)).unwrap(), std::fs::read(b.path().join(n)).unwrap(), "{n:?} differs");
     }

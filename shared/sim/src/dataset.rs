@@ -1,7 +1,7 @@
 //! Simulated DROW v2 datasets: sequences of [`Simulator`] frames written with
 //! [`Sequence::save`], flat or split into `train/ val/ test/` with disjoint worlds.
 
-use drow_core::dataset::{with_ext, Scan, Sequence};
+use drow_core::dataset::{with_ext, write_ids, FrameIds, Scan, Sequence};
 use drow_core::error::{Error, Result};
 use drow_core::sensor::SensorProfile;
 use serde::{Deserialize, Serialize};
@@ -81,22 +81,23 @@ pub fn sequence_seed(seed: u64, split: u64, index: u64) -> u64 {
 
 /// Simulates `frames` scans and packs them as a [`Sequence`] named `name` (labels on the
 /// frames `policy` picks, odometry on every frame).
-pub fn simulate_sequence(name: &str, world: &WorldConfig, profile: &SensorProfile, seed: u64, frames: usize, policy: LabelPolicy) -> (Sequence, bool) {
+pub fn simulate_sequence(name: &str, world: &WorldConfig, profile: &SensorProfile, seed: u64, frames: usize, policy: LabelPolicy) -> (Sequence, BTreeMap<u64, FrameIds>, bool) {
     let mut sim = Simulator::new(world, profile.clone(), seed).with_label_policy(policy);
     let driving = sim.robot().driving;
     let mut scans = Vec::with_capacity(frames);
     let mut odom = Vec::with_capacity(frames);
-    let mut labels = BTreeMap::new();
+    let (mut labels, mut ids) = (BTreeMap::new(), BTreeMap::new());
     for _ in 0..frames {
         let f = sim.step();
         if f.labelled {
             labels.insert(f.seq, f.labels);
+            ids.insert(f.seq, f.ids);
         }
         odom.push(f.odom);
         scans.push(Scan { seq: f.seq, time: f.time, ranges: f.ranges });
     }
     let seq = Sequence { name: name.to_string(), prefix: PathBuf::from(name), sensor: profile.clone(), scans, labels, odom: Some(odom) };
-    (seq, driving)
+    (seq, ids, driving)
 }
 
 /// One sequence to make.
@@ -186,8 +187,9 @@ pub fn write_dataset(spec: &DatasetSpec) -> Result<Vec<PathBuf>> {
 
 fn write_one(spec: &DatasetSpec, job: &Job) -> Result<()> {
     let name = job.prefix.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let (seq, driving) = simulate_sequence(&name, &spec.world, &job.profile, job.seed, spec.frames, spec.policy);
+    let (seq, ids, driving) = simulate_sequence(&name, &spec.world, &job.profile, job.seed, spec.frames, spec.policy);
     seq.save(&job.prefix)?;
+    write_ids(&with_ext(&job.prefix, "ids.jsonl"), &ids)?;
     let info = SimInfo {
         world: spec.world.name.clone(),
         world_seed: job.seed,
@@ -234,7 +236,7 @@ mod tests {
         let pa = write_dataset(&spec(a.path(), false)).unwrap();
         write_dataset(&spec(b.path(), false)).unwrap();
         for prefix in &pa {
-            for ext in ["csv", "wp", "wc", "wa", "odom2", "sensor.json", "sim.json"] {
+            for ext in ["csv", "wp", "wc", "wa", "odom2", "sensor.json", "sim.json", "ids.jsonl"] {
                 let fa = with_ext(prefix, ext);
                 let fb = b.path().join(fa.strip_prefix(a.path()).unwrap());
                 assert_eq!(std::fs::read(&fa).unwrap(), std::fs::read(&fb).unwrap(), "{}", fa.display());
@@ -258,7 +260,31 @@ mod tests {
             assert_eq!(s.sensor.n_beams, if k % 2 == 0 { 450 } else { 768 }, "profiles alternate");
             assert_eq!(s.labels.keys().copied().collect::<Vec<_>>(), vec![0, 5, 10, 15, 20, 25, 30, 35]);
             assert_eq!(s.odom.as_ref().unwrap().len(), 40);
+            assert_eq!(s.identities().unwrap().unwrap().len(), s.labels.len(), "identities of every labelled frame");
         }
+    }
+
+    #[test]
+    fn identities_follow_each_body_from_frame_to_frame() {
+        let policy = LabelPolicy::every(1);
+        let (seq, ids, _) = simulate_sequence("ids", &WorldConfig::care_home(), &SensorProfile::drow_s300(), 3, 60, policy);
+        let persons: Vec<(u64, (f64, f64))> = seq
+            .labels
+            .iter()
+            .flat_map(|(s, l)| ids[s].persons.iter().copied().zip(l.persons.iter().map(|&(r, phi)| drow_core::geometry::rphi_to_xy(r, phi))).map(move |p| (*s, p)))
+            .map(|(s, (id, xy))| (s * 1000 + id, xy))
+            .collect();
+        assert!(persons.len() > 30, "people in the care home: {}", persons.len());
+        // The same identity in consecutive frames moves at walking speed at most.
+        let by_key: BTreeMap<u64, (f64, f64)> = persons.iter().copied().collect();
+        let mut pairs = 0;
+        for (key, (x, y)) in &by_key {
+            if let Some((nx, ny)) = by_key.get(&(key + 1000)) {
+                pairs += 1;
+                assert!((nx - x).hypot(ny - y) < 0.3, "identity {} jumped {:.2} m in one scan", key % 1000, (nx - x).hypot(ny - y));
+            }
+        }
+        assert!(pairs > 20, "identities recur from frame to frame: {pairs} pairs");
     }
 
     #[test]

@@ -28,7 +28,7 @@ pub use drow_core::pose::Pose;
 pub use robot::Robot;
 pub use world::World;
 
-use drow_core::dataset::{FrameLabels, Odom};
+use drow_core::dataset::{FrameIds, FrameLabels, Odom};
 use drow_core::geometry::rphi_to_xy;
 use drow_core::pose::{heading, wrap_angle};
 use drow_core::sensor::{is_no_return, SensorProfile};
@@ -52,6 +52,9 @@ pub struct SimFrame {
     pub pose: Pose,
     /// Every object the scan sees, in the sensor frame, whether or not the frame is annotated.
     pub labels: FrameLabels,
+    /// Their identities (the owner id of the body, the same in every frame), aligned with
+    /// `labels`.
+    pub ids: FrameIds,
     /// Whether the annotation protocol labels this frame.
     pub labelled: bool,
 }
@@ -164,7 +167,7 @@ impl Simulator {
 
         self.specs.clear();
         self.crowd.label_specs(&mut self.specs);
-        let labels = visible_labels(&self.specs, pose, &self.profile, &ranges, &self.owners, self.policy.min_returns);
+        let (labels, ids) = visible_labels(&self.specs, pose, &self.profile, &ranges, &self.owners, self.policy.min_returns);
 
         let time = self.frame as f64 / self.profile.rate_hz;
         let frame = SimFrame {
@@ -174,6 +177,7 @@ impl Simulator {
             odom: Odom { seq: self.frame, time, pose: self.robot.odom.pose },
             pose,
             labels,
+            ids,
             labelled: self.policy.is_labelled(self.frame),
         };
         self.advance(1.0 / self.profile.rate_hz, time);
@@ -196,8 +200,9 @@ impl Simulator {
 
 /// The labels of the objects the scan sees: a label needs `min_returns` returns of its own
 /// shapes within its class radius of its centre (and its companion seen, for walkers).
-/// Positions are polar `(r, phi)` in the sensor frame of `pose`.
-pub fn visible_labels(specs: &[LabelSpec], pose: Pose, sensor: &SensorProfile, ranges: &[f32], owners: &[u32], min_returns: usize) -> FrameLabels {
+/// Positions are polar `(r, phi)` in the sensor frame of `pose`; beside them, each label's
+/// identity (its owner id).
+pub fn visible_labels(specs: &[LabelSpec], pose: Pose, sensor: &SensorProfile, ranges: &[f32], owners: &[u32], min_returns: usize) -> (FrameLabels, FrameIds) {
     let polar: Vec<(f64, f64)> = specs
         .iter()
         .map(|spec| {
@@ -231,14 +236,15 @@ pub fn visible_labels(specs: &[LabelSpec], pose: Pose, sensor: &SensorProfile, r
             count >= min_returns
         })
         .collect();
-    let mut labels = FrameLabels::default();
+    let (mut labels, mut ids) = (FrameLabels::default(), FrameIds::default());
     for ((spec, &ok), &p) in specs.iter().zip(&seen).zip(&polar) {
         let companion = spec.needs.is_none_or(|o| specs.iter().zip(&seen).any(|(s, &k)| s.owner == o && k));
         if ok && companion {
             labels.of_mut(spec.class).push(p);
+            ids.of_mut(spec.class).push(u64::from(spec.owner));
         }
     }
-    labels
+    (labels, ids)
 }
 
 #[cfg(test)]

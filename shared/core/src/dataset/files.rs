@@ -6,7 +6,7 @@ use crate::sensor::{is_no_return, SensorProfile, NO_RETURN};
 use std::fmt::Write as _;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
-use super::{Odom, Polar, Scan};
+use super::{FrameIds, Odom, Polar, Scan};
 
 fn open_lines(path: &Path) -> Result<impl Iterator<Item = (usize, Result<String>)> + '_> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
@@ -149,4 +149,41 @@ pub fn write_odom(path: &Path, odom: &[Odom]) -> Result<()> {
         writeln!(s, "{},{:.6},{:.9},{:.9},{:.9}", o.seq, o.time, t.x, t.y, heading(&o.pose)).unwrap();
     }
     write_file(path, &s)
+}
+
+/// One line of a `NAME.ids.jsonl`: the identities of a labelled frame's annotations, in the
+/// order of its `.wc`, `.wa` and `.wp` lists.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct IdsLine {
+    seq: u64,
+    wc: Vec<u64>,
+    wa: Vec<u64>,
+    wp: Vec<u64>,
+}
+
+/// Writes the identities of the labelled frames (`drow sim`'s tracking ground truth).
+pub fn write_ids(path: &Path, ids: &std::collections::BTreeMap<u64, FrameIds>) -> Result<()> {
+    let mut s = String::new();
+    for (seq, f) in ids {
+        let line = IdsLine { seq: *seq, wc: f.wheelchairs.clone(), wa: f.walkers.clone(), wp: f.persons.clone() };
+        s.push_str(&serde_json::to_string(&line).expect("plain data serialises"));
+        s.push('\n');
+    }
+    write_file(path, &s)
+}
+
+/// Reads a `NAME.ids.jsonl`; errors name the line.
+pub fn read_ids(path: &Path) -> Result<std::collections::BTreeMap<u64, FrameIds>> {
+    let mut out = std::collections::BTreeMap::new();
+    for (line_no, line) in open_lines(path)? {
+        let line = line?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let l: IdsLine = serde_json::from_str(&line).map_err(|e| Error::parse(path, line_no, "identities", e.to_string()))?;
+        if out.insert(l.seq, FrameIds { wheelchairs: l.wc, walkers: l.wa, persons: l.wp }).is_some() {
+            return Err(Error::parse(path, line_no, "seq", format!("frame {} listed twice", l.seq)));
+        }
+    }
+    Ok(out)
 }

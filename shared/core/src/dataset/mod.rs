@@ -75,16 +75,30 @@ pub struct Odom {
 /// Polar position `(r, phi)` of an annotated object centre.
 pub type Polar = (f64, f64);
 
-/// The annotations of one labelled frame, by class.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct FrameLabels {
-    pub wheelchairs: Vec<Polar>,
-    pub walkers: Vec<Polar>,
-    pub persons: Vec<Polar>,
+/// Something per annotation of one frame, by class: its position ([`FrameLabels`]) or its
+/// identity ([`FrameIds`]), in the label files' order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PerClass<T> {
+    pub wheelchairs: Vec<T>,
+    pub walkers: Vec<T>,
+    pub persons: Vec<T>,
 }
 
-impl FrameLabels {
-    pub fn of(&self, class: Class) -> &[Polar] {
+impl<T> Default for PerClass<T> {
+    fn default() -> Self {
+        PerClass { wheelchairs: Vec::new(), walkers: Vec::new(), persons: Vec::new() }
+    }
+}
+
+/// The annotations of one labelled frame, by class.
+pub type FrameLabels = PerClass<Polar>;
+
+/// The identities of one frame's annotations, by class, aligned with its [`FrameLabels`]: the
+/// ground truth of tracking, which `drow sim` writes beside the DROW files (`NAME.ids.jsonl`).
+pub type FrameIds = PerClass<u64>;
+
+impl<T: Copy> PerClass<T> {
+    pub fn of(&self, class: Class) -> &[T] {
         match class {
             Class::Wheelchair => &self.wheelchairs,
             Class::Walker => &self.walkers,
@@ -92,7 +106,7 @@ impl FrameLabels {
             Class::Background => &[],
         }
     }
-    pub fn of_mut(&mut self, class: Class) -> &mut Vec<Polar> {
+    pub fn of_mut(&mut self, class: Class) -> &mut Vec<T> {
         match class {
             Class::Wheelchair => &mut self.wheelchairs,
             Class::Walker => &mut self.walkers,
@@ -100,7 +114,7 @@ impl FrameLabels {
         }
     }
     /// All annotations with their class.
-    pub fn iter(&self) -> impl Iterator<Item = (Class, Polar)> + '_ {
+    pub fn iter(&self) -> impl Iterator<Item = (Class, T)> + '_ {
         Class::FOREGROUND.into_iter().flat_map(move |c| self.of(c).iter().map(move |p| (c, *p)))
     }
     pub fn is_empty(&self) -> bool {
@@ -181,6 +195,29 @@ impl Sequence {
         let json = with_ext(prefix, "sensor.json");
         let text = serde_json::to_string_pretty(&self.sensor.to_sensor_json()).expect("serialisable");
         std::fs::write(&json, text + "\n").map_err(|e| Error::io(&json, e))
+    }
+
+    /// The identities of the annotations (`PREFIX.ids.jsonl`, which `drow sim` writes), checked
+    /// against the labels: `None` where the file is absent (real recordings).
+    pub fn identities(&self) -> Result<Option<BTreeMap<u64, FrameIds>>> {
+        let path = with_ext(&self.prefix, "ids.jsonl");
+        if !path.exists() {
+            return Ok(None);
+        }
+        let ids = read_ids(&path)?;
+        for (seq, labels) in &self.labels {
+            let frame = ids.get(seq);
+            for class in Class::FOREGROUND {
+                let n = frame.map_or(0, |f| f.of(class).len());
+                if n != labels.of(class).len() {
+                    return Err(Error::format(
+                        &path,
+                        format!("frame {seq}: {n} {class:?} identities for {} labels", labels.of(class).len()),
+                    ));
+                }
+            }
+        }
+        Ok(Some(ids))
     }
 
     /// Row index of the scan with this `seq`.
@@ -340,7 +377,22 @@ mod tests {
         assert_eq!(t.scans, s.scans);
         assert_eq!(t.labels, s.labels);
         assert_eq!(t.odom, s.odom);
-        assert_eq!(resolve_prefixes(&[dir.path().join("copy")]).unwrap(), vec![out]);
+        assert_eq!(resolve_prefixes(&[dir.path().join("copy")]).unwrap(), vec![out.clone()]);
+
+        // Identities: absent for a real recording, read and checked against the labels.
+        assert_eq!(t.identities().unwrap(), None);
+        let ids: BTreeMap<u64, FrameIds> = t.labels.iter().map(|(s, l)| (*s, FrameIds { persons: (0..l.persons.len() as u64).collect(), ..Default::default() })).collect();
+        let path = with_ext(&out, "ids.jsonl");
+        write_ids(&path, &ids).unwrap();
+        assert_eq!(t.identities().unwrap(), Some(ids.clone()));
+        let mut short = ids;
+        short.values_mut().next().unwrap().persons.pop();
+        write_ids(&path, &short).unwrap();
+        let e = t.identities().unwrap_err().to_string();
+        assert!(e.contains("b.ids.jsonl") && e.contains("Person identities for 2 labels"), "{e}");
+        std::fs::write(&path, "{\"seq\": 1}\n").unwrap();
+        let e = t.identities().unwrap_err().to_string();
+        assert!(e.contains("b.ids.jsonl:1"), "{e}");
     }
 
     #[test]
