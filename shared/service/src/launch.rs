@@ -359,7 +359,7 @@ struct Slot {
     backoff: Duration,
     next_start: Option<Instant>,
     last_exit: Option<ExitStatus>,
-    /// The last `BINARY: error: ...` (or clap's `error: ...`) line the running child wrote (its
+    /// The last `BINARY: error: ...` (or clap's `error: ...`) line the current run wrote (its
     /// stderr thread fills it).
     error_line: Arc<Mutex<Option<String>>>,
     /// The thread forwarding the running child's stderr.
@@ -373,6 +373,7 @@ impl Slot {
     /// Records an exit; the start-up error, when it is the same as the last
     /// [`STARTUP_ATTEMPTS`] - 1 ones, so that the set must stop.
     fn startup_failed_for_good(&mut self, status: &ExitStatus) -> Option<String> {
+        let forwarder = self.forwarder.take();
         // 2: the command line was refused (clap's usage error) — no retry changes that either.
         if !matches!(status.code(), Some(c) if c == i32::from(EXIT_STARTUP) || c == 2) {
             self.startup_failure = None;
@@ -380,7 +381,7 @@ impl Slot {
         }
         // The child's last lines may still be in its pipe: give the forwarder a moment to read
         // them (it ends when the pipe closes; a grandchild could hold it open, so not forever).
-        if let Some(forwarder) = self.forwarder.take() {
+        if let Some(forwarder) = forwarder {
             let deadline = Instant::now() + Duration::from_millis(200);
             while !forwarder.is_finished() && Instant::now() < deadline {
                 std::thread::sleep(Duration::from_millis(2));
@@ -514,6 +515,8 @@ pub fn supervise(
                 }
             } else if slot.next_start.is_some_and(|t| now >= t) {
                 slot.next_start = None;
+                // A fresh error slot per run: the last run's forwarder may still be draining.
+                slot.error_line = Arc::default();
                 match spawn(&slot.plan, &slot.error_line) {
                     Ok((child, forwarder)) => {
                         slot.forwarder = forwarder;
