@@ -4,7 +4,7 @@
     .venv/bin/python examples/python/consumer.py --prefix demo-1234 [--mode realtime] [--count N]
 
 Needs only the iceoryx2 Python bindings (PyPI `iceoryx2==0.10.0`). The ctypes structures below
-mirror the `#[repr(C)]` header and record of `drow::contract` (contract version 1); their sizes
+mirror the `#[repr(C)]` header and record of `drow_ipc::contract` (contract version 1); their sizes
 are checked at start, and the service's `drow.contract` attribute is required, so a consumer of
 another contract version is refused instead of misreading memory. See docs/services.md.
 """
@@ -60,7 +60,7 @@ class StageRecord(ctypes.Structure):
 
 
 class FrameHeader(ctypes.Structure):
-    """`drow::contract::FrameHeader`, the user header of every sample."""
+    """`drow_ipc::contract::FrameHeader`, the user header of every sample."""
 
     _fields_ = [
         ("contract_version", ctypes.c_uint32),
@@ -82,7 +82,7 @@ class FrameHeader(ctypes.Structure):
 
 
 class DetectionRecord(ctypes.Structure):
-    """`drow::contract::DetectionRecord`: DROW x/y (x right, y forward), ROS x/y (x forward, y left)."""
+    """`drow_ipc::contract::DetectionRecord`: DROW x/y (x right, y forward), ROS x/y (x forward, y left)."""
 
     _fields_ = [
         ("x", ctypes.c_float),

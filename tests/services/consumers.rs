@@ -1,4 +1,4 @@
-//! The shipped consumers — `examples/consumer.rs` and `examples/python/consumer.py` — receive
+//! The shipped consumers — `shared/ipc/examples/consumer.rs` and `examples/python/consumer.py` — receive
 //! detections from a launched real-time set on the live simulator.
 
 use crate::common::*;
