@@ -35,6 +35,17 @@ fn labels_as_detections_give_stable_tracks_that_drow_eval_scores() {
     assert!(ids.len() * 5 < dets.len(), "{} identities for {} detections", ids.len(), dets.len());
     let eval = drow_ok(&["eval", "--data", data.to_str().unwrap(), "--detections", as_dets.to_str().unwrap()]);
     assert!(eval.contains("person"), "{eval}");
+
+    // The tracks against the simulator's identities: CLEAR-MOT and IDF1.
+    let mot = drow_ok(&["eval", "--data", data.to_str().unwrap(), "--tracks", tracks.to_str().unwrap()]);
+    let person: Vec<&str> = mot.lines().find(|l| l.starts_with("person")).expect("a person row").split_whitespace().collect();
+    assert_eq!(person[1].parse::<usize>().unwrap(), dets.len(), "every person label is a truth: {mot}");
+    let (mota, idf1): (f64, f64) = (person[2].parse().unwrap(), person[7].parse().unwrap());
+    assert!(mota > 0.0 && idf1 > 0.0, "tracks of exact labels beat none: {mot}");
+    std::fs::remove_file(data.join(format!("{}.ids.jsonl", seq.name))).unwrap();
+    let out = drow(&["eval", "--data", data.to_str().unwrap(), "--tracks", tracks.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("no identities") && err.contains(&seq.name), "{err}");
 }
 
 #[test]

@@ -1,20 +1,30 @@
 //! `drow eval`: scores a detections file against the labelled frames of DROW sequences —
-//! per-class and class-agnostic precision-recall, AUC, peak-F1 and EER (the paper's protocol).
+//! per-class and class-agnostic precision-recall, AUC, peak-F1 and EER (the paper's protocol) —
+//! or, with `--tracks`, a tracks file against their identities: CLEAR-MOT and IDF1.
 
 use anyhow::Context;
+use drow_core::dataset::{Class, Sequence};
+use drow_core::eval::mot::{labelled_frames, mot_metrics, MotFrame};
 use drow_core::eval::{evaluate, hot_spots_table, Region};
 use drow_core::sensor::SensorProfile;
 use drow_plot::eval_plot::plot_pr;
-use std::path::PathBuf;
+use drow_core::track::TrackRecord;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["detections", "tracks"])))]
 pub struct Args {
     /// Sequences to score against: prefixes (`DIR/NAME`), `.csv` files or dataset directories.
     #[arg(long, required = true, num_args = 1..)]
     data: Vec<PathBuf>,
     /// Detections as JSON lines (`{"sequence","seq","x","y","probs"}`), e.g. from `drow detect`.
     #[arg(long)]
-    detections: PathBuf,
+    detections: Option<PathBuf>,
+    /// Tracks as JSON lines (`drow track --out`): scored by CLEAR-MOT (MOTA, MOTP, identity
+    /// switches, false positives, misses) and IDF1 against the identities of `drow sim`'s
+    /// ground truth (`NAME.ids.jsonl`), on the labelled frames; confirmed tracks only.
+    #[arg(long, conflicts_with_all = ["plot", "curves", "region", "hot_spots"])]
+    tracks: Option<PathBuf>,
     /// Matching radius in metres; repeat (or separate with commas) for several.
     #[arg(long, default_values_t = [0.5], value_delimiter = ',')]
     radius: Vec<f64>,
@@ -45,13 +55,17 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let sensor = a.sensor.as_deref().map(SensorProfile::load).transpose()?;
     let mut sequences = drow_core::dataset::load_sequences(&a.data, sensor.as_ref())?;
-    let mut detections = drow_core::detections::read_jsonl(&a.detections)?;
+    let Some(detections_path) = &a.detections else {
+        let path = a.tracks.as_ref().expect("clap requires --detections or --tracks");
+        return score_tracks(&sequences, path, &a.radius, a.json.as_deref());
+    };
+    let mut detections = drow_core::detections::read_jsonl(detections_path)?;
     if let Some(text) = &a.region {
         let region = Region::parse(text)?;
         let (labels, dets) = region.restrict(&mut sequences, &mut detections);
         println!("region x {:?} y {:?} m: left out {labels} labels and {dets} detections outside it", region.x, region.y);
     }
-    let report = evaluate(&sequences, &detections, &a.radius).with_context(|| format!("scoring {}", a.detections.display()))?;
+    let report = evaluate(&sequences, &detections, &a.radius).with_context(|| format!("scoring {}", detections_path.display()))?;
     print!("{}", report.table());
     let hot_spots = a.hot_spots.map(|cell| report.hot_spots(cell).map(|spots| (cell, spots))).transpose()?;
     if let Some((cell, spots)) = &hot_spots {
@@ -74,6 +88,49 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if let Some(path) = &a.plot {
         plot_pr(&report, path)?;
         tracing::info!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// `--tracks`: CLEAR-MOT and IDF1 per class and class-agnostic, per radius.
+fn score_tracks(sequences: &[Sequence], path: &Path, radii: &[f64], json: Option<&Path>) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut records = Vec::new();
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let r: TrackRecord = serde_json::from_str(line).with_context(|| format!("{}:{}: not a track record", path.display(), i + 1))?;
+        records.push(r);
+    }
+    let mut identities = Vec::new();
+    for seq in sequences {
+        let ids = seq.identities()?.with_context(|| {
+            format!("{}: no identities ({}.ids.jsonl): tracking metrics need drow sim's ground truth", seq.name, seq.prefix.display())
+        })?;
+        identities.push(ids);
+    }
+    let scopes: [(&str, Option<Class>); 4] =
+        [("wheelchair", Some(Class::Wheelchair)), ("walker", Some(Class::Walker)), ("person", Some(Class::Person)), ("agnostic", None)];
+    let mut results = Vec::new();
+    for &radius in radii {
+        println!("radius {radius} m");
+        println!("{:<11} {:>7} {:>7} {:>8} {:>6} {:>7} {:>7} {:>7}", "class", "truths", "MOTA", "MOTP(m)", "IDSW", "FP", "FN", "IDF1");
+        for (name, class) in scopes {
+            let frames: Vec<MotFrame> = sequences
+                .iter()
+                .zip(&identities)
+                .flat_map(|(seq, ids)| {
+                    let mine: Vec<&TrackRecord> = records.iter().filter(|r| r.sequence == seq.name).collect();
+                    labelled_frames(seq, ids, &mine, class)
+                })
+                .collect();
+            let m = mot_metrics(&frames, radius);
+            let pct = |v: f64| if v.is_nan() { "-".to_string() } else { format!("{:.1}", 100.0 * v) };
+            let motp = if m.motp_m.is_nan() { "-".to_string() } else { format!("{:.3}", m.motp_m) };
+            println!("{name:<11} {:>7} {:>7} {motp:>8} {:>6} {:>7} {:>7} {:>7}", m.truths, pct(m.mota), m.id_switches, m.false_positives, m.misses, pct(m.idf1));
+            results.push(serde_json::json!({"radius": radius, "class": name, "metrics": m}));
+        }
+    }
+    if let Some(path) = json {
+        std::fs::write(path, serde_json::to_string_pretty(&results)? + "\n").with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }

@@ -10,9 +10,11 @@
 //! labels scores `(N - 1) / N`, while its peak-F1 and EER are 1.
 //!
 //! [`curve`] is the algorithm on plain frames/labels/scores; [`evaluate`] applies it to DROW
-//! sequences and JSON-lines detections (what `drow eval` runs); [`plot`] draws the curves.
+//! sequences and JSON-lines detections (what `drow eval` runs); `drow_plot::eval_plot` draws the
+//! curves. [`mot`] scores tracks (CLEAR-MOT, IDF1) against ground-truth identities.
 
 pub mod curve;
+pub mod mot;
 
 pub use curve::{pr_curve, Label, Metrics, PrCurve, Scored};
 
