@@ -40,6 +40,7 @@
 //! Writing a consumer in Rust: `crate::transport::StageNode::new(Stage::External, prefix, options)?
 //! .input::<Detections>()?` and then `input.next(timeout)` in a loop (see [`crate::transport`]).
 
+use drow_core::dataset::Class;
 use drow_core::geometry::drow_to_ros;
 use drow_core::pose::{heading, pose, Pose};
 use drow_core::sensor::SensorProfile;
@@ -525,7 +526,7 @@ impl DetectionRecord {
     /// position, confidence and class.
     pub fn new(x: f64, y: f64, probs: [f64; 4], votes: u32) -> Self {
         let (x_ros, y_ros) = drow_to_ros(x, y);
-        let class = (1..4).max_by(|&a, &b| probs[a].total_cmp(&probs[b])).unwrap_or(3);
+        let class = Class::likeliest_foreground(&probs).index();
         DetectionRecord {
             x: x as f32,
             y: y as f32,

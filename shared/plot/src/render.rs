@@ -101,7 +101,8 @@ pub fn render_frame(seq: &Sequence, row: usize, detections: &[Detection], out: &
     }
 
     for d in &frame_dets {
-        let (class, score) = best_foreground(&d.probs);
+        let class = Class::likeliest_foreground(&d.probs).index();
+        let score = d.probs[class];
         let colour = class_colour(class);
         let s = 0.15;
         for seg in [[(d.x - s, d.y - s), (d.x + s, d.y + s)], [(d.x - s, d.y + s), (d.x + s, d.y - s)]] {
@@ -137,10 +138,6 @@ pub fn render_frame(seq: &Sequence, row: usize, detections: &[Detection], out: &
 }
 
 /// The foreground class with the highest probability, and that probability.
-fn best_foreground(probs: &[f64; 4]) -> (usize, f64) {
-    (1..4).map(|c| (c, probs[c])).fold((3, f64::MIN), |best, cur| if cur.1 > best.1 { cur } else { best })
-}
-
 /// The x and y ranges of the view, with equal scale on both axes.
 fn view(points: &[(f64, f64)], labels: &[(Class, (f64, f64))], max_range: f64, opts: &RenderOptions) -> ((f64, f64), (f64, f64)) {
     let (mut x0, mut x1, mut y0, mut y1) = (-1.0f64, 1.0f64, -0.5f64, 1.0f64);

@@ -49,6 +49,12 @@ impl Class {
     pub fn index(self) -> usize {
         self as usize
     }
+    /// The foreground class a distribution `[background, wheelchair, walker, person]` finds
+    /// likeliest (of equals, the later).
+    pub fn likeliest_foreground(probs: &[f64; 4]) -> Class {
+        let k = (1..4).max_by(|&a, &b| probs[a].total_cmp(&probs[b])).expect("three foreground classes");
+        Class::FOREGROUND[k - 1]
+    }
     pub fn from_index(i: usize) -> Option<Class> {
         Class::ALL.get(i).copied()
     }

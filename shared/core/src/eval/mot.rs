@@ -179,17 +179,12 @@ pub fn labelled_frames(seq: &Sequence, identities: &BTreeMap<u64, FrameIds>, tra
                 .get(s)
                 .map_or(&[][..], Vec::as_slice)
                 .iter()
-                .filter(|t| keeps(likeliest_foreground(&t.probs)))
+                .filter(|t| keeps(Class::likeliest_foreground(&t.probs)))
                 .map(|t| (t.id, [t.x, t.y]))
                 .collect();
             MotFrame { truth, tracks }
         })
         .collect()
-}
-
-fn likeliest_foreground(probs: &[f64; 4]) -> Class {
-    let k = (1..4).max_by(|&a, &b| probs[a].total_cmp(&probs[b])).expect("three classes");
-    Class::FOREGROUND[k - 1]
 }
 
 #[cfg(test)]
