@@ -19,6 +19,7 @@
 //! frame older than the last one, or odometry that jumps by more than `max_odometry_jump_m`,
 //! resets the tracks (a warning, counted) instead of corrupting them.
 
+use crate::assignment::assign_within;
 use crate::config::{load_toml, parse_toml};
 use crate::dataset::Sequence;
 use crate::detections::Detection;
@@ -26,7 +27,6 @@ use crate::error::Result;
 use crate::geometry::{drow_to_ros, ros_to_drow};
 use crate::pose::Pose;
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Point2, Vector2, Vector4};
-use pathfinding::prelude::{kuhn_munkres_min, Matrix};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -165,10 +165,6 @@ impl Track {
         (p.coords, sensor_pose.rotation.inverse_transform_vector(&self.velocity()))
     }
 
-    /// Seconds since the last detection.
-    pub fn coasted_s(&self, now_s: f64) -> f64 {
-        now_s - self.last_seen_s
-    }
 }
 
 /// What one frame did, for logs and counters.
@@ -192,9 +188,6 @@ pub struct Tracker {
     /// Resets since the start.
     pub resets: u64,
 }
-
-/// Distances are compared in micrometres: the solver needs an ordered integer cost.
-const COST_SCALE: f64 = 1e6;
 
 impl Tracker {
     pub fn new(params: TrackerParams) -> Result<Self> {
@@ -297,25 +290,8 @@ impl Tracker {
 
     /// For each track, the detection it is assigned (globally cheapest, within the gate).
     fn assign(&self, points: &[(Vector2<f64>, [f64; 4])]) -> Vec<Option<usize>> {
-        let (n_tracks, n_dets) = (self.tracks.len(), points.len());
-        if n_tracks == 0 || n_dets == 0 {
-            return vec![None; n_tracks];
-        }
-        // A square matrix: pairs outside the gate, and the padding, cost more than any pair
-        // inside it, so the solver uses them only where nothing within the gate is left.
-        let n = n_tracks.max(n_dets);
-        let outside = (self.params.gate_m * COST_SCALE) as i64 * (n as i64 + 1);
-        let mut costs = Matrix::new(n, n, outside);
-        for (i, track) in self.tracks.iter().enumerate() {
-            for (j, (p, _)) in points.iter().enumerate() {
-                let d = (track.position() - p).norm();
-                if d <= self.params.gate_m {
-                    costs[(i, j)] = (d * COST_SCALE) as i64;
-                }
-            }
-        }
-        let (_, columns) = kuhn_munkres_min(&costs);
-        (0..n_tracks).map(|i| Some(columns[i]).filter(|&j| j < n_dets && costs[(i, j)] < outside)).collect()
+        let positions: Vec<Vector2<f64>> = self.tracks.iter().map(Track::position).collect();
+        assign_within(positions.len(), points.len(), self.params.gate_m, |i, j| (positions[i] - points[j].0).norm())
     }
 
     fn born(&mut self, p: Vector2<f64>, probs: [f64; 4], stamp_s: f64) -> Track {

@@ -9,12 +9,14 @@
 //!   by the assignment that maximises the frames they coincide (IDTP); IDF1 = 2 IDTP / (2 IDTP +
 //!   IDFP + IDFN).
 //!
-//! The assignments are `pathfinding`'s Kuhn-Munkres, as the tracker's.
+//! The matching is [`crate::assignment`], the tracker's; the identity pairing `pathfinding`'s
+//! Kuhn-Munkres.
 
 use crate::dataset::{Class, FrameIds, Sequence};
 use crate::geometry::rphi_to_xy;
 use crate::track::{TrackRecord, TrackState};
-use pathfinding::prelude::{kuhn_munkres, kuhn_munkres_min, Matrix};
+use crate::assignment::assign_within;
+use pathfinding::prelude::{kuhn_munkres, Matrix};
 use std::collections::{BTreeMap, HashMap};
 
 /// One frame: the true objects and the tracks, each with its identity and its position (any
@@ -41,9 +43,6 @@ pub struct MotMetrics {
     pub idfn: usize,
     pub idf1: f64,
 }
-
-/// Micrometres: the solver wants an ordered integer cost.
-const SCALE: f64 = 1e6;
 
 fn distance(a: &[f64; 2], b: &[f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
@@ -73,28 +72,13 @@ pub fn mot_metrics(frames: &[MotFrame], radius: f64) -> MotMetrics {
         }
         let rows: Vec<usize> = (0..frame.truth.len()).filter(|&i| !truth_used[i]).collect();
         let cols: Vec<usize> = (0..frame.tracks.len()).filter(|&j| !track_used[j]).collect();
-        if !rows.is_empty() && !cols.is_empty() {
-            let n = rows.len().max(cols.len());
-            let outside = (radius * SCALE) as i64 * (n as i64 + 1);
-            let mut costs = Matrix::new(n, n, outside);
-            for (a, &i) in rows.iter().enumerate() {
-                for (b, &j) in cols.iter().enumerate() {
-                    let d = distance(&frame.truth[i].1, &frame.tracks[j].1);
-                    if d <= radius {
-                        costs[(a, b)] = (d * SCALE) as i64;
-                    }
-                }
+        let pairs = assign_within(rows.len(), cols.len(), radius, |a, b| distance(&frame.truth[rows[a]].1, &frame.tracks[cols[b]].1));
+        for (a, b) in pairs.iter().enumerate().filter_map(|(a, b)| Some((a, (*b)?))) {
+            let (i, j) = (rows[a], cols[b]);
+            if last_match.get(&frame.truth[i].0).is_some_and(|h| *h != frame.tracks[j].0) {
+                m.id_switches += 1;
             }
-            let (_, assignment) = kuhn_munkres_min(&costs);
-            for (a, &b) in assignment.iter().enumerate() {
-                if a < rows.len() && b < cols.len() && costs[(a, b)] < outside {
-                    let (i, j) = (rows[a], cols[b]);
-                    if last_match.get(&frame.truth[i].0).is_some_and(|h| *h != frame.tracks[j].0) {
-                        m.id_switches += 1;
-                    }
-                    matched.push((i, j));
-                }
-            }
+            matched.push((i, j));
         }
         for &(i, j) in &matched {
             last_match.insert(frame.truth[i].0, frame.tracks[j].0);
