@@ -94,12 +94,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 
 /// `--tracks`: CLEAR-MOT and IDF1 per class and class-agnostic, per radius.
 fn score_tracks(sequences: &[Sequence], path: &Path, radii: &[f64], json: Option<&Path>) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut records = Vec::new();
-    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let r: TrackRecord = serde_json::from_str(line).with_context(|| format!("{}:{}: not a track record", path.display(), i + 1))?;
-        records.push(r);
-    }
+    let records: Vec<TrackRecord> = drow_core::detections::read_json_lines(path, "track", |_| Ok(()))?;
     let mut identities = Vec::new();
     for seq in sequences {
         let ids = seq.identities()?.with_context(|| {

@@ -4,7 +4,7 @@
 
 use anyhow::Context;
 use drow_core::dataset::load_sequences;
-use drow_core::detections::{read_jsonl, write_jsonl, Detection};
+use drow_core::detections::{read_jsonl, write_json_lines, write_jsonl, Detection};
 use drow_core::sensor::SensorProfile;
 use drow_core::track::{track_sequence, TrackState, TrackerParams};
 use std::io::Write;
@@ -44,9 +44,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
     let sequences = load_sequences(&args.data, sensor.as_ref())?;
     let detections = read_jsonl(&args.detections)?;
-    let unknown: Vec<&str> = detections.iter().map(|d| d.sequence.as_str()).filter(|n| !sequences.iter().any(|s| s.name == *n)).collect();
-    if let Some(name) = unknown.first() {
-        anyhow::bail!("{}: detections of sequence '{name}', which --data does not hold", args.detections.display());
+    if let Some(d) = detections.iter().find(|d| !sequences.iter().any(|s| s.name == d.sequence)) {
+        anyhow::bail!("{}: detections of sequence '{}', which --data does not hold", args.detections.display(), d.sequence);
     }
     let mut out = create(&args.out)?;
     let mut as_detections = args.as_detections.as_deref().map(create).transpose()?;
@@ -59,10 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 seq.name, report.frames_with_detections, report.frames
             );
         }
-        for r in &records {
-            serde_json::to_writer(&mut out, r)?;
-            out.write_all(b"\n")?;
-        }
+        write_json_lines(&mut out, &records)?;
         if let Some(w) = &mut as_detections {
             let dets: Vec<Detection> = records.iter().filter(|r| r.state == TrackState::Confirmed).map(|r| r.as_detection()).collect();
             write_jsonl(w, &dets)?;

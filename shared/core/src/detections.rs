@@ -3,6 +3,7 @@
 //! `{"sequence": NAME, "seq": N, "x": m, "y": m, "probs": [bg, wc, wa, wp]}` (DROW x/y).
 
 use crate::error::{Error, Result};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, Write};
 use std::path::Path;
@@ -24,8 +25,9 @@ pub struct Detection {
     pub votes: Option<u32>,
 }
 
-/// Reads a JSON-lines detection file; errors name the line.
-pub fn read_jsonl(path: &Path) -> Result<Vec<Detection>> {
+/// Reads a JSON-lines file of `what`s (blank lines skipped), with `check` on each; errors name
+/// the line. The detections' format, and the same for `drow track`'s records.
+pub fn read_json_lines<T: DeserializeOwned>(path: &Path, what: &str, check: impl Fn(&T) -> std::result::Result<(), String>) -> Result<Vec<T>> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut out = Vec::new();
     for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
@@ -33,23 +35,36 @@ pub fn read_jsonl(path: &Path) -> Result<Vec<Detection>> {
         if line.trim().is_empty() {
             continue;
         }
-        let d: Detection =
-            serde_json::from_str(&line).map_err(|e| Error::parse(path, i + 1, "detection", e.to_string()))?;
-        if !(d.x.is_finite() && d.y.is_finite() && d.probs.iter().all(|p| p.is_finite())) {
-            return Err(Error::parse(path, i + 1, "detection", "non-finite value"));
-        }
-        out.push(d);
+        let item: T = serde_json::from_str(&line).map_err(|e| Error::parse(path, i + 1, what, e.to_string()))?;
+        check(&item).map_err(|m| Error::parse(path, i + 1, what, m))?;
+        out.push(item);
     }
     Ok(out)
 }
 
-/// Writes detections as JSON lines.
-pub fn write_jsonl(mut w: impl Write, dets: &[Detection]) -> std::io::Result<()> {
-    for d in dets {
-        serde_json::to_writer(&mut w, d)?;
+/// Reads a JSON-lines detection file; errors name the line.
+pub fn read_jsonl(path: &Path) -> Result<Vec<Detection>> {
+    read_json_lines(path, "detection", |d: &Detection| {
+        if d.x.is_finite() && d.y.is_finite() && d.probs.iter().all(|p| p.is_finite()) {
+            Ok(())
+        } else {
+            Err("non-finite value".into())
+        }
+    })
+}
+
+/// Writes items as JSON lines.
+pub fn write_json_lines<T: Serialize>(mut w: impl Write, items: &[T]) -> std::io::Result<()> {
+    for item in items {
+        serde_json::to_writer(&mut w, item)?;
         w.write_all(b"\n")?;
     }
     Ok(())
+}
+
+/// Writes detections as JSON lines.
+pub fn write_jsonl(w: impl Write, dets: &[Detection]) -> std::io::Result<()> {
+    write_json_lines(w, dets)
 }
 
 #[cfg(test)]
