@@ -10,17 +10,15 @@
 //! Exits on SIGINT/SIGTERM (or at the end of a lossless replay), printing a one-line summary
 //! (to stderr when the JSON lines go to stdout).
 
-use anyhow::Context;
 use clap::Parser;
 use drow_core::model::resolve_model_path;
 use drow_core::voting::{StaticScene, Voter, VotingParams};
 use drow_io::onnx_props::read_model_meta;
 use drow_ipc::contract::{Detections, Predictions, Stage};
 use drow_ipc::transport::StageNode;
-use drow_service::stages::StageArgs;
+use drow_service::stages::{open_jsonl, StageArgs};
 use drow_service::stages::voting::StaticSceneArgs;
 use drow_service::stages::voting::{Sinks, UdpSink, Voting};
-use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -58,16 +56,12 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     };
     let voter = Voter::new(params)?;
     let static_scene = args.static_scene.params()?.map(StaticScene::new).transpose()?;
-    let to_stdout = args.jsonl.as_ref().is_some_and(|p| p.as_os_str() == "-");
-    let jsonl: Option<Box<dyn Write + Send>> = match &args.jsonl {
-        None => None,
-        Some(_) if to_stdout => Some(Box::new(std::io::stdout())),
+    let (jsonl, to_stdout) = match &args.jsonl {
         Some(p) => {
-            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            }
-            Some(Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)))
+            let (w, to_stdout) = open_jsonl(p)?;
+            (Some(w), to_stdout)
         }
+        None => (None, false),
     };
     let sinks = Sinks {
         jsonl,

@@ -1,5 +1,5 @@
 //! The shipped consumers — `shared/ipc/examples/consumer.rs` and `examples/python/consumer.py` — receive
-//! detections from a launched real-time set on the live simulator.
+//! tracks and detections from a launched real-time set on the live simulator.
 
 use crate::common::*;
 use crate::pipeline::launch_config;
@@ -23,7 +23,7 @@ fn python() -> Option<PathBuf> {
 }
 
 #[test]
-fn the_rust_and_python_consumers_receive_detections() {
+fn the_rust_and_python_consumers_receive_tracks_and_detections() {
     if model_path().is_none() {
         return;
     }
@@ -32,33 +32,54 @@ fn the_rust_and_python_consumers_receive_detections() {
     let config = launch_config(dir.path(), &prefix, Mode::Realtime, "kind = \"sim\"\nprofile = \"sick-s300\"\nseed = 3", "", 1);
     let mut launcher = Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
 
-    let py = python().map(|py| {
-        Command::new(py)
-            .args([concat!(env!("CARGO_MANIFEST_DIR"), "/examples/python/consumer.py"), "--prefix", &prefix, "--count", "3", "--timeout", "20"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    });
-    let rust = {
-        let prefix = prefix.clone();
-        std::thread::spawn(move || consumer_example::run(consumer_example::Args { prefix, mode: Mode::Realtime, count: 3, timeout: 20.0 }))
-    };
-    let rust_result = rust.join().unwrap();
-    let py_out = py.map(|mut child| {
-        let status = wait_with_timeout(&mut child, Duration::from_secs(25)).expect("the Python consumer finishes");
-        let out = std::io::read_to_string(child.stdout.take().unwrap()).unwrap();
-        let err = std::io::read_to_string(child.stderr.take().unwrap()).unwrap();
-        (status.success(), out, err)
-    });
+    let python = python();
+    let py: Vec<_> = ["tracks", "detections"]
+        .into_iter()
+        .filter_map(|topic| {
+            let child = Command::new(python.as_ref()?)
+                .args([concat!(env!("CARGO_MANIFEST_DIR"), "/examples/python/consumer.py"), "--prefix", &prefix, "--topic", topic, "--all"])
+                .args(["--count", "3", "--timeout", "20"])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            Some((topic, child))
+        })
+        .collect();
+    let rust: Vec<_> = ["tracks", "detections"]
+        .into_iter()
+        .map(|topic| {
+            let args = consumer_example::Args { prefix: prefix.clone(), mode: Mode::Realtime, count: 3, timeout: 20.0, topic: topic.into(), all: false };
+            (topic, std::thread::spawn(move || consumer_example::run(args)))
+        })
+        .collect();
+    let rust_results: Vec<_> = rust.into_iter().map(|(topic, t)| (topic, t.join().unwrap())).collect();
+    let py_out: Vec<_> = py
+        .into_iter()
+        .map(|(topic, mut child)| {
+            let status = wait_with_timeout(&mut child, Duration::from_secs(25)).expect("the Python consumer finishes");
+            let out = std::io::read_to_string(child.stdout.take().unwrap()).unwrap();
+            let err = std::io::read_to_string(child.stderr.take().unwrap()).unwrap();
+            (topic, status.success(), out, err)
+        })
+        .collect();
     signal(launcher.id(), libc::SIGTERM);
     wait_with_timeout(&mut launcher, Duration::from_secs(8)).expect("launcher stops");
 
-    rust_result.expect("the Rust consumer received 3 frames");
-    if let Some((ok, out, err)) = py_out {
-        assert!(ok, "consumer.py failed: {err}");
-        let frames: Vec<&str> = out.lines().filter(|l| l.starts_with("frame ") && l.contains(" detections, ")).collect();
-        assert_eq!(frames.len(), 3, "{out}");
-        assert!(frames.iter().all(|l| l.contains("[laser]")), "the header is read field by field: {out}");
+    for (topic, result) in rust_results {
+        result.unwrap_or_else(|e| panic!("the Rust consumer of {topic} did not receive 3 frames: {e}"));
+    }
+    for (topic, ok, out, err) in py_out {
+        assert!(ok, "consumer.py --topic {topic} failed: {err}");
+        let lines: Vec<&str> = match topic {
+            "tracks" => out.lines().filter(|l| l.starts_with("update ") && l.contains(" tracks, ")).collect(),
+            _ => out.lines().filter(|l| l.starts_with("frame ") && l.contains(" detections, ")).collect(),
+        };
+        assert_eq!(lines.len(), 3, "{topic}: {out}");
+        assert!(lines.iter().all(|l| l.contains("[laser]")), "the header is read field by field: {out}");
+        if topic == "tracks" {
+            // --all prints every track; the simulated aisle has people from the first frames.
+            assert!(lines.iter().any(|l| l.contains(" odom (")), "tracks are read record by record: {out}");
+        }
     }
 }

@@ -1,13 +1,15 @@
-//! The four services launched together (`drow launch`) over real iceoryx2 shared memory: a
-//! lossless replay gives exactly the offline detector's detections, in order, with one or two
-//! inference replicas, and with static-scene suppression; a killed inference worker
-//! is restarted by the launcher while the others run on, the gap counted as drops.
+//! The five services launched together (`drow launch`) over real iceoryx2 shared memory: a
+//! lossless replay gives exactly the offline detector's detections and `drow track`'s tracks, in
+//! order, with one or two inference replicas, and with static-scene suppression; a killed
+//! inference worker is restarted by the launcher while the others run on, the gap counted as
+//! drops; a killed tracker is restarted and its consumers see a new stream.
 
 use crate::common::*;
 use drow_core::dataset::Sequence;
-use drow_core::detections::{read_jsonl, Detection};
+use drow_core::detections::{read_json_lines, read_jsonl, Detection};
+use drow_core::track::{track_sequence, TrackRecord, TrackerParams};
 use drow_core::voting::StaticSceneParams;
-use drow_ipc::contract::{DetectionRecord, Detections, FrameHeader, Mode, Stage};
+use drow_ipc::contract::{DetectionRecord, Detections, FrameHeader, Mode, Stage, TrackedObject, Tracks};
 use drow_ipc::transport::{Next, StageNode, TransportOptions};
 use drow_runtime::detector::Detector;
 use drow_runtime::model::DrowModel;
@@ -31,15 +33,22 @@ fn leigh_slice(dir: &Path, rows: usize) -> Option<(Sequence, PathBuf)> {
     Some((Sequence::load(&prefix, None).expect("slice loads"), prefix))
 }
 
-/// A launch config of the four services, with `replicas` inference workers.
+/// A launch config of the five services, with `replicas` inference workers; the tracker writes
+/// its JSON lines to `dir/tracks.jsonl`.
 pub fn launch_config(dir: &Path, prefix: &str, mode: Mode, source: &str, voting_args: &str, replicas: usize) -> PathBuf {
     let path = dir.join("pipeline.toml");
     // Lossless: each publisher waits for all its subscribers (scans: cutout builder and voting
-    // publisher; cutouts: every replica) before the first frame.
-    let (ingest_extra, cutout_extra) = match mode {
-        Mode::Lossless => (r#", "--min-subscribers", "2""#.to_string(), format!(r#", "--min-subscribers", "{replicas}""#)),
-        Mode::Realtime => (String::new(), String::new()),
+    // publisher; cutouts: every replica; detections: the tracker and the test's consumer;
+    // tracks: the test's consumer) before the first frame.
+    let (ingest_extra, cutout_extra, voting_extra) = match mode {
+        Mode::Lossless => (
+            r#", "--min-subscribers", "2""#.to_string(),
+            format!(r#", "--min-subscribers", "{replicas}""#),
+            r#", "--min-subscribers", "2""#.to_string(),
+        ),
+        Mode::Realtime => (String::new(), String::new(), String::new()),
     };
+    let tracks = dir.join("tracks.jsonl");
     std::fs::write(
         &path,
         format!(
@@ -67,9 +76,13 @@ args = ["--model", "{{model}}", "--threads", "{{threads}}"]
 replicas = {replicas}
 [[stage]]
 binary = "voting-publisher"
-args = ["--model", "{{model}}"{voting_args}]
+args = ["--model", "{{model}}"{voting_extra}{voting_args}]
+[[stage]]
+binary = "tracker"
+args = ["--jsonl", "{tracks}", "--sequence-name", "leigh_pos1"]
 "#,
-            model = model_path().unwrap().display()
+            model = model_path().unwrap().display(),
+            tracks = tracks.display()
         ),
     )
     .unwrap();
@@ -84,6 +97,11 @@ pub struct LosslessRun {
     /// The detections topic as an outside consumer saw it.
     pub frames: Vec<(FrameHeader, Vec<DetectionRecord>)>,
     pub end: Option<FrameHeader>,
+    /// The tracks topic, likewise.
+    pub track_frames: Vec<(FrameHeader, Vec<TrackedObject>)>,
+    pub tracks_end: Option<FrameHeader>,
+    /// The tracker's JSON-lines sink.
+    pub tracks_jsonl: Vec<TrackRecord>,
     /// The voting publisher's JSON-lines sink.
     pub jsonl: Vec<Detection>,
     /// `drow detect`'s detections.
@@ -116,6 +134,7 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_sce
     // An outside consumer of the detections topic sees every frame, in order, with all stamps.
     let node = StageNode::new(Stage::External, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
     let mut detections = node.input::<Detections>().unwrap();
+    let mut tracks = node.input::<Tracks>().unwrap();
     let mut launcher =
         Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stdout(Stdio::piped()).spawn().unwrap();
     let stdout = launcher.stdout.take().unwrap();
@@ -136,11 +155,16 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_sce
     };
 
     let deadline = Instant::now() + Duration::from_secs(60);
-    let (mut frames, mut end) = (Vec::new(), None);
-    while end.is_none() && Instant::now() < deadline {
-        match detections.next(Duration::from_millis(100)).unwrap() {
+    let (mut frames, mut end, mut track_frames, mut tracks_end) = (Vec::new(), None, Vec::new(), None);
+    while (end.is_none() || tracks_end.is_none()) && Instant::now() < deadline {
+        match detections.next(Duration::from_millis(20)).unwrap() {
             Next::Frame(f) => frames.push((*f.header(), f.payload().to_vec())),
             Next::EndOfStream(h) => end = Some(h),
+            _ => {}
+        }
+        match tracks.next(Duration::from_millis(20)).unwrap() {
+            Next::Frame(f) => track_frames.push((*f.header(), f.payload().to_vec())),
+            Next::EndOfStream(h) => tracks_end = Some(h),
             _ => {}
         }
     }
@@ -148,7 +172,8 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_sce
     let status = wait_with_timeout(&mut launcher, Duration::from_secs(10)).expect("the launched set finishes with the replay");
     assert!(status.success(), "drow launch failed");
     let jsonl = read_jsonl(&jsonl).unwrap();
-    Some(LosslessRun { prefix, seq, frames, end, jsonl, expected, stdout: stdout.join().unwrap() })
+    let tracks_jsonl = read_json_lines(&dir.path().join("tracks.jsonl"), "tracks", |_: &TrackRecord| Ok(())).unwrap();
+    Some(LosslessRun { prefix, seq, frames, end, track_frames, tracks_end, tracks_jsonl, jsonl, expected, stdout: stdout.join().unwrap() })
 }
 
 /// Every frame in order, nothing dropped, every stage stamped, and the detections of the topic
@@ -160,8 +185,8 @@ fn assert_same_as_drow_detect(run: &LosslessRun) {
     for (k, (h, records)) in run.frames.iter().enumerate() {
         assert_eq!((h.frame, h.seq), (k as u64, run.seq.scans[k].seq), "in order");
         assert_eq!(h.total_dropped(), 0, "lossless: nothing dropped anywhere");
-        for stage in Stage::PIPELINE {
-            let r = h.stage(stage).unwrap();
+        for stage in &Stage::PIPELINE[..Stage::Tracker as usize] {
+            let r = h.stage(*stage).unwrap();
             assert!(r.received_ns > 0 && r.published_ns >= r.received_ns, "{stage:?} stamped: {r:?}");
         }
         let of_frame: Vec<&Detection> = run.expected.iter().filter(|d| d.seq == h.seq).collect();
@@ -182,10 +207,44 @@ fn assert_same_as_drow_detect(run: &LosslessRun) {
     }
 }
 
+/// The tracks topic has one update per frame, stamped by every stage, and the tracker's JSON
+/// lines equal `drow track` on the offline detections.
+fn assert_same_as_drow_track(run: &LosslessRun) {
+    let end = run.tracks_end.expect("end-of-stream reaches the tracks' consumer");
+    assert_eq!(end.frame, ROWS as u64);
+    assert_eq!(run.track_frames.len(), ROWS, "one tracks sample per frame");
+    let stream = run.track_frames[0].0.stream_id;
+    for (k, (h, objects)) in run.track_frames.iter().enumerate() {
+        assert_eq!((h.frame, h.seq, h.stream_id), (k as u64, run.seq.scans[k].seq, stream), "the tracker's own stream, in order");
+        assert_ne!(h.stream_id, run.frames[k].0.stream_id, "a stream of its own, not the scans'");
+        for stage in Stage::PIPELINE {
+            let r = h.stage(stage).unwrap();
+            assert!(r.received_ns > 0 && r.published_ns >= r.received_ns, "{stage:?} stamped: {r:?}");
+        }
+        let of_frame: Vec<&TrackRecord> = run.tracks_jsonl.iter().filter(|t| t.seq == h.seq).collect();
+        assert_eq!(objects.len(), of_frame.len(), "frame {k}: topic and JSON lines hold the same tracks");
+        for (o, t) in objects.iter().zip(&of_frame) {
+            assert_eq!(o.id, t.id);
+            assert!((o.x_odom - t.x_odom).abs() < 1e-9 && (o.x - t.y as f32).abs() < 1e-4 && (o.y + t.x as f32).abs() < 1e-4, "{o:?} vs {t:?}");
+        }
+    }
+    let refs: Vec<&Detection> = run.expected.iter().collect();
+    let (offline, _) = track_sequence(&run.seq, &refs, &TrackerParams::default()).unwrap();
+    assert!(!offline.is_empty(), "the tracker tracks something on leigh_pos1");
+    assert_eq!(run.tracks_jsonl.len(), offline.len(), "JSON-lines sink: the same tracks as drow track");
+    for (g, e) in run.tracks_jsonl.iter().zip(&offline) {
+        assert_eq!((g.sequence.as_str(), g.seq, g.id, g.state, g.hits), (e.sequence.as_str(), e.seq, e.id, e.state, e.hits));
+        for (a, b) in [(g.x, e.x), (g.y, e.y), (g.vx, e.vx), (g.vy, e.vy), (g.score, e.score), (g.age_s, e.age_s)] {
+            assert!((a - b).abs() < 1e-5, "{g:?} vs {e:?}");
+        }
+    }
+}
+
 #[test]
-fn a_lossless_launched_replay_detects_exactly_what_drow_detect_does() {
+fn a_lossless_launched_replay_detects_and_tracks_exactly_what_drow_detect_and_drow_track_do() {
     let Some(run) = lossless_replay("pipeline", 1, "", false) else { return };
     assert_same_as_drow_detect(&run);
+    assert_same_as_drow_track(&run);
 }
 
 #[test]
@@ -293,5 +352,55 @@ fn a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops(
     let restarts: Vec<&String> = log.iter().filter(|l| l.contains("exited") && l.contains("restarting")).collect();
     assert_eq!(restarts.len(), 1, "{restarts:?}");
     assert!(restarts[0].contains("inference-worker.0 exited (signal 9)"), "{restarts:?}");
-    assert_eq!(log.iter().filter(|l| l.contains("started ")).count(), 5, "four starts and one restart: {log:#?}");
+    assert_eq!(log.iter().filter(|l| l.contains("started ")).count(), 6, "five starts and one restart: {log:#?}");
+}
+
+#[test]
+fn a_killed_tracker_is_restarted_and_its_consumers_see_a_new_stream() {
+    if model_path().is_none() {
+        return;
+    }
+    let Some(leigh) = leigh_dir("a_killed_tracker_is_restarted_and_its_consumers_see_a_new_stream") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let prefix = unique_prefix("killtrack");
+    let source = format!("kind = \"sequence\"\npath = \"{}\"\nloop = true", leigh.join("leigh_pos1").display());
+    let config = launch_config(dir.path(), &prefix, Mode::Realtime, &source, "", 1);
+    let node = StageNode::new(Stage::External, &prefix, TransportOptions::default()).unwrap();
+    let mut tracks = node.input::<Tracks>().unwrap();
+    let mut next_update = |timeout: Duration| {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Next::Frame(f) = tracks.next(Duration::from_millis(50)).unwrap() {
+                return Some(*f.header());
+            }
+        }
+        None
+    };
+    let mut launcher =
+        Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::piped()).spawn().unwrap();
+    let lines = stderr_lines(&mut launcher);
+    let mut log = Vec::new();
+    let started = loop {
+        let line = lines.recv_timeout(Duration::from_secs(10)).expect("launcher output");
+        log.push(line.clone());
+        if line.contains("started tracker.0 (pid ") {
+            break line;
+        }
+    };
+    let before = next_update(Duration::from_secs(20)).expect("tracks flow");
+    signal(pid_in(&started), libc::SIGKILL);
+    let after = loop {
+        let h = next_update(Duration::from_secs(15)).expect("tracks resume after the restart");
+        if h.stream_id != before.stream_id {
+            break h;
+        }
+    };
+    signal(launcher.id(), libc::SIGTERM);
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(8)).expect("the launcher stops on SIGTERM");
+    assert!(status.success());
+    log.extend(lines.try_iter());
+    assert!(after.frame < 10, "the restarted tracker counts its updates from 0: {after:?}");
+    assert_eq!(tracks.stats().restarts, 1, "the consumer counted the new stream as a restart");
+    let restarts: Vec<&String> = log.iter().filter(|l| l.contains("exited") && l.contains("restarting")).collect();
+    assert!(restarts.len() == 1 && restarts[0].contains("tracker.0 exited (signal 9)"), "{restarts:?}");
 }

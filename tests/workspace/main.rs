@@ -38,7 +38,7 @@ fn the_core_knows_no_ipc_runtime_plotting_or_command_line() {
 
 #[test]
 fn only_the_inference_worker_and_the_drow_command_link_onnx_runtime() {
-    for service in ["scan-ingest", "cutout-builder", "voting-publisher", "drow-service", "drow-io", "drow-sim", "drow-plot"] {
+    for service in ["scan-ingest", "cutout-builder", "voting-publisher", "tracker", "drow-service", "drow-io", "drow-sim", "drow-plot"] {
         assert_none_of(service, &["ort", "drow-runtime"]);
     }
     for linker in ["inference-worker", "drow"] {

@@ -1,6 +1,8 @@
 //! `drow demo`: the whole service set on the live simulator and the shipped model, through the
-//! launcher — no sensor, dataset or arguments needed. Prints one line per frame with the persons'
-//! ROS x/y and, at the end, the latency table (per stage and end to end), throughput and drops.
+//! launcher — no sensor, dataset or arguments needed. Prints one line per frame with the confident
+//! persons' ROS x/y and the confirmed tracks (identity, position, speed) and, at the end, the
+//! latency table (per stage and end to end), throughput and drops. `--all` shows every detection
+//! and tentative track too.
 
 use anyhow::Context;
 use drow_core::model::resolve_model_path;
@@ -32,6 +34,9 @@ pub struct Args {
     /// class-weighted foreground sum, so below 1 with the paper's weights) reaches this.
     #[arg(long, default_value_t = 0.3)]
     min_confidence: f32,
+    /// Show every detection (any class, any confidence) and the tentative tracks too.
+    #[arg(long)]
+    all: bool,
     /// Directory of the service binaries (default: next to this `drow`).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -47,7 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // The demo's model is the one config/demo.toml names, found among the shipped models by its
     // name so the demo runs from any directory.
     let shipped = config.model.as_deref().and_then(Path::file_stem).and_then(|s| s.to_str()).map(str::to_owned);
-    let name = args.model.or(shipped).context("config/demo.toml (embedded) names no model")?;
+    let name = args.model.clone().or(shipped).context("config/demo.toml (embedded) names no model")?;
     let model = resolve_model_path(&name);
     let with_model = model.exists();
     if with_model {
@@ -61,7 +66,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         config.stages.retain(|s| s.binary == "scan-ingest");
     }
-    let bin_dir = match args.bin_dir {
+    let bin_dir = match args.bin_dir.clone() {
         Some(d) => d,
         None => sibling_dir()?,
     };
@@ -93,6 +98,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.duration
     ));
     let mut profiler = Profiler::new(false);
+    let mut pending: Option<(u64, String)> = None;
     let end = Instant::now() + Duration::from_secs_f64(args.duration);
     while !reader_gone && Instant::now() < end && !shutdown_requested() && !supervisor.is_finished() {
         let Ok(obs) = rx.recv_timeout(Duration::from_millis(50)) else { continue };
@@ -103,15 +109,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         match obs.stage {
             Stage::VotingPublisher => {
-                let persons: Vec<String> = obs
-                    .detections
-                    .iter()
-                    .filter(|d| d.class == 3 && d.confidence >= args.min_confidence)
-                    .map(|d| format!("({:+.2}, {:+.2})", d.x_ros, d.y_ros))
-                    .collect();
-                let e2e = h.latency_to(Stage::VotingPublisher).map_or(0.0, |ns| ns as f64 * 1e-6);
-                let persons = if persons.is_empty() { "-".into() } else { persons.join(" ") };
-                reader_gone = !print_line(&format!("frame {:>4} seq {:>4}  {:>3} detections, persons (ROS x, y m): {persons}  [{e2e:.0} ms]", h.frame, h.seq, obs.detections.len()));
+                // Printed with the frame's tracks when they come; alone if the tracker lags.
+                if let Some(line) = pending.replace((h.seq, detections_line(&obs, &args))) {
+                    reader_gone = !print_line(&line.1);
+                }
+            }
+            Stage::Tracker => {
+                let dets = match pending.take() {
+                    Some((seq, line)) if seq == h.seq => line,
+                    other => {
+                        pending = other;
+                        format!("frame {:>4} seq {:>4}", h.frame, h.seq)
+                    }
+                };
+                let e2e = h.latency_to(Stage::Tracker).map_or(0.0, |ns| ns as f64 * 1e-6);
+                reader_gone = !print_line(&format!("{dets}; {}  [{e2e:.0} ms]", tracks_text(&obs.tracks, args.all)));
             }
             Stage::ScanIngest if !with_model && h.frame % 10 == 0 => {
                 reader_gone = !print_line(&format!("frame {:>4} seq {:>4}  scan of {} beams", h.frame, h.seq, h.sensor.n_beams));
@@ -129,4 +141,36 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// A frame's detections: the persons at or above `--min-confidence` (every detection with `--all`).
+fn detections_line(obs: &drow_service::profile::Observation, args: &Args) -> String {
+    let h = &obs.header;
+    let shown: Vec<String> = obs
+        .detections
+        .iter()
+        .filter(|d| args.all || (d.class == 3 && d.confidence >= args.min_confidence))
+        .map(|d| if args.all { format!("{} ({:+.2}, {:+.2}) {:.2}", CLASS_NAMES[d.class as usize % 4], d.x_ros, d.y_ros, d.confidence) } else { format!("({:+.2}, {:+.2})", d.x_ros, d.y_ros) })
+        .collect();
+    let shown = if shown.is_empty() { "-".into() } else { shown.join(" ") };
+    let what = if args.all { "all (class ROS x, y m, confidence)" } else { "persons (ROS x, y m)" };
+    format!("frame {:>4} seq {:>4}  {:>3} detections, {what}: {shown}", h.frame, h.seq, obs.detections.len())
+}
+
+/// Class names by index, as the contract numbers them.
+const CLASS_NAMES: [&str; 4] = ["background", "wheelchair", "walker", "person"];
+
+/// The confirmed tracks (and the tentative ones with `all`): identity, class, sensor-frame
+/// position and speed.
+fn tracks_text(tracks: &[drow_ipc::contract::TrackedObject], all: bool) -> String {
+    let shown: Vec<String> = tracks
+        .iter()
+        .filter(|t| all || t.is_confirmed())
+        .map(|t| {
+            let speed = (t.vx * t.vx + t.vy * t.vy).sqrt();
+            let mark = if t.is_confirmed() { "" } else { "?" };
+            format!("#{}{mark} {} ({:+.2}, {:+.2}) {speed:.1} m/s", t.id, CLASS_NAMES[t.class as usize % 4], t.x, t.y)
+        })
+        .collect();
+    format!("tracks: {}", if shown.is_empty() { "-".into() } else { shown.join(", ") })
 }

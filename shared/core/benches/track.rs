@@ -4,7 +4,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use drow_core::pose::Pose;
-use drow_core::track::{TrackInput, Tracker, TrackerParams};
+use drow_core::track::{TrackInput, Tracker, TrackerParams, Viewpoint};
 use std::hint::black_box;
 
 fn walkers(frame: usize) -> Vec<TrackInput> {
@@ -19,14 +19,14 @@ fn walkers(frame: usize) -> Vec<TrackInput> {
 fn bench(c: &mut Criterion) {
     let mut tracker = Tracker::new(TrackerParams::default()).unwrap();
     for frame in 0..10 {
-        tracker.update(frame as f64 * 0.08, &Pose::identity(), &walkers(frame));
+        tracker.update(&Viewpoint::at(frame as f64 * 0.08, Pose::identity()), &walkers(frame));
     }
     println!("{} tracks", tracker.tracks().len());
     let mut frame = 10;
     c.bench_function("tracker frame, 50 tracks x 50 detections", |b| {
         b.iter(|| {
             let dets = walkers(frame);
-            tracker.update(frame as f64 * 0.08, &Pose::identity(), black_box(&dets));
+            tracker.update(&Viewpoint::at(frame as f64 * 0.08, Pose::identity()), black_box(&dets));
             frame += 1;
         })
     });

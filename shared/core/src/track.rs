@@ -15,9 +15,15 @@
 //! sit on furniture, whose detections recur at the same place scan after scan; this is the
 //! evidence a single scan cannot give.
 //!
+//! **Several scanners.** Each scan comes with its [`Viewpoint`]: the robot's odometry pose, the
+//! scanner's mounting pose on the robot and its field of view. Scans of different scanners are
+//! fed in arrival order; one up to `max_time_back_s` older than the newest is fused as if it were
+//! simultaneous, and a track outside a scanner's field of view is neither supported nor refuted
+//! by that scan (its M-of-N window does not move).
+//!
 //! Bad input: a detection with a non-finite position or distribution is skipped (counted); a
-//! frame older than the last one, or odometry that jumps by more than `max_odometry_jump_m`,
-//! resets the tracks (a warning, counted) instead of corrupting them.
+//! frame older than the last one by more than `max_time_back_s`, or odometry that jumps by more
+//! than `max_odometry_jump_m`, resets the tracks (a warning, counted) instead of corrupting them.
 
 use crate::assignment::assign_within;
 use crate::config::{load_toml, parse_toml};
@@ -46,6 +52,7 @@ pub struct TrackerParams {
     pub moved_m: f64,
     pub still_fade_s: f64,
     pub max_odometry_jump_m: f64,
+    pub max_time_back_s: f64,
 }
 
 /// The shipped defaults file, embedded.
@@ -84,6 +91,9 @@ impl TrackerParams {
                 return Err(format!("{name} = {v} (need a finite value > 0)"));
             }
         }
+        if !(self.max_time_back_s.is_finite() && self.max_time_back_s >= 0.0) {
+            return Err(format!("max_time_back_s = {} (need a finite value >= 0)", self.max_time_back_s));
+        }
         for (name, v) in [("min_confidence", self.min_confidence), ("class_smoothing", self.class_smoothing)] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{name} = {v} (need a share in [0, 1])"));
@@ -106,6 +116,53 @@ pub struct TrackInput {
     pub x: f64,
     pub y: f64,
     pub probs: [f64; 4],
+}
+
+/// What a scanner can see, in its own frame (ROS convention): beams from `angle_min` to
+/// `angle_max` (radians, counter-clockwise from straight ahead) out to `range_max` metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FieldOfView {
+    pub angle_min: f64,
+    pub angle_max: f64,
+    pub range_max: f64,
+}
+
+impl FieldOfView {
+    /// A field of view centred on straight ahead.
+    pub fn centred(fov_rad: f64, range_max: f64) -> Self {
+        FieldOfView { angle_min: -fov_rad / 2.0, angle_max: fov_rad / 2.0, range_max }
+    }
+
+    /// True if a point of the sensor frame lies inside.
+    pub fn contains(&self, p: &Vector2<f64>) -> bool {
+        let angle = p.y.atan2(p.x);
+        p.norm() <= self.range_max && angle >= self.angle_min && angle <= self.angle_max
+    }
+}
+
+/// Where and when one scan was taken: what the tracker needs besides its detections.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Viewpoint {
+    /// Time of the scan, seconds (any origin, the same for every scanner).
+    pub stamp_s: f64,
+    /// The robot's pose in the odometry frame (identity without odometry).
+    pub odom: Pose,
+    /// The scanner's mounting pose on the robot (identity: the scanner is the robot's origin).
+    pub mount: Pose,
+    /// What the scanner sees; `None`: tracks anywhere count as seen or missed.
+    pub field_of_view: Option<FieldOfView>,
+}
+
+impl Viewpoint {
+    /// A scan at `stamp_s` from a scanner at the robot's origin, the robot at `odom`.
+    pub fn at(stamp_s: f64, odom: Pose) -> Self {
+        Viewpoint { stamp_s, odom, mount: Pose::identity(), field_of_view: None }
+    }
+
+    /// The scanner's pose in the odometry frame.
+    pub fn sensor_pose(&self) -> Pose {
+        self.odom * self.mount
+    }
 }
 
 /// A track's life stage.
@@ -157,6 +214,11 @@ impl Track {
     /// Covariance of the position, m^2.
     pub fn position_covariance(&self) -> Matrix2<f64> {
         self.covariance.fixed_view::<2, 2>(0, 0).into()
+    }
+
+    /// Covariance of the velocity, (m/s)^2.
+    pub fn velocity_covariance(&self) -> Matrix2<f64> {
+        self.covariance.fixed_view::<2, 2>(2, 2).into()
     }
 
     /// Position and velocity in the sensor frame of `sensor_pose` (ROS convention).
@@ -211,13 +273,13 @@ impl Tracker {
         self.resets += 1;
     }
 
-    /// Advances to the frame at `stamp_s` whose sensor sat at `sensor_pose` in the odometry frame
-    /// (identity without odometry), with that frame's detections.
-    pub fn update(&mut self, stamp_s: f64, sensor_pose: &Pose, detections: &[TrackInput]) -> FrameReport {
+    /// Advances to the scan taken at `view` with that scan's detections (sensor frame).
+    pub fn update(&mut self, view: &Viewpoint, detections: &[TrackInput]) -> FrameReport {
         let mut report = FrameReport::default();
-        if let Some((t, pose)) = self.last {
-            let jump = (sensor_pose.translation.vector - pose.translation.vector).norm();
-            if !stamp_s.is_finite() || stamp_s < t || jump > self.params.max_odometry_jump_m {
+        let stamp_s = view.stamp_s;
+        if let Some((t, odom)) = self.last {
+            let jump = (view.odom.translation.vector - odom.translation.vector).norm();
+            if !stamp_s.is_finite() || stamp_s < t - self.params.max_time_back_s || jump > self.params.max_odometry_jump_m {
                 tracing::warn!(
                     "tracker: frame at {stamp_s} s after {t} s, odometry moved {jump:.2} m: resetting {} track(s)",
                     self.tracks.len()
@@ -229,11 +291,18 @@ impl Tracker {
         if !stamp_s.is_finite() {
             return report;
         }
-        let dt = self.last.map_or(0.0, |(t, _)| stamp_s - t);
-        self.last = Some((stamp_s, *sensor_pose));
+        // A scan slightly older than the newest (another scanner's) is fused as simultaneous.
+        let (dt, now) = match self.last {
+            Some((t, _)) => ((stamp_s - t).max(0.0), stamp_s.max(t)),
+            None => (0.0, stamp_s),
+        };
+        self.last = Some((now, view.odom));
+        let sensor_pose = view.sensor_pose();
         for track in &mut self.tracks {
             predict(track, dt, self.params.accel_noise);
-            track.support <<= 1;
+            if view.field_of_view.is_none_or(|fov| fov.contains(&track.in_sensor_frame(&sensor_pose).0)) {
+                track.support <<= 1;
+            }
         }
 
         let mut points = Vec::with_capacity(detections.len());
@@ -257,17 +326,17 @@ impl Tracker {
                 smooth(&mut track.probs, &points[j].1, self.params.class_smoothing);
                 track.support |= 1;
                 track.hits += 1;
-                track.last_seen_s = stamp_s;
+                track.last_seen_s = now;
                 report.matched += 1;
             }
         }
         let before = self.tracks.len();
         let max_coast = self.params.max_coast_s;
-        self.tracks.retain(|t| stamp_s - t.last_seen_s <= max_coast);
+        self.tracks.retain(|t| now - t.last_seen_s <= max_coast);
         report.deleted = before - self.tracks.len();
         for (j, (p, probs)) in points.iter().enumerate() {
             if !used[j] {
-                let track = self.born(*p, *probs, stamp_s);
+                let track = self.born(*p, *probs, now);
                 self.tracks.push(track);
                 report.started += 1;
             }
@@ -280,7 +349,7 @@ impl Tracker {
             }
             track.max_displacement_m = track.max_displacement_m.max((track.position() - track.birth).norm());
             let moved = (track.max_displacement_m / self.params.moved_m).min(1.0);
-            let still = (-(stamp_s - track.born_s) / self.params.still_fade_s).exp();
+            let still = (-(now - track.born_s) / self.params.still_fade_s).exp();
             let motion = moved + (1.0 - moved) * still;
             let support = f64::from(recent) / f64::from(self.params.confirm_window);
             track.score = (1.0 - track.probs[0]) * support * motion;
@@ -340,6 +409,29 @@ pub struct TrackRecord {
 }
 
 impl TrackRecord {
+    /// A track at `now_s` as seen from the scanner at `sensor_pose` in frame `seq` of `sequence`.
+    pub fn from_track(sequence: &str, seq: u64, track: &Track, sensor_pose: &Pose, now_s: f64) -> Self {
+        let (p, _) = track.in_sensor_frame(sensor_pose);
+        let (x, y) = ros_to_drow(p.x, p.y);
+        let (po, v) = (track.position(), track.velocity());
+        TrackRecord {
+            sequence: sequence.to_string(),
+            seq,
+            id: track.id,
+            state: track.state,
+            x,
+            y,
+            x_odom: po.x,
+            y_odom: po.y,
+            vx: v.x,
+            vy: v.y,
+            probs: track.probs,
+            score: track.score,
+            hits: track.hits,
+            age_s: now_s - track.born_s,
+        }
+    }
+
     /// The track as a detection that `drow eval` scores: its position, and its smoothed class
     /// distribution with the foreground scaled by support and motion (so each class's score is
     /// its probability times the evidence), the rest on the background.
@@ -378,32 +470,14 @@ pub fn track_sequence(seq: &Sequence, detections: &[&Detection], params: &Tracke
     let mut tracker = Tracker::new(params.clone())?;
     let mut report = SequenceReport { frames: seq.scans.len(), ..Default::default() };
     let mut out = Vec::new();
+    let field_of_view = Some(FieldOfView::centred(seq.sensor.fov_rad(), seq.sensor.max_range_m));
     for (row, dets) in by_row.iter().enumerate() {
         let scan = &seq.scans[row];
-        let pose = seq.pose_at(row).unwrap_or_else(Pose::identity);
+        let view = Viewpoint { field_of_view, ..Viewpoint::at(scan.time, seq.pose_at(row).unwrap_or_else(Pose::identity)) };
         report.frames_with_detections += usize::from(!dets.is_empty());
-        report.skipped += tracker.update(scan.time, &pose, dets).skipped;
-        for t in tracker.tracks() {
-            let (p, _) = t.in_sensor_frame(&pose);
-            let (x, y) = ros_to_drow(p.x, p.y);
-            let (po, v) = (t.position(), t.velocity());
-            out.push(TrackRecord {
-                sequence: seq.name.clone(),
-                seq: scan.seq,
-                id: t.id,
-                state: t.state,
-                x,
-                y,
-                x_odom: po.x,
-                y_odom: po.y,
-                vx: v.x,
-                vy: v.y,
-                probs: t.probs,
-                score: t.score,
-                hits: t.hits,
-                age_s: scan.time - t.born_s,
-            });
-        }
+        report.skipped += tracker.update(&view, dets).skipped;
+        let pose = view.sensor_pose();
+        out.extend(tracker.tracks().iter().map(|t| TrackRecord::from_track(&seq.name, scan.seq, t, &pose, scan.time)));
     }
     report.tracks = tracker.next_id - 1;
     report.resets = tracker.resets;
@@ -479,7 +553,7 @@ mod tests {
         for k in 0..40 {
             let time = k as f64 * dt;
             // 1.2 m/s along y, and a second person standing still 3 m to the side.
-            t.update(time, &Pose::identity(), &[person(1.0, 1.2 * time), person(-2.0, 2.0)]);
+            t.update(&Viewpoint::at(time, Pose::identity()), &[person(1.0, 1.2 * time), person(-2.0, 2.0)]);
         }
         assert_eq!(t.tracks().len(), 2, "{:?}", t.tracks());
         let walker = t.tracks().iter().find(|tr| tr.position().x > 0.0).unwrap();
@@ -499,7 +573,7 @@ mod tests {
         for k in 0..100 {
             let time = k as f64 * dt;
             let y = (time.min(2.0)) * 1.0; // walks 2 m, then stands for 8 s
-            t.update(time, &Pose::identity(), &[person(0.5, y), person(3.0, 3.0)]);
+            t.update(&Viewpoint::at(time, Pose::identity()), &[person(0.5, y), person(3.0, 3.0)]);
         }
         let (stopped, blob) = (&t.tracks()[0], &t.tracks()[1]);
         assert!(stopped.max_displacement_m > 1.5);
@@ -515,7 +589,7 @@ mod tests {
             let time = k as f64 * 0.1;
             let robot = pose(0.3 * time, 0.0, 0.1 * time);
             let seen = robot.inverse_transform_point(&Point2::new(4.0, 1.0));
-            t.update(time, &robot, &[person(seen.x, seen.y)]);
+            t.update(&Viewpoint::at(time, robot), &[person(seen.x, seen.y)]);
         }
         assert_eq!(t.tracks().len(), 1);
         let track = &t.tracks()[0];
@@ -528,15 +602,15 @@ mod tests {
     #[test]
     fn assignment_is_global_and_gated() {
         let mut t = Tracker::new(params()).unwrap();
-        t.update(0.0, &Pose::identity(), &[person(0.0, 0.0), person(0.5, 0.0)]);
+        t.update(&Viewpoint::at(0.0, Pose::identity()), &[person(0.0, 0.0), person(0.5, 0.0)]);
         // Both move 0.3 m right. Greedy, closest pair first, would give track 2 the detection at
         // 0.3 (0.2 away) and leave track 1 none within the gate; the global optimum keeps both.
-        let r = t.update(0.1, &Pose::identity(), &[person(0.3, 0.0), person(0.8, 0.0)]);
+        let r = t.update(&Viewpoint::at(0.1, Pose::identity()), &[person(0.3, 0.0), person(0.8, 0.0)]);
         assert_eq!((r.matched, r.started), (2, 0));
         let ids: Vec<u64> = t.tracks().iter().map(|tr| tr.id).collect();
         assert_eq!(ids, [1, 2]);
         // A detection far outside every gate starts a track of its own.
-        let r = t.update(0.2, &Pose::identity(), &[person(0.6, 0.0), person(1.1, 0.0), person(9.0, 9.0)]);
+        let r = t.update(&Viewpoint::at(0.2, Pose::identity()), &[person(0.6, 0.0), person(1.1, 0.0), person(9.0, 9.0)]);
         assert_eq!((r.matched, r.started), (2, 1));
     }
 
@@ -544,38 +618,71 @@ mod tests {
     fn tracks_coast_then_die_and_confirmation_needs_m_of_n() {
         let mut t = Tracker::new(params()).unwrap();
         for k in 0..2 {
-            t.update(k as f64 * 0.1, &Pose::identity(), &[person(1.0, 1.0)]);
+            t.update(&Viewpoint::at(k as f64 * 0.1, Pose::identity()), &[person(1.0, 1.0)]);
         }
         assert_eq!(t.tracks()[0].state, TrackState::Tentative, "2 of 5 frames");
-        t.update(0.2, &Pose::identity(), &[person(1.0, 1.0)]);
+        t.update(&Viewpoint::at(0.2, Pose::identity()), &[person(1.0, 1.0)]);
         assert_eq!(t.tracks()[0].state, TrackState::Confirmed, "3 of 5 frames");
         // The detections stop: the track coasts for max_coast_s, then it is gone.
-        let r = t.update(0.9, &Pose::identity(), &[]);
+        let r = t.update(&Viewpoint::at(0.9, Pose::identity()), &[]);
         assert_eq!((t.tracks().len(), r.deleted), (1, 0));
-        let r = t.update(1.3, &Pose::identity(), &[]);
+        let r = t.update(&Viewpoint::at(1.3, Pose::identity()), &[]);
         assert_eq!((t.tracks().len(), r.deleted), (0, 1));
     }
 
     #[test]
     fn bad_input_is_skipped_or_resets_never_panics() {
         let mut t = Tracker::new(params()).unwrap();
-        t.update(0.0, &Pose::identity(), &[person(1.0, 1.0)]);
+        t.update(&Viewpoint::at(0.0, Pose::identity()), &[person(1.0, 1.0)]);
         let nan = TrackInput { x: f64::NAN, y: 1.0, probs: [0.1, 0.0, 0.0, 0.9] };
         let inf = TrackInput { probs: [f64::INFINITY, 0.0, 0.0, 0.0], ..person(1.0, 1.0) };
-        let r = t.update(0.1, &Pose::identity(), &[nan, inf, person(1.0, 1.0)]);
+        let r = t.update(&Viewpoint::at(0.1, Pose::identity()), &[nan, inf, person(1.0, 1.0)]);
         assert_eq!((r.skipped, r.matched, r.reset), (2, 1, false));
-        // Time goes back: reset, and new identities afterwards.
-        let r = t.update(0.05, &Pose::identity(), &[person(1.0, 1.0)]);
+        // A scan a little older than the last (another scanner's) is fused, not a reset.
+        let r = t.update(&Viewpoint::at(0.05, Pose::identity()), &[person(1.0, 1.0)]);
+        assert!(!r.reset && r.matched == 1);
+        // Time goes back by more than max_time_back_s: reset, and new identities afterwards.
+        let r = t.update(&Viewpoint::at(-1.0, Pose::identity()), &[person(1.0, 1.0)]);
         assert!(r.reset && t.resets == 1);
         assert_eq!(t.tracks().iter().map(|tr| tr.id).collect::<Vec<_>>(), [2]);
         // Odometry jumps 5 m in one scan: reset.
-        let r = t.update(0.15, &pose(5.0, 0.0, 0.0), &[person(1.0, 1.0)]);
+        let r = t.update(&Viewpoint::at(-0.9, pose(5.0, 0.0, 0.0)), &[person(1.0, 1.0)]);
         assert!(r.reset && t.resets == 2);
-        let r = t.update(f64::NAN, &Pose::identity(), &[person(1.0, 1.0)]);
+        let r = t.update(&Viewpoint::at(f64::NAN, Pose::identity()), &[person(1.0, 1.0)]);
         assert!(r.reset && t.tracks().is_empty());
         // Background-only detections start nothing.
-        let r = t.update(1.0, &Pose::identity(), &[TrackInput { x: 1.0, y: 1.0, probs: [0.95, 0.0, 0.0, 0.05] }]);
+        let r = t.update(&Viewpoint::at(1.0, Pose::identity()), &[TrackInput { x: 1.0, y: 1.0, probs: [0.95, 0.0, 0.0, 0.05] }]);
         assert_eq!(r.started, 0);
+    }
+
+    #[test]
+    fn two_scanners_fuse_into_one_track_and_an_unseen_track_keeps_its_window() {
+        // Front scanner 0.3 m ahead looking forward, rear 0.3 m behind looking back, both 180°.
+        let fov = FieldOfView { angle_min: -1.6, angle_max: 1.6, range_max: 10.0 };
+        let front = |time: f64| Viewpoint { stamp_s: time, odom: Pose::identity(), mount: pose(0.3, 0.0, 0.0), field_of_view: Some(fov) };
+        let rear = |time: f64| Viewpoint { stamp_s: time, odom: Pose::identity(), mount: pose(-0.3, 0.0, std::f64::consts::PI), field_of_view: Some(fov) };
+        let mut t = Tracker::new(params()).unwrap();
+        for k in 0..10 {
+            let time = k as f64 * 0.1;
+            // A person at robot (2, 1), seen by the front scanner at (1.7, 1) and by the rear one
+            // (its x backwards) at (-2.3, -1) -- nothing, it is behind the rear scanner; a second
+            // person at robot (-3, 0) only the rear one sees, at (2.7, 0). The rear scan comes
+            // 30 ms later but is stamped 10 ms earlier (out of order within max_time_back_s).
+            t.update(&front(time), &[person(1.7, 1.0)]);
+            t.update(&rear(time - 0.01), &[person(2.7, 0.0)]);
+        }
+        assert_eq!(t.resets, 0);
+        assert_eq!(t.tracks().len(), 2, "{:?}", t.tracks());
+        for track in t.tracks() {
+            assert_eq!(track.state, TrackState::Confirmed);
+            // Each is seen in every scan that can see it: a full window, not half of one.
+            assert_eq!((track.support & 0b11111).count_ones(), 5, "{track:?}");
+        }
+        let ahead = t.tracks().iter().find(|tr| tr.position().x > 0.0).unwrap();
+        assert!((ahead.position() - Vector2::new(2.0, 1.0)).norm() < 1e-6, "{ahead:?}");
+        let behind = t.tracks().iter().find(|tr| tr.position().x < 0.0).unwrap();
+        assert!((behind.position() - Vector2::new(-3.0, 0.0)).norm() < 1e-6, "{behind:?}");
+        assert!(!fov.contains(&Vector2::new(-1.0, 0.0)) && fov.contains(&Vector2::new(1.0, 0.5)));
     }
 
     #[test]

@@ -1,9 +1,10 @@
-//! The service contract: what flows between the four DROW services over iceoryx2 shared memory.
+//! The service contract: what flows between the DROW services over iceoryx2 shared memory.
 //!
-//! The pipeline (paper Sec. "Deep Person Detection" end to end, split into processes) is
+//! The pipeline (paper Sec. "Deep Person Detection" end to end, split into processes, then a
+//! tracker) is
 //!
 //! ```text
-//! scan-ingest ──scans──▶ cutout-builder ──cutouts──▶ inference-worker(s) ──predictions──▶ voting-publisher ──detections──▶ you
+//! scan-ingest ──scans──▶ cutout-builder ──cutouts──▶ inference-worker(s) ──predictions──▶ voting-publisher ──detections──▶ tracker ──tracks──▶ you
 //! ```
 //!
 //! Every hop is an iceoryx2 publish-subscribe service named `drow/<prefix>/<topic>` (one robot can
@@ -18,6 +19,14 @@
 //! | `cutouts` | cutout-builder | `f32` cutouts, row-major | `[N, T, samples]` |
 //! | `predictions` | inference-worker | `f32`: `N*4` class probabilities `[bg, wc, wa, wp]`, then `N*2` votes `(dx, dy)` in the window frame | `[N, 4, 2]` |
 //! | `detections` | voting-publisher | [`DetectionRecord`] | `[K]` |
+//! | `tracks` | tracker | [`TrackedObject`] | `[K]` |
+//!
+//! **Tracks.** The tracker may fuse the detections of several scanners (prefixes) into one
+//! odometry frame and publishes under its own prefix. Its `tracks` samples form a stream of its
+//! own: `stream_id` is new whenever the tracker starts (a restart is visible to consumers as a new
+//! stream) and `frame` counts its updates; `seq`, `stamp_ns`, `frame_id`, `sensor`, `odom` and
+//! `stages[..4]` are those of the detections frame that caused the update, so the "sensor frame"
+//! of a track is that scanner's frame.
 //!
 //! **Versioning.** [`CONTRACT_VERSION`] changes whenever a header or payload layout or meaning
 //! changes. The creator of a service defines the attribute `drow.contract=<version>` (and
@@ -47,7 +56,8 @@ use drow_core::sensor::SensorProfile;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this contract; bump on any change of a header or payload layout or meaning.
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
+// Version 2: a fifth stage (tracker) in the header's `stages`, and the `tracks` topic.
 
 /// Service attribute under which the creator records [`CONTRACT_VERSION`].
 pub const CONTRACT_ATTRIBUTE: &str = "drow.contract";
@@ -59,7 +69,7 @@ pub const MODE_ATTRIBUTE: &str = "drow.mode";
 pub const SERVICE_ROOT: &str = "drow";
 
 /// Number of pipeline stages that stamp a [`StageRecord`] into the header.
-pub const STAGE_COUNT: usize = 4;
+pub const STAGE_COUNT: usize = 5;
 
 /// Capacity of [`FrameId`] in bytes (including the terminating NUL).
 pub const FRAME_ID_CAPACITY: usize = 32;
@@ -121,6 +131,8 @@ pub enum Stage {
     InferenceWorker = 2,
     /// Joint voting into detections; publishes `detections`.
     VotingPublisher = 3,
+    /// Joins detections (of one or more scanners) into tracks; publishes `tracks`.
+    Tracker = 4,
     /// A consumer outside the pipeline (a user's node, a logger, a test): it stamps nothing.
     External = 255,
 }
@@ -128,7 +140,7 @@ pub enum Stage {
 impl Stage {
     /// The stages that stamp the header, in pipeline order.
     pub const PIPELINE: [Stage; STAGE_COUNT] =
-        [Stage::ScanIngest, Stage::CutoutBuilder, Stage::InferenceWorker, Stage::VotingPublisher];
+        [Stage::ScanIngest, Stage::CutoutBuilder, Stage::InferenceWorker, Stage::VotingPublisher, Stage::Tracker];
 
     /// Index into [`FrameHeader::stages`]; `None` for [`Stage::External`].
     pub fn index(self) -> Option<usize> {
@@ -145,6 +157,7 @@ impl Stage {
             Stage::CutoutBuilder => "cutout-builder",
             Stage::InferenceWorker => "inference-worker",
             Stage::VotingPublisher => "voting-publisher",
+            Stage::Tracker => "tracker",
             Stage::External => "external",
         }
     }
@@ -168,6 +181,8 @@ pub struct Cutouts;
 pub struct Predictions;
 /// Detections after joint voting, `[K]`.
 pub struct Detections;
+/// Tracks, tentative and confirmed, `[K]`.
+pub struct Tracks;
 
 impl Topic for Scans {
     type Item = f32;
@@ -188,6 +203,11 @@ impl Topic for Detections {
     type Item = DetectionRecord;
     const NAME: &'static str = "detections";
     const PUBLISHER: Stage = Stage::VotingPublisher;
+}
+impl Topic for Tracks {
+    type Item = TrackedObject;
+    const NAME: &'static str = "tracks";
+    const PUBLISHER: Stage = Stage::Tracker;
 }
 
 /// Checks a service prefix: non-empty ASCII letters, digits, `_ - .` and inner `/`.
@@ -553,6 +573,100 @@ impl DetectionRecord {
     }
 }
 
+/// [`TrackedObject::state`] of a track that is not confirmed yet.
+pub const TRACK_TENTATIVE: u32 = 0;
+/// [`TrackedObject::state`] of a confirmed track (M-of-N frames supported it).
+pub const TRACK_CONFIRMED: u32 = 1;
+
+/// One track after the tracker's update (`drow_core::track`), ROS convention (REP 103: x forward,
+/// y left, angles counter-clockwise) in both frames.
+///
+/// The odometry frame is the header's (`odom`; the sensor frame of the first scanner where the
+/// source has no odometry). The sensor frame is the header's `frame_id`: the scanner whose
+/// detections caused this update. Navigation should use the odometry-frame state; the sensor
+/// frame is for drawing on that scan.
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("drow::TrackedObject")]
+#[repr(C)]
+pub struct TrackedObject {
+    /// Identity, unique over the tracker's life (a restarted tracker starts again at 1: see
+    /// the header's `stream_id`).
+    pub id: u64,
+    /// [`TRACK_TENTATIVE`] or [`TRACK_CONFIRMED`].
+    pub state: u32,
+    /// Most probable foreground class of the smoothed distribution (1..=3, as in detections).
+    pub class: u32,
+    /// Position in the odometry frame, metres (f64: odometry coordinates grow large).
+    pub x_odom: f64,
+    /// Position in the odometry frame, metres.
+    pub y_odom: f64,
+    /// Velocity in the odometry frame, m/s.
+    pub vx_odom: f32,
+    /// Velocity in the odometry frame, m/s.
+    pub vy_odom: f32,
+    /// Position in the sensor frame, metres.
+    pub x: f32,
+    /// Position in the sensor frame, metres.
+    pub y: f32,
+    /// Velocity in the sensor frame (rotated, not relative to the moving robot), m/s.
+    pub vx: f32,
+    /// Velocity in the sensor frame, m/s.
+    pub vy: f32,
+    /// Position covariance in the odometry frame, row-major 2x2, m^2.
+    pub position_covariance: [f32; 4],
+    /// Velocity covariance in the odometry frame, row-major 2x2, (m/s)^2.
+    pub velocity_covariance: [f32; 4],
+    /// Smoothed class distribution `[background, wheelchair, walker, person]`.
+    pub probs: [f32; 4],
+    /// Support and motion evidence, 0..1: what thresholds compare (see `drow_core::track`).
+    pub score: f32,
+    /// Seconds since the track was born.
+    pub age_s: f32,
+    /// Frames that had a detection for it, in all.
+    pub hits: u32,
+    /// Seconds since its last detection (0 when this update had one).
+    pub coast_s: f32,
+}
+
+impl TrackedObject {
+    /// A track as the tracker publishes it at `now_s`, its sensor frame at `sensor_pose` (the
+    /// scanner's pose in the odometry frame).
+    pub fn from_track(track: &drow_core::track::Track, sensor_pose: &Pose, now_s: f64) -> Self {
+        let (p, v) = (track.position(), track.velocity());
+        let (ps, vs) = track.in_sensor_frame(sensor_pose);
+        // nalgebra stores column-major; the contract is row-major.
+        let flat = |m: &[f64]| [m[0], m[2], m[1], m[3]].map(|x| x as f32);
+        TrackedObject {
+            id: track.id,
+            state: match track.state {
+                drow_core::track::TrackState::Tentative => TRACK_TENTATIVE,
+                drow_core::track::TrackState::Confirmed => TRACK_CONFIRMED,
+            },
+            class: Class::likeliest_foreground(&track.probs).index() as u32,
+            x_odom: p.x,
+            y_odom: p.y,
+            vx_odom: v.x as f32,
+            vy_odom: v.y as f32,
+            x: ps.x as f32,
+            y: ps.y as f32,
+            vx: vs.x as f32,
+            vy: vs.y as f32,
+            position_covariance: flat(track.position_covariance().as_slice()),
+            velocity_covariance: flat(track.velocity_covariance().as_slice()),
+            probs: track.probs.map(|p| p as f32),
+            score: track.score as f32,
+            age_s: (now_s - track.born_s).max(0.0) as f32,
+            hits: track.hits,
+            coast_s: (now_s - track.last_seen_s).max(0.0) as f32,
+        }
+    }
+
+    /// True for a confirmed track.
+    pub fn is_confirmed(&self) -> bool {
+        self.state == TRACK_CONFIRMED
+    }
+}
+
 /// Splits a predictions payload `[N, 4, 2]` into its probabilities (`N*4`) and votes (`N*2`).
 pub fn split_predictions(payload: &[f32], n_beams: usize) -> Option<(&[f32], &[f32])> {
     (payload.len() == n_beams * 6).then(|| payload.split_at(n_beams * 4))
@@ -577,8 +691,10 @@ mod tests {
         assert_eq!(std::mem::size_of::<Odometry>(), 32);
         assert_eq!(std::mem::size_of::<TensorShape>(), 24);
         assert_eq!(std::mem::size_of::<StageRecord>(), 24);
-        assert_eq!(std::mem::size_of::<FrameHeader>(), 8 + 32 + 32 + 48 + 32 + 24 + 4 * 24);
+        assert_eq!(std::mem::size_of::<FrameHeader>(), 8 + 32 + 32 + 48 + 32 + 24 + 5 * 24);
         assert_eq!(std::mem::size_of::<DetectionRecord>(), 48);
+        assert_eq!(std::mem::size_of::<TrackedObject>(), 120);
+        assert_eq!(std::mem::align_of::<TrackedObject>(), 8);
         assert_eq!(std::mem::align_of::<FrameHeader>(), 8);
     }
 

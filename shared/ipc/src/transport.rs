@@ -4,8 +4,8 @@
 //! A stage is a few lines around these types:
 //!
 //! ```no_run
-//! use crate::contract::{Cutouts, Scans, Stage, TensorShape};
-//! use crate::transport::{Next, StageNode, TransportOptions};
+//! use drow_ipc::contract::{Cutouts, Scans, Stage, TensorShape};
+//! use drow_ipc::transport::{Next, StageNode, TransportOptions};
 //! use std::time::Duration;
 //!
 //! # fn main() -> drow_core::Result<()> {
@@ -20,7 +20,10 @@
 //!             header.shape = TensorShape::cutouts(n, 1, 48);
 //!             cutouts.publish(&header, n * 48, |out| out.fill(0.0 /* compute into shared memory */))?;
 //!         }
-//!         Next::EndOfStream(header) => break cutouts.end_of_stream(&header)?,
+//!         Next::EndOfStream(header) => {
+//!             cutouts.end_of_stream(&header)?;
+//!             break;
+//!         }
 //!         Next::Timeout => continue,
 //!         Next::Shutdown => break,
 //!     }
@@ -237,7 +240,13 @@ impl StageNode {
 
     /// Subscribes to a topic (creating its services if this stage is first).
     pub fn input<T: Topic>(&self) -> Result<Input<T>> {
-        let name = service_name::<T>(&self.prefix);
+        self.input_from::<T>(&self.prefix.clone())
+    }
+
+    /// Subscribes to a topic of another prefix (the tracker fusing several scanners).
+    pub fn input_from<T: Topic>(&self, prefix: &str) -> Result<Input<T>> {
+        validate_prefix(prefix)?;
+        let name = service_name::<T>(prefix);
         let service = self.open_pubsub::<T>(&name)?;
         let events = self.open_events(&name)?;
         let default_buffer = match self.options.mode {
@@ -756,7 +765,36 @@ enum Wait {
     Poll,
 }
 
+/// Waits until one of `inputs` was notified of a sample (or `timeout` passed, or a signal
+/// came): one iceoryx2 WaitSet over their listeners, so a stage with several inputs sleeps
+/// instead of polling them in turn. Call [`Input::next`] with a zero timeout on each afterwards.
+pub fn wait_any<T: Topic>(inputs: &[Input<T>], timeout: Duration) -> Result<()> {
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(|e| transport_error("waitset", format!("cannot create an iceoryx2 WaitSet: {e:?}")))?;
+    let mut guards = Vec::with_capacity(inputs.len());
+    for input in inputs {
+        guards.push(
+            waitset
+                .attach_notification(&input.listener)
+                .map_err(|e| transport_error(&input.name, format!("cannot attach its listener to a WaitSet: {e:?}")))?,
+        );
+    }
+    // Interrupts and termination requests end the wait too; the caller's next() sees the signal.
+    waitset
+        .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, timeout.min(WAIT_SLICE))
+        .map(|_| ())
+        .map_err(|e| transport_error("waitset", format!("waiting on {} inputs failed: {e:?}", inputs.len())))
+}
+
 impl<T: Topic> Input<T> {
+    /// Discards the pending wake-up notifications (a stage that polls with a zero timeout and
+    /// sleeps in [`wait_any`] calls this before receiving, or the WaitSet would wake at once).
+    pub fn drain_notifications(&self) {
+        // A failed drain costs at most one spurious wake-up.
+        let _ = self.listener.try_wait(|_| {});
+    }
+
     /// The service name, `drow/<prefix>/<topic>`.
     pub fn name(&self) -> &str {
         &self.name

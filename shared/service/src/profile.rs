@@ -9,7 +9,7 @@
 
 use crossbeam::channel::{self, Receiver, Sender};
 use drow_core::error::{Error, Result};
-use drow_ipc::contract::{monotonic_ns, Cutouts, DetectionRecord, Detections, FrameHeader, Mode, Predictions, Scans, Stage, Topic, STAGE_COUNT};
+use drow_ipc::contract::{monotonic_ns, Cutouts, DetectionRecord, Detections, FrameHeader, Mode, Predictions, Scans, Stage, Topic, TrackedObject, Tracks, STAGE_COUNT};
 use drow_ipc::transport::{Next, StageNode, TransportOptions};
 use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
@@ -28,6 +28,8 @@ pub struct Observation {
     pub received_ns: u64,
     /// The detections, for the `detections` topic (empty otherwise).
     pub detections: Vec<DetectionRecord>,
+    /// The tracks, for the `tracks` topic (empty otherwise).
+    pub tracks: Vec<TrackedObject>,
 }
 
 /// Collector threads of one prefix; dropping it (or [`Collectors::stop`]) ends them.
@@ -69,10 +71,13 @@ pub fn spawn_collectors(prefix: &str, mode: Mode, topics: &[Stage]) -> Result<(C
     for &stage in topics {
         let (tx, stop, ready, prefix) = (tx.clone(), stop.clone(), ready_tx.clone(), prefix.to_string());
         let thread = move || match stage {
-            Stage::ScanIngest => collect::<Scans>(&prefix, mode, tx, stop, ready, |_| Vec::new()),
-            Stage::CutoutBuilder => collect::<Cutouts>(&prefix, mode, tx, stop, ready, |_| Vec::new()),
-            Stage::InferenceWorker => collect::<Predictions>(&prefix, mode, tx, stop, ready, |_| Vec::new()),
-            Stage::VotingPublisher | Stage::External => collect::<Detections>(&prefix, mode, tx, stop, ready, |d| d.to_vec()),
+            Stage::ScanIngest => collect::<Scans>(&prefix, mode, tx, stop, ready, Payload::none),
+            Stage::CutoutBuilder => collect::<Cutouts>(&prefix, mode, tx, stop, ready, Payload::none),
+            Stage::InferenceWorker => collect::<Predictions>(&prefix, mode, tx, stop, ready, Payload::none),
+            Stage::VotingPublisher | Stage::External => {
+                collect::<Detections>(&prefix, mode, tx, stop, ready, |d| Payload { detections: d.to_vec(), tracks: Vec::new() })
+            }
+            Stage::Tracker => collect::<Tracks>(&prefix, mode, tx, stop, ready, |t| Payload { detections: Vec::new(), tracks: t.to_vec() }),
         };
         threads.push(
             std::thread::Builder::new()
@@ -93,13 +98,25 @@ pub fn spawn_collectors(prefix: &str, mode: Mode, topics: &[Stage]) -> Result<(C
     Ok((collectors, rx))
 }
 
+/// What a collector keeps of a sample's payload.
+struct Payload {
+    detections: Vec<DetectionRecord>,
+    tracks: Vec<TrackedObject>,
+}
+
+impl Payload {
+    fn none<I>(_: &[I]) -> Self {
+        Payload { detections: Vec::new(), tracks: Vec::new() }
+    }
+}
+
 fn collect<T: Topic>(
     prefix: &str,
     mode: Mode,
     tx: Sender<Observation>,
     stop: Arc<AtomicBool>,
     ready: Sender<Result<()>>,
-    detections: impl Fn(&[T::Item]) -> Vec<DetectionRecord>,
+    keep: impl Fn(&[T::Item]) -> Payload,
 ) -> Result<()> {
     // Node and port live on this thread (iceoryx2 ports stay with their node's thread).
     let opened = StageNode::new(Stage::External, prefix, TransportOptions::with_mode(mode)).and_then(|n| Ok((n.input::<T>()?, n)));
@@ -116,8 +133,13 @@ fn collect<T: Topic>(
     };
     while !stop.load(Ordering::Relaxed) {
         let obs = match input.next(Duration::from_millis(50))? {
-            Next::Frame(f) => Observation { stage: T::PUBLISHER, header: *f.header(), received_ns: f.received_ns(), detections: detections(f.payload()) },
-            Next::EndOfStream(h) => Observation { stage: T::PUBLISHER, header: h, received_ns: monotonic_ns(), detections: Vec::new() },
+            Next::Frame(f) => {
+                let Payload { detections, tracks } = keep(f.payload());
+                Observation { stage: T::PUBLISHER, header: *f.header(), received_ns: f.received_ns(), detections, tracks }
+            }
+            Next::EndOfStream(h) => {
+                Observation { stage: T::PUBLISHER, header: h, received_ns: monotonic_ns(), detections: Vec::new(), tracks: Vec::new() }
+            }
             Next::Timeout => continue,
             Next::Shutdown => break,
         };
@@ -129,9 +151,17 @@ fn collect<T: Topic>(
 }
 
 /// Names of the measured intervals, in table order.
-const HOPS: [&str; STAGE_COUNT] = ["  hop -> scan-ingest", "  hop scans -> cutout-builder", "  hop cutouts -> inference-worker", "  hop predictions -> voting-publisher"];
+const HOPS: [&str; STAGE_COUNT] = [
+    "  hop -> scan-ingest",
+    "  hop scans -> cutout-builder",
+    "  hop cutouts -> inference-worker",
+    "  hop predictions -> voting-publisher",
+    "  hop detections -> tracker",
+];
 const END_TO_END: &str = "end to end (scan read -> detections out)";
+const END_TO_END_TRACKS: &str = "end to end (scan read -> tracks out)";
 const DELIVERY: &str = "  hop detections -> this consumer";
+const TRACK_DELIVERY: &str = "  hop tracks -> this consumer";
 
 /// Latency percentiles of one interval.
 #[derive(Clone, Debug, PartialEq)]
@@ -177,9 +207,13 @@ impl Report {
     pub fn stage(&self, stage: Stage) -> Option<&Row> {
         self.rows.iter().find(|r| r.name == stage.name())
     }
-    /// The end-to-end row.
+    /// The end-to-end row (scan read to detections out).
     pub fn end_to_end(&self) -> Option<&Row> {
         self.rows.iter().find(|r| r.name == END_TO_END)
+    }
+    /// The end-to-end row of the tracks (scan read to tracks out).
+    pub fn end_to_end_tracks(&self) -> Option<&Row> {
+        self.rows.iter().find(|r| r.name == END_TO_END_TRACKS)
     }
     /// The rows of the transport hops between stages.
     pub fn hops(&self) -> impl Iterator<Item = &Row> {
@@ -211,6 +245,7 @@ fn topic_name(stage: Stage) -> &'static str {
         Stage::ScanIngest => Scans::NAME,
         Stage::CutoutBuilder => Cutouts::NAME,
         Stage::InferenceWorker => Predictions::NAME,
+        Stage::Tracker => Tracks::NAME,
         _ => Detections::NAME,
     }
 }
@@ -280,12 +315,17 @@ impl Profiler {
             }
         }
         self.record(2 * k + 1, obs.stage.name(), rec.published_ns - rec.received_ns);
-        if obs.stage == Stage::VotingPublisher {
-            if let Some(e2e) = h.latency_to(Stage::VotingPublisher) {
-                self.record(100, END_TO_END, e2e);
+        let last_hops = match obs.stage {
+            Stage::VotingPublisher => Some((0, END_TO_END, DELIVERY)),
+            Stage::Tracker => Some((1, END_TO_END_TRACKS, TRACK_DELIVERY)),
+            _ => None,
+        };
+        if let Some((i, end_to_end, delivery)) = last_hops {
+            if let Some(e2e) = h.latency_to(obs.stage) {
+                self.record(100 + i, end_to_end, e2e);
             }
             if obs.received_ns >= rec.published_ns {
-                self.record(2 * STAGE_COUNT, DELIVERY, obs.received_ns - rec.published_ns);
+                self.record(2 * STAGE_COUNT + i, delivery, obs.received_ns - rec.published_ns);
             }
         }
         if let Some(trace) = &mut self.trace {
@@ -362,8 +402,9 @@ mod tests {
 
     fn header(frame: u64, base: u64) -> FrameHeader {
         let mut h = FrameHeader::new(1, frame, frame, 0, SensorGeometry::from_profile(&SensorProfile::drow_s300()));
-        // ingest 0..10 us, hop 5, cutouts 15..35, hop 5, inference 40..1040, hop 10, voting 1050..1060 (us)
-        let stamps = [(0, 10), (15, 35), (40, 1040), (1050, 1060)];
+        // ingest 0..10 us, hop 5, cutouts 15..35, hop 5, inference 40..1040, hop 10, voting
+        // 1050..1060, hop 20, tracker 1080..1100 (us)
+        let stamps = [(0, 10), (15, 35), (40, 1040), (1050, 1060), (1080, 1100)];
         for (rec, (a, b)) in h.stages.iter_mut().zip(stamps) {
             rec.received_ns = base + a * 1000;
             rec.published_ns = base + b * 1000;
@@ -385,15 +426,19 @@ mod tests {
         let mut p = Profiler::new(true);
         for f in 0..10u64 {
             let h = header(f, 1_000_000_000 + f * 100_000_000);
-            p.observe(&Observation { stage: Stage::ScanIngest, header: h, received_ns: h.stages[0].published_ns + 2000, detections: vec![] });
-            p.observe(&Observation { stage: Stage::VotingPublisher, header: h, received_ns: h.stages[3].published_ns + 3000, detections: vec![] });
+            let seen = |stage: Stage, after_ns: u64| Observation { stage, header: h, received_ns: after_ns, detections: vec![], tracks: vec![] };
+            p.observe(&seen(Stage::ScanIngest, h.stages[0].published_ns + 2000));
+            p.observe(&seen(Stage::VotingPublisher, h.stages[3].published_ns + 3000));
+            p.observe(&seen(Stage::Tracker, h.stages[4].published_ns + 4000));
         }
         let r = p.report();
         assert_eq!(r.stage(Stage::ScanIngest).unwrap().p50_ns, 10_000);
         assert_eq!(r.stage(Stage::VotingPublisher).unwrap().max_ns, 10_000);
         assert_eq!(r.end_to_end().unwrap().p99_ns, 1_060_000);
         let hops: Vec<u64> = r.hops().map(|h| h.p50_ns).collect();
-        assert_eq!(hops, [10_000, 3000], "predictions -> voting, then delivery to the consumer");
+        assert_eq!(hops, [10_000, 20_000, 3000, 4000], "predictions -> voting, detections -> tracker, then the deliveries to the consumer");
+        assert_eq!(r.stage(Stage::Tracker).unwrap().p50_ns, 20_000);
+        assert_eq!(r.end_to_end_tracks().unwrap().max_ns, 1_100_000);
         assert_eq!(r.topics[0].frames, 10);
         assert!((r.topics[0].hz - 10.0).abs() < 1e-9);
         assert_eq!(r.dropped[2], 3);
@@ -405,7 +450,7 @@ mod tests {
         p.write_trace(&path).unwrap();
         let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
         let slices: Vec<&serde_json::Value> = doc["traceEvents"].as_array().unwrap().iter().filter(|e| e["ph"] == "X").collect();
-        assert_eq!(slices.len(), 10 * 4, "one slice per stage per frame, none twice");
+        assert_eq!(slices.len(), 10 * 5, "one slice per stage per frame, none twice");
         assert_eq!(slices.iter().find(|s| s["cat"] == "inference-worker").unwrap()["dur"], 1000.0);
     }
 }

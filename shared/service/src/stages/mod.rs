@@ -1,4 +1,4 @@
-//! The loops of the three middle services, one module per paper step; the binaries
+//! The loops of the services after scan-ingest, one module per paper step; the binaries
 //! (`services/cutout-builder`, `services/inference-worker`, `services/voting-publisher`) only
 //! parse arguments and call these.
 //!
@@ -8,6 +8,7 @@
 //!   Architecture"), sharded over replicas by `frame % replicas`.
 //! - [`voting`]: predictions -> detections by joint voting (Sec. III "Voting"), with JSON-lines
 //!   and UDP sinks.
+//! - [`tracking`]: detections of one or more scanners -> tracks (`drow_core::track`).
 //!
 //! **End of stream.** Every stage forwards the end-of-stream marker. In lossless mode (an
 //! evaluation replay) a stage exits after forwarding it, so a launched replay finishes as a
@@ -18,6 +19,7 @@
 //! [`REPORT_EVERY`] and printed in the one-line summary at exit.
 
 pub mod cutouts;
+pub mod tracking;
 pub mod voting;
 
 use drow_core::error::{Error, Result};
@@ -28,7 +30,7 @@ use std::time::{Duration, Instant};
 /// How often a stage logs its counters at `debug` level.
 pub const REPORT_EVERY: Duration = Duration::from_secs(5);
 /// Longest single wait for input; stages look at their other duties this often.
-const POLL: Duration = Duration::from_millis(50);
+pub(crate) const POLL: Duration = Duration::from_millis(50);
 
 /// Which share of the frames a replica of a stage takes: `frame % replicas == replica`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -254,6 +256,19 @@ pub(crate) fn drive<T: Topic>(
     summary.input = input.stats();
     summary.elapsed = start.elapsed();
     result
+}
+
+/// Opens a JSON-lines sink: `-` is stdout (the returned flag says so, so that the stage's
+/// summary goes to stderr instead), anything else a file whose directory is created.
+pub fn open_jsonl(path: &std::path::Path) -> Result<(Box<dyn std::io::Write + Send>, bool)> {
+    if path.as_os_str() == "-" {
+        return Ok((Box::new(std::io::stdout()), true));
+    }
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+    Ok((Box::new(std::io::BufWriter::new(file)), false))
 }
 
 /// Logs a refused frame: the first few at `error`, the rest at `debug` (a misconfigured peer
