@@ -1,6 +1,6 @@
 //! The services as separate processes over real iceoryx2 shared memory: scan-ingest replays,
 //! contract refusal, rejoining after a crash, the launcher's supervision, malformed input, the
-//! voting publisher's sinks.
+//! voting publisher's sinks, the tracker's fusion of two scanners.
 //! Every test uses its own service prefix (tests run in parallel) and stays well under 10 s.
 
 mod common;
@@ -13,3 +13,4 @@ mod rejoin;
 mod replay;
 mod sinks;
 mod stages;
+mod tracker;
