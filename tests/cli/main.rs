@@ -3,6 +3,7 @@
 mod common;
 mod cutouts;
 mod eval;
+mod mot;
 mod pipes;
 mod sim;
 mod track;

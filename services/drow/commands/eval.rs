@@ -1,10 +1,11 @@
 //! `drow eval`: scores a detections file against the labelled frames of DROW sequences —
 //! per-class and class-agnostic precision-recall, AUC, peak-F1 and EER (the paper's protocol) —
-//! or, with `--tracks`, a tracks file against their identities: CLEAR-MOT and IDF1.
+//! or, with `--tracks`, a tracks file against their identities: CLEAR-MOT, IDF1 and HOTA
+//! (TrackEval's definitions, `drow_core::eval::mot`).
 
 use anyhow::Context;
 use drow_core::dataset::{Class, Sequence};
-use drow_core::eval::mot::{labelled_frames, mot_metrics, MotFrame};
+use drow_core::eval::mot::{labelled_frames, mot_metrics_of_sequences, MotFrame};
 use drow_core::eval::{evaluate, hot_spots_table, Region};
 use drow_core::sensor::SensorProfile;
 use drow_plot::eval_plot::plot_pr;
@@ -21,10 +22,17 @@ pub struct Args {
     #[arg(long)]
     detections: Option<PathBuf>,
     /// Tracks as JSON lines (`drow track --out`): scored by CLEAR-MOT (MOTA, MOTP, identity
-    /// switches, false positives, misses) and IDF1 against the identities of `drow sim`'s
-    /// ground truth (`NAME.ids.jsonl`), on the labelled frames; confirmed tracks only.
+    /// switches, false positives, misses), IDF1 and HOTA (DetA, AssA, LocA) against the
+    /// identities of `drow sim`'s ground truth (`NAME.ids.jsonl`), on the labelled frames;
+    /// confirmed tracks only. TrackEval's definitions, similarity max(0, 1 - d / (2 radius)).
     #[arg(long, conflicts_with_all = ["plot", "curves", "region", "hot_spots"])]
     tracks: Option<PathBuf>,
+    /// With `--tracks`: write the inputs of the matching as JSON, for an independent
+    /// implementation (TrackEval) to recompute the metrics from: per radius and class (and
+    /// class-agnostic), per sequence, per labelled frame the truths' and tracks' ids and
+    /// positions (DROW frame, metres).
+    #[arg(long, value_name = "FILE.json", requires = "tracks")]
+    export_frames: Option<PathBuf>,
     /// Matching radius in metres; repeat (or separate with commas) for several.
     #[arg(long, default_values_t = [0.5], value_delimiter = ',')]
     radius: Vec<f64>,
@@ -57,7 +65,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut sequences = drow_core::dataset::load_sequences(&a.data, sensor.as_ref())?;
     let Some(detections_path) = &a.detections else {
         let path = a.tracks.as_ref().expect("clap requires --detections or --tracks");
-        return score_tracks(&sequences, path, &a.radius, a.json.as_deref());
+        return score_tracks(&sequences, path, &a.radius, a.json.as_deref(), a.export_frames.as_deref());
     };
     let mut detections = drow_core::detections::read_jsonl(detections_path)?;
     if let Some(text) = &a.region {
@@ -92,8 +100,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `--tracks`: CLEAR-MOT and IDF1 per class and class-agnostic, per radius.
-fn score_tracks(sequences: &[Sequence], path: &Path, radii: &[f64], json: Option<&Path>) -> anyhow::Result<()> {
+/// `--tracks`: CLEAR-MOT, IDF1 and HOTA per class and class-agnostic, per radius; `export`
+/// gets the frames they were computed from.
+fn score_tracks(sequences: &[Sequence], path: &Path, radii: &[f64], json: Option<&Path>, export: Option<&Path>) -> anyhow::Result<()> {
     let records: Vec<TrackRecord> = drow_core::detections::read_json_lines(path, "track", |_| Ok(()))?;
     let mut identities = Vec::new();
     for seq in sequences {
@@ -104,28 +113,76 @@ fn score_tracks(sequences: &[Sequence], path: &Path, radii: &[f64], json: Option
     }
     let scopes: [(&str, Option<Class>); 4] =
         [("wheelchair", Some(Class::Wheelchair)), ("walker", Some(Class::Walker)), ("person", Some(Class::Person)), ("agnostic", None)];
-    let mut results = Vec::new();
+    let (mut results, mut exported) = (Vec::new(), Vec::new());
     for &radius in radii {
         println!("radius {radius} m");
-        println!("{:<11} {:>7} {:>7} {:>8} {:>6} {:>7} {:>7} {:>7}", "class", "truths", "MOTA", "MOTP(m)", "IDSW", "FP", "FN", "IDF1");
+        println!(
+            "{:<11} {:>7} {:>7} {:>8} {:>6} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
+            "class", "truths", "MOTA", "MOTP(m)", "IDSW", "FP", "FN", "IDF1", "HOTA", "DetA", "AssA", "LocA"
+        );
         for (name, class) in scopes {
-            let frames: Vec<MotFrame> = sequences
+            // Each sequence on its own: identities never pair across sequences.
+            let frames: Vec<Vec<MotFrame>> = sequences
                 .iter()
                 .zip(&identities)
-                .flat_map(|(seq, ids)| {
+                .map(|(seq, ids)| {
                     let mine: Vec<&TrackRecord> = records.iter().filter(|r| r.sequence == seq.name).collect();
                     labelled_frames(seq, ids, &mine, class)
                 })
                 .collect();
-            let m = mot_metrics(&frames, radius);
+            let m = mot_metrics_of_sequences(&frames, radius);
             let pct = |v: f64| if v.is_nan() { "-".to_string() } else { format!("{:.1}", 100.0 * v) };
             let motp = if m.motp_m.is_nan() { "-".to_string() } else { format!("{:.3}", m.motp_m) };
-            println!("{name:<11} {:>7} {:>7} {motp:>8} {:>6} {:>7} {:>7} {:>7}", m.truths, pct(m.mota), m.id_switches, m.false_positives, m.misses, pct(m.idf1));
+            println!(
+                "{name:<11} {:>7} {:>7} {motp:>8} {:>6} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7}",
+                m.truths,
+                pct(m.mota),
+                m.id_switches,
+                m.false_positives,
+                m.misses,
+                pct(m.idf1),
+                pct(m.hota),
+                pct(m.deta),
+                pct(m.assa),
+                pct(m.loca)
+            );
             results.push(serde_json::json!({"radius": radius, "class": name, "metrics": m}));
+            if export.is_some() {
+                let sequences: Vec<serde_json::Value> = sequences.iter().zip(&frames).map(|(seq, frames)| export_sequence(seq, frames)).collect();
+                exported.push(serde_json::json!({"radius": radius, "class": name, "sequences": sequences}));
+            }
         }
     }
     if let Some(path) = json {
         std::fs::write(path, serde_json::to_string_pretty(&results)? + "\n").with_context(|| format!("writing {}", path.display()))?;
     }
+    if let Some(path) = export {
+        let doc = serde_json::json!({
+            "similarity": "max(0, 1 - d / (2 radius)), d the Euclidean distance (m): TrackEval's euclidean similarity with zero_distance = 2 radius",
+            "threshold": drow_core::eval::mot::THRESHOLD,
+            "evaluations": exported,
+        });
+        std::fs::write(path, serde_json::to_string(&doc)? + "\n").with_context(|| format!("writing {}", path.display()))?;
+    }
     Ok(())
+}
+
+/// One sequence's frames for `--export-frames`: the labelled frames' `seq`s, in order, with
+/// their truths' and tracks' ids and positions.
+fn export_sequence(seq: &Sequence, frames: &[MotFrame]) -> serde_json::Value {
+    let frames: Vec<serde_json::Value> = seq
+        .labels
+        .keys()
+        .zip(frames)
+        .map(|(s, f)| {
+            serde_json::json!({
+                "seq": s,
+                "gt_ids": f.truth.iter().map(|t| t.0).collect::<Vec<_>>(),
+                "gt": f.truth.iter().map(|t| t.1).collect::<Vec<_>>(),
+                "tracker_ids": f.tracks.iter().map(|t| t.0).collect::<Vec<_>>(),
+                "tracker": f.tracks.iter().map(|t| t.1).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    serde_json::json!({"sequence": seq.name, "frames": frames})
 }
