@@ -46,19 +46,22 @@ need_free_gib() {
   done
 }
 
-# Install a requirements file only when it changed since the last successful install.
+# Install a requirements file only when it changed since the last successful install; further
+# arguments go to pip (--no-deps).
 install_reqs() {
   local req="$1" gib="$2" stamp="$venv/.installed-$(basename "$1")"
+  shift 2
   if [ -f "$stamp" ] && cmp -s "$req" "$stamp"; then return; fi
   need_free_gib "$gib" "installing $req"
   echo "setup.sh: installing $req into .venv" >&2
-  "$py" -m pip install --quiet --disable-pip-version-check -r "$req"
+  "$py" -m pip install --quiet --disable-pip-version-check "$@" -r "$req"
   cp "$req" "$stamp"
 }
 
-# Sizes measured on an install: the runtime packages take 0.3 GiB, PyTorch with its CUDA
+# Sizes measured on an install: the runtime packages take 0.4 GiB, PyTorch with its CUDA
 # libraries 5.5 GiB and its wheels 3 GiB while they download.
 install_reqs scripts/requirements.txt 1
+install_reqs scripts/requirements-nodeps.txt 1 --no-deps
 if [ "$want_train" = 1 ]; then
   install_reqs scripts/requirements-train.txt 9
 fi

@@ -11,7 +11,7 @@
 //!
 //! [`curve`] is the algorithm on plain frames/labels/scores; [`evaluate`] applies it to DROW
 //! sequences and JSON-lines detections (what `drow eval` runs); `drow_plot::eval_plot` draws the
-//! curves. [`mot`] scores tracks (CLEAR-MOT, IDF1) against ground-truth identities.
+//! curves. [`mot`] scores tracks (CLEAR-MOT, IDF1, HOTA, as TrackEval defines them) against ground-truth identities.
 
 pub mod curve;
 pub mod mot;
