@@ -143,6 +143,90 @@ fn render_draws_simulated_and_real_frames() {
 }
 
 #[test]
+fn render_draws_tracks_and_writes_an_animated_gif_at_the_recordings_pace() {
+    use drow_core::track::{TrackRecord, TrackState};
+    let dir = tempfile::tempdir().unwrap();
+    sim(dir.path(), 1, 20, &[]);
+    let name = "care-home-aisle_s5_000_sick-s300";
+    let prefix = dir.path().join(name);
+    let seq = Sequence::load(&prefix, None).unwrap();
+    let p = |f: &Path| f.to_str().unwrap().to_string();
+    // One person walking right at 1 m/s, tracked from row 2 on, confirmed from row 4.
+    let tracks: Vec<TrackRecord> = (2..20)
+        .map(|row| {
+            let x = -1.0 + 0.08 * row as f64;
+            TrackRecord {
+                sequence: name.into(),
+                seq: seq.scans[row].seq,
+                id: 7,
+                state: if row >= 4 { TrackState::Confirmed } else { TrackState::Tentative },
+                x,
+                y: 2.0,
+                x_odom: 2.0,
+                y_odom: -x,
+                vx: 0.0,
+                vy: -1.0,
+                probs: [0.1, 0.0, 0.0, 0.9],
+                score: 0.8,
+                hits: row as u32,
+                age_s: 0.08 * row as f64,
+            }
+        })
+        .collect();
+    let track_file = dir.path().join("tracks.jsonl");
+    let lines: Vec<String> = tracks.iter().map(|t| serde_json::to_string(t).unwrap()).collect();
+    std::fs::write(&track_file, lines.join("\n") + "\n").unwrap();
+    let dets = dir.path().join("d.jsonl");
+    std::fs::write(&dets, format!("{{\"sequence\":\"{name}\",\"seq\":{},\"x\":0.5,\"y\":2.0,\"probs\":[0.1,0.1,0.1,0.7]}}\n", seq.scans[5].seq)).unwrap();
+
+    let png = dir.path().join("f.png");
+    drow_ok(&["render", "--data", &p(&prefix), "--frame", "5", "--out", &p(&png), "--tracks", &p(&track_file), "--detections", &p(&dets)]);
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+
+    let gif = dir.path().join("a.gif");
+    let out = drow_ok(&[
+        "render", "--data", &p(&prefix), "--frames", "3..15", "--gif", &p(&gif), "--tracks", &p(&track_file), "--tentative",
+        "--detections", &p(&dets), "--size", "400", "300",
+    ]);
+    assert!(out.contains("12 frames"), "{out}");
+    let summary = drow_plot::render::read_gif(&gif).unwrap();
+    assert_eq!((summary.width, summary.height, summary.delays_cs.len()), (400, 300, 12));
+    // Shown at the pace of the time stamps (the S300's 12.5 Hz: 8 cs a scan), without drift.
+    let total: u32 = summary.delays_cs.iter().map(|&d| u32::from(d)).sum();
+    let want = (seq.scans[15].time - seq.scans[3].time) * 100.0;
+    assert!((f64::from(total) - want).abs() <= 1.0, "{:?}: {total} cs, the stamps {want} cs", summary.delays_cs);
+
+    // Errors: one line, naming what and where.
+    let bad_tracks = dir.path().join("bad_tracks.jsonl");
+    std::fs::write(&bad_tracks, format!("{}\n{{\"sequence\":\"{name}\",\"seq\":3,\"id\":\"seven\"}}\n", lines[0])).unwrap();
+    let other = dir.path().join("other.jsonl");
+    std::fs::write(&other, lines[0].replace(name, "elsewhere") + "\n").unwrap();
+    let prefix = p(&prefix);
+    for (args, want) in [
+        (vec!["--frame", "5", "--out", png.to_str().unwrap(), "--tracks", bad_tracks.to_str().unwrap()], vec!["bad_tracks.jsonl:2", "track"]),
+        (vec!["--frames", "3..15", "--gif", gif.to_str().unwrap(), "--tracks", bad_tracks.to_str().unwrap()], vec!["bad_tracks.jsonl:2"]),
+        (vec!["--frame", "5", "--out", png.to_str().unwrap(), "--tracks", "/nonexistent/t.jsonl"], vec!["/nonexistent/t.jsonl"]),
+        (vec!["--frame", "5", "--out", png.to_str().unwrap(), "--tracks", other.to_str().unwrap()], vec!["other.jsonl", "'elsewhere'"]),
+        (vec!["--frames", "10..40", "--gif", gif.to_str().unwrap()], vec!["10..40", "20 scans"]),
+        (vec!["--frames", "15..3", "--gif", gif.to_str().unwrap()], vec!["15..3", "empty range"]),
+        (vec!["--frames", "a..9", "--gif", gif.to_str().unwrap()], vec!["'a'"]),
+        (vec!["--frames", "3..9", "--gif", "/nonexistent/dir/a.gif"], vec!["/nonexistent/dir/a.gif"]),
+        (vec!["--frames", "3..9"], vec!["--gif"]),
+        (vec!["--frame", "5", "--gif", gif.to_str().unwrap()], vec!["--frame"]),
+    ] {
+        let mut all = vec!["render", "--data", prefix.as_str()];
+        all.extend_from_slice(&args);
+        let o = drow(&all);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && want.iter().all(|w| err.contains(w)), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    // Runtime errors are one line (clap's usage errors say more).
+    let o = drow(&["render", "--data", &prefix, "--frame", "5", "--out", png.to_str().unwrap(), "--tracks", bad_tracks.to_str().unwrap()]);
+    assert_eq!(String::from_utf8_lossy(&o.stderr).trim().lines().count(), 1);
+}
+
+#[test]
 fn bad_arguments_are_one_line_errors() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().to_str().unwrap();
