@@ -20,6 +20,7 @@ END_OF_STREAM = 1 << 0
 STAGES = ("scan-ingest", "cutout-builder", "inference-worker", "voting-publisher", "tracker")
 VOTING, TRACKER = 3, 4
 TRACK_CONFIRMED = 1
+DETECTION_ABOVE_THRESHOLD = 1 << 0
 CLASSES = ("background", "wheelchair", "walker", "person")
 
 
@@ -95,7 +96,7 @@ class DetectionRecord(ctypes.Structure):
         ("confidence", ctypes.c_float),
         ("votes", ctypes.c_uint32),
         ("class_", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("flags", ctypes.c_uint32),
     ]
 
     @staticmethod
@@ -155,10 +156,15 @@ def open_topic(node, prefix: str, mode: str, topic: str, record):
 
 
 def describe(h: FrameHeader, items, k: int, args) -> str:
-    """One printed line per sample: its detections, or its confirmed (with --all, every) track."""
+    """One printed line per sample: its detections above the model's thresholds, or its confirmed tracks (--all: every one)."""
     if args.topic == "detections":
         e2e_ms = (h.stages[VOTING].published_ns - h.stages[0].received_ns) * 1e-6
-        shown = [f"{CLASSES[d.class_]} ({d.x_ros:+.2f}, {d.y_ros:+.2f}) {d.confidence:.2f}" for d in (items[i] for i in range(k))]
+        dets = [items[i] for i in range(k)]
+        shown = [
+            f"{CLASSES[d.class_]} ({d.x_ros:+.2f}, {d.y_ros:+.2f}) {d.confidence:.2f}"
+            for d in dets
+            if args.all or d.flags & DETECTION_ABOVE_THRESHOLD
+        ]
         return f"frame {h.frame} seq {h.seq} [{h.frame_id.text()}] {k} detections, {e2e_ms:.1f} ms: {'; '.join(shown[:5])}"
     e2e_ms = (h.stages[TRACKER].published_ns - h.stages[0].received_ns) * 1e-6
     shown = []
@@ -176,7 +182,7 @@ def main() -> int:
     parser.add_argument("--prefix", default="default", help="service prefix of the running set")
     parser.add_argument("--mode", default="realtime", choices=["realtime", "lossless"])
     parser.add_argument("--topic", default="tracks", choices=["tracks", "detections"], help="the tracker's tracks or the voting publisher's detections")
-    parser.add_argument("--all", action="store_true", help="tracks: print the tentative ones too")
+    parser.add_argument("--all", action="store_true", help="print the tentative tracks too, or every detection (not only those above the model's thresholds)")
     parser.add_argument("--count", type=int, default=0, help="exit after this many frames (0: run until Ctrl-C)")
     parser.add_argument("--timeout", type=float, default=30.0, help="give up if the service does not appear within this many seconds")
     args = parser.parse_args()

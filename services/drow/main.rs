@@ -33,11 +33,11 @@ enum Command {
     TuneVoting(commands::tune_voting::Args),
     /// Simulate DROW datasets (or print a dataset's statistics with --stats).
     Sim(commands::sim::Args),
-    /// Draw one frame (scan, labels, detections) as PNG.
+    /// Draw a frame (PNG) or frames (animated GIF): scan, labels, detections, tracks.
     Render(commands::render::Args),
     /// Start and supervise the service set of a launch config.
     Launch(commands::launch::Args),
-    /// Run the whole service set on the live simulator and the shipped model, printing detections.
+    /// Run the whole service set on the live simulator and the shipped model, printing detections and tracks.
     Demo(commands::demo::Args),
     /// Measure a running service set: per stage and end to end latency, throughput, drops.
     Profile(commands::profile::Args),

@@ -11,7 +11,7 @@
 //! (to stderr when the JSON lines go to stdout).
 
 use clap::Parser;
-use drow_core::model::resolve_model_path;
+use drow_core::model::{resolve_model_path, OperatingThresholds};
 use drow_core::voting::{StaticScene, Voter, VotingParams};
 use drow_io::onnx_props::read_model_meta;
 use drow_ipc::contract::{Detections, Predictions, Stage};
@@ -49,10 +49,18 @@ struct Args {
 
 /// Reads the voting parameters, opens the sinks and the ports; returns the loop.
 fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
-    let params = match (&args.voting, &args.model) {
+    let meta = args.model.as_deref().map(|m| read_model_meta(&resolve_model_path(m))).transpose()?;
+    let params = match (&args.voting, &meta) {
         (Some(file), _) => VotingParams::load(file)?,
-        (None, Some(m)) => read_model_meta(&resolve_model_path(m))?.voting,
+        (None, Some(meta)) => meta.voting.clone(),
         (None, None) => unreachable!("clap requires --model or --voting"),
+    };
+    let thresholds = match meta.and_then(|m| m.thresholds) {
+        Some(t) => t,
+        None => {
+            tracing::warn!("no operating thresholds in the model's metadata (drow eval --write-thresholds): flagging detections at 0.5");
+            OperatingThresholds::fallback()
+        }
     };
     let voter = Voter::new(params)?;
     let static_scene = args.static_scene.params()?.map(StaticScene::new).transpose()?;
@@ -75,7 +83,7 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     let transport = args.stage.transport()?;
     Ok(move || {
         let _node = node;
-        let summary = drow_service::stages::voting::run(&mut input, &args.stage.prefix, transport, &mut output, Voting { voter, static_scene }, sinks, args.stage.mode)?;
+        let summary = drow_service::stages::voting::run(&mut input, &args.stage.prefix, transport, &mut output, Voting { voter, static_scene, thresholds }, sinks, args.stage.mode)?;
         if to_stdout {
             drow_ipc::logging::eprint_line(&summary.to_string());
         } else {

@@ -129,3 +129,63 @@ fn bad_detections_fail_with_one_line() {
         assert!(err_line.contains(expect), "{err}");
     }
 }
+
+#[test]
+fn write_thresholds_stores_each_class_peak_f1_threshold_in_the_model() {
+    use drow_core::dataset::{load_sequences, Class};
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("val");
+    drow_ok(&["sim", "--out", data.to_str().unwrap(), "--sequences", "2", "--frames", "100", "--seed", "6", "--label-every", "2"]);
+    let seqs = load_sequences(&[data.clone()], None).unwrap();
+    // Per label a detection of its class with a score that falls with the label's index, and
+    // after every third label a false one of the same class 3 m away scoring in between: the
+    // peak F1 of each class sits at a score the test knows only through drow eval's curve.
+    let mut dets = Vec::new();
+    for seq in &seqs {
+        let mut k = 0usize;
+        for (&frame, labels) in &seq.labels {
+            for (class, (r, phi)) in labels.iter() {
+                let (x, y) = rphi_to_xy(r, phi);
+                let p = 0.95 - 0.5 * ((k * 37) % 100) as f64 / 100.0;
+                let mut probs = [1.0 - p, 0.0, 0.0, 0.0];
+                probs[class.index()] = p;
+                dets.push(Detection { sequence: seq.name.clone(), seq: frame, x, y, probs, votes: None });
+                if k % 3 == 0 {
+                    let mut probs = [0.4, 0.0, 0.0, 0.0];
+                    probs[class.index()] = 0.6;
+                    dets.push(Detection { sequence: seq.name.clone(), seq: frame, x: x + 3.0, y, probs, votes: None });
+                }
+                k += 1;
+            }
+        }
+    }
+    let dets_path = dir.path().join("dets.jsonl");
+    write(&dets_path, &dets);
+    let model = dir.path().join("m.onnx");
+    std::fs::copy(concat!(env!("CARGO_MANIFEST_DIR"), "/models/drow3-t1-int8.onnx"), &model).unwrap();
+    let before = drow_io::onnx_props::read_model_meta(&model).unwrap();
+    let out = drow_ok(&["eval", "--data", data.to_str().unwrap(), "--detections", dets_path.to_str().unwrap(), "--write-thresholds", model.to_str().unwrap()]);
+    let meta = drow_io::onnx_props::read_model_meta(&model).unwrap();
+    let t = meta.thresholds.expect("thresholds written");
+    assert_eq!(t.chosen_by, "peak-F1 at 0.5 m");
+    assert!(t.chosen_on.contains(&seqs[0].name), "{t:?}");
+    for class in Class::FOREGROUND {
+        let line = out.lines().find(|l| l.starts_with(&format!("operating threshold {}", class.name()))).unwrap_or_else(|| panic!("{out}"));
+        let printed: f64 = line.split_whitespace().nth(3).unwrap().parse().unwrap();
+        assert!((t.of(class) - printed).abs() < 5e-4, "{class:?}: {line} vs {t:?}");
+        assert!((0.45..=0.95).contains(&t.of(class)), "a detection score of the class: {t:?}");
+    }
+    assert_eq!(meta.voting, before.voting, "everything else is kept");
+    assert_eq!(meta.cutout, before.cutout);
+
+    // A recording without wheelchair labels has no wheelchair threshold: an error naming it,
+    // and the model is left as it was.
+    let Some(leigh) = leigh_dir("write_thresholds_stores_each_class_peak_f1_threshold_in_the_model") else { return };
+    let prefix = leigh.join("leigh_pos1");
+    let seq = Sequence::load(&prefix, None).unwrap();
+    write(&dets_path, &detections_from_labels(&seq, |_, x, y| Some((x, y))));
+    let out = drow(&["eval", "--data", prefix.to_str().unwrap(), "--detections", dets_path.to_str().unwrap(), "--write-thresholds", model.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("no wheelchair labels"), "{err}");
+    assert_eq!(drow_io::onnx_props::read_model_meta(&model).unwrap().thresholds, Some(t));
+}

@@ -15,8 +15,10 @@ fn the_demo_detects_persons_with_the_shipped_int8_model_and_reports_latency() {
     let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "drow demo failed: {:?}\n{stderr}\n{stdout}", out.status);
     assert!(stdout.lines().next().is_some_and(|l| l.contains("drow3-t1-int8.onnx")), "the demo names its model:\n{stdout}");
-    let persons = stdout.lines().filter(|l| l.contains("persons (ROS x, y m): (")).count();
-    assert!(persons > 0, "no frame with a person detection in 8 s of the simulated care home:\n{stdout}");
+    let persons = stdout.lines().filter(|l| l.contains("above the model's thresholds (class ROS x, y m, p): person (")).count();
+    assert!(persons > 0, "no frame with a person detection above the model's threshold in 8 s of the simulated care home:\n{stdout}");
+    let tracked = stdout.lines().filter(|l| l.contains("tracks: #")).count();
+    assert!(tracked > 0, "no frame with a confirmed track in 8 s of the simulated care home:\n{stdout}");
     assert!(stdout.contains("latency (ms)") && stdout.contains("detections (by voting-publisher)"), "latency report:\n{stdout}");
 }
 

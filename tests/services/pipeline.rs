@@ -179,6 +179,8 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_sce
 /// Every frame in order, nothing dropped, every stage stamped, and the detections of the topic
 /// and of the JSON-lines sink equal to `drow detect`'s (order and values).
 fn assert_same_as_drow_detect(run: &LosslessRun) {
+    let meta = drow_io::onnx_props::read_model_meta(&model_path().unwrap()).unwrap();
+    let thresholds = meta.thresholds.unwrap_or_else(drow_core::model::OperatingThresholds::fallback);
     let end = run.end.expect("end-of-stream reaches the consumer");
     assert_eq!(end.frame, ROWS as u64);
     assert_eq!(run.frames.len(), ROWS, "one detections sample per frame");
@@ -194,6 +196,7 @@ fn assert_same_as_drow_detect(run: &LosslessRun) {
         for (r, d) in records.iter().zip(&of_frame) {
             assert!((r.x as f64 - d.x).abs() < 1e-5 && (r.y as f64 - d.y).abs() < 1e-5, "frame {k}: {r:?} vs {d:?}");
             assert!((r.x_ros - r.y).abs() < 1e-6 && (r.y_ros + r.x).abs() < 1e-6, "ROS frame");
+            assert_eq!(r.above_threshold(), thresholds.accepts(&r.probs.map(f64::from)), "flagged by the model's thresholds: {r:?}");
         }
     }
     assert!(!run.expected.is_empty(), "the model detects something on leigh_pos1");

@@ -30,11 +30,8 @@ pub struct Args {
     /// World preset of the simulator (care-home-aisle, office, open-hall).
     #[arg(long)]
     world: Option<String>,
-    /// Person detections printed: those whose class is person and whose confidence (the
-    /// class-weighted foreground sum, so below 1 with the paper's weights) reaches this.
-    #[arg(long, default_value_t = 0.3)]
-    min_confidence: f32,
-    /// Show every detection (any class, any confidence) and the tentative tracks too.
+    /// Show every detection (any class, any confidence) and the tentative tracks too, not only
+    /// the detections that reach the model's operating thresholds and the confirmed tracks.
     #[arg(long)]
     all: bool,
     /// Directory of the service binaries (default: next to this `drow`).
@@ -143,18 +140,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A frame's detections: the persons at or above `--min-confidence` (every detection with `--all`).
+/// A frame's detections: those the voting publisher flagged as reaching the model's operating
+/// thresholds (every detection with `--all`), with their class, ROS x/y and class probability.
 fn detections_line(obs: &drow_service::profile::Observation, args: &Args) -> String {
     let h = &obs.header;
     let shown: Vec<String> = obs
         .detections
         .iter()
-        .filter(|d| args.all || (d.class == 3 && d.confidence >= args.min_confidence))
-        .map(|d| if args.all { format!("{} ({:+.2}, {:+.2}) {:.2}", CLASS_NAMES[d.class as usize % 4], d.x_ros, d.y_ros, d.confidence) } else { format!("({:+.2}, {:+.2})", d.x_ros, d.y_ros) })
+        .filter(|d| args.all || d.above_threshold())
+        .map(|d| format!("{} ({:+.2}, {:+.2}) {:.2}", CLASS_NAMES[d.class as usize % 4], d.x_ros, d.y_ros, d.probs[d.class as usize % 4]))
         .collect();
     let shown = if shown.is_empty() { "-".into() } else { shown.join(" ") };
-    let what = if args.all { "all (class ROS x, y m, confidence)" } else { "persons (ROS x, y m)" };
-    format!("frame {:>4} seq {:>4}  {:>3} detections, {what}: {shown}", h.frame, h.seq, obs.detections.len())
+    let what = if args.all { "all" } else { "above the model's thresholds" };
+    format!("frame {:>4} seq {:>4}  {:>3} detections, {what} (class ROS x, y m, p): {shown}", h.frame, h.seq, obs.detections.len())
 }
 
 /// Class names by index, as the contract numbers them.

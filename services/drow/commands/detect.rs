@@ -86,8 +86,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn parse_rows(text: &str) -> Result<std::ops::Range<usize>, String> {
-    let (a, b) = text.split_once("..").ok_or_else(|| format!("'{text}': expected START..END"))?;
+pub fn parse_rows(text: &str) -> Result<std::ops::Range<usize>, String> {
+    let (a, b) = text.split_once("..").ok_or_else(|| format!("'{text}': expected START..END (END excluded)"))?;
     let start = a.trim().parse::<usize>().map_err(|e| format!("'{a}': {e}"))?;
     let end = b.trim().parse::<usize>().map_err(|e| format!("'{b}': {e}"))?;
     if start >= end {

@@ -58,6 +58,12 @@ pub struct Args {
     /// The table shows the fullest 8 per class; `--json` gets them all.
     #[arg(long, value_name = "CELL_M", allow_hyphen_values = true)]
     hot_spots: Option<f64>,
+    /// Store each class's peak-F1 threshold at the first `--radius` in this model's metadata as
+    /// its operating thresholds (the detections must be that model's, on validation data):
+    /// the voting publisher flags the detections that reach them, and the demo and the
+    /// consumers show those by default.
+    #[arg(long, value_name = "M.onnx", conflicts_with = "region")]
+    write_thresholds: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
@@ -97,6 +103,34 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         plot_pr(&report, path)?;
         tracing::info!("wrote {}", path.display());
     }
+    if let Some(model) = &a.write_thresholds {
+        write_thresholds(&report, &sequences, a.radius[0], model)?;
+    }
+    Ok(())
+}
+
+/// `--write-thresholds`: each class's peak-F1 threshold into the model's metadata.
+fn write_thresholds(report: &drow_core::eval::EvalReport, sequences: &[Sequence], radius: f64, model: &Path) -> anyhow::Result<()> {
+    let mut chosen = [0.0; 3];
+    for (class, found) in report.peak_f1_thresholds(radius) {
+        let (threshold, f1) =
+            found.with_context(|| format!("--write-thresholds: no {} labels were matched at {radius} m, so it has no peak-F1 threshold", class.name()))?;
+        println!("operating threshold {:<10} {threshold:.3} (peak F1 {:.1} at {radius} m)", class.name(), 100.0 * f1);
+        chosen[class.index() - 1] = threshold;
+    }
+    let names: Vec<&str> = sequences.iter().map(|s| s.name.as_str()).collect();
+    let thresholds = drow_core::model::OperatingThresholds {
+        wheelchair: chosen[0],
+        walker: chosen[1],
+        person: chosen[2],
+        chosen_by: format!("peak-F1 at {radius} m"),
+        chosen_on: format!("{} sequences: {}", names.len(), names.join(", ")),
+    };
+    let value = serde_json::to_value(&thresholds)?;
+    drow_io::onnx_props::edit_drow_metadata(model, model, |meta| {
+        meta.insert("thresholds".into(), value);
+    })?;
+    println!("wrote the operating thresholds into {}", model.display());
     Ok(())
 }
 

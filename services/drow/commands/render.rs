@@ -19,7 +19,7 @@ pub struct Args {
     #[arg(long, value_name = "F.png", conflicts_with = "gif")]
     out: Option<PathBuf>,
     /// Rows in this half-open range, e.g. `100..175`, as an animated GIF (with --gif).
-    #[arg(long, value_name = "START..END", value_parser = parse_rows, requires = "gif")]
+    #[arg(long, value_name = "START..END", value_parser = super::detect::parse_rows, requires = "gif")]
     frames: Option<std::ops::Range<usize>>,
     /// Output GIF of --frames: each frame lasts until the next scan's time stamp.
     #[arg(long, value_name = "F.gif", requires = "frames")]
@@ -51,16 +51,6 @@ pub struct Args {
     /// Image width and height in pixels.
     #[arg(long, num_args = 2, value_names = ["W", "H"], default_values_t = [1000, 800])]
     size: Vec<u32>,
-}
-
-fn parse_rows(text: &str) -> Result<std::ops::Range<usize>, String> {
-    let (a, b) = text.split_once("..").ok_or_else(|| format!("'{text}': expected START..END (END excluded)"))?;
-    let start = a.trim().parse::<usize>().map_err(|e| format!("'{a}': {e}"))?;
-    let end = b.trim().parse::<usize>().map_err(|e| format!("'{b}': {e}"))?;
-    if start >= end {
-        return Err(format!("'{text}': empty range"));
-    }
-    Ok(start..end)
 }
 
 /// `drow track`'s records; an error names the file and line.

@@ -7,12 +7,12 @@ use drow_core::dataset::load_sequences;
 use drow_core::model::{resolve_model_path, METADATA_KEY};
 use drow_core::sensor::SensorProfile;
 use drow_core::voting::VotingParams;
-use drow_io::onnx_props::{read_metadata, rewrite_metadata};
+use drow_io::onnx_props::{read_drow_metadata, rewrite_metadata};
 use drow_runtime::detector::Detector;
 use drow_runtime::model::DrowModel;
 use drow_runtime::runtime::{Device, RuntimeOptions};
 use drow_runtime::tune::{disambiguate_names, tune, FrameCache, Objective, SearchOptions, Trial};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(clap::Args)]
@@ -66,7 +66,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let model_path = resolve_model_path(&args.model);
     // Fail on unwritable targets before minutes of search.
-    let others: Vec<(PathBuf, String)> = args.also.iter().map(|p| Ok((p.clone(), drow_metadata(p)?))).collect::<anyhow::Result<_>>()?;
+    let others: Vec<(PathBuf, String)> = args.also.iter().map(|p| Ok((p.clone(), read_drow_metadata(p)?))).collect::<anyhow::Result<_>>()?;
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
     let mut sequences = load_sequences(&args.data, sensor.as_ref())?;
     disambiguate_names(&mut sequences);
@@ -141,7 +141,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("(no --out or --in-place: nothing written)");
         return Ok(());
     };
-    let targets = std::iter::once((model_path.clone(), drow_metadata(&model_path)?, dest)).chain(others.into_iter().map(|(p, m)| (p.clone(), m, p)));
+    let targets = std::iter::once((model_path.clone(), read_drow_metadata(&model_path)?, dest)).chain(others.into_iter().map(|(p, m)| (p.clone(), m, p)));
     for (source, meta, dest) in targets {
         let text = with_voting(&meta, &outcome.best.params, &tuning).with_context(|| format!("metadata of {}", source.display()))?;
         rewrite_metadata(&source, &dest, METADATA_KEY, Some(&text))?;
@@ -173,15 +173,6 @@ fn same_params(a: &VotingParams, b: &VotingParams) -> bool {
         && all_close(&a.class_weights, &b.class_weights)
         && all_close(&a.x_range, &b.x_range)
         && all_close(&a.y_range, &b.y_range)
-}
-
-/// The raw `drow` metadata JSON of a model file.
-fn drow_metadata(path: &Path) -> anyhow::Result<String> {
-    read_metadata(path)?
-        .into_iter()
-        .find(|(k, _)| k == METADATA_KEY)
-        .map(|(_, v)| v)
-        .ok_or_else(|| anyhow::anyhow!("{}: not a DROW model: no '{METADATA_KEY}' metadata", path.display()))
 }
 
 /// `meta` with its `voting` replaced and the search recorded under `metrics.voting_tuning`;

@@ -8,6 +8,7 @@
 //! (window-frame offset of the object centre, metres). Paper: "Network Architecture".
 
 use crate::cutout::CutoutParams;
+use crate::dataset::Class;
 use crate::error::{Error, Result};
 use crate::voting::VotingParams;
 use serde::{Deserialize, Serialize};
@@ -54,6 +55,58 @@ pub struct ModelMeta {
     pub training: serde_json::Value,
     #[serde(default)]
     pub metrics: serde_json::Value,
+    /// Per-class operating thresholds chosen on validation data (`drow eval --write-thresholds`);
+    /// absent in models that were never given any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thresholds: Option<OperatingThresholds>,
+}
+
+/// Per-class operating thresholds on a detection's class probability (`probs[class]`, the score
+/// `drow eval` ranks that class by): what a user shows by default. Chosen on validation data at
+/// each class's peak F1.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatingThresholds {
+    pub wheelchair: f64,
+    pub walker: f64,
+    pub person: f64,
+    /// How they were chosen, e.g. "peak-F1 at 0.5 m".
+    pub chosen_by: String,
+    /// On which data (the sequences' names, or a description).
+    pub chosen_on: String,
+}
+
+impl OperatingThresholds {
+    /// The fallback for a model without thresholds: 0.5 for every class.
+    pub fn fallback() -> Self {
+        OperatingThresholds { wheelchair: 0.5, walker: 0.5, person: 0.5, chosen_by: "fallback (the model has none)".into(), chosen_on: String::new() }
+    }
+
+    /// The threshold of a foreground class (background: never shown, 1.0 would still pass 1.0).
+    pub fn of(&self, class: Class) -> f64 {
+        match class {
+            Class::Wheelchair => self.wheelchair,
+            Class::Walker => self.walker,
+            Class::Person => self.person,
+            Class::Background => f64::INFINITY,
+        }
+    }
+
+    /// True if some foreground class's probability reaches its threshold.
+    pub fn accepts(&self, probs: &[f64; 4]) -> bool {
+        Class::FOREGROUND.iter().any(|&c| probs[c.index()] >= self.of(c))
+    }
+
+    /// Each threshold a probability in [0, 1].
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        for c in Class::FOREGROUND {
+            let t = self.of(c);
+            if !(0.0..=1.0).contains(&t) {
+                return Err(format!("{} threshold {t} (need a probability in [0, 1])", c.name()));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl ModelMeta {
@@ -76,6 +129,9 @@ impl ModelMeta {
         }
         meta.cutout.validate().map_err(|e| Error::format(path, e.to_string()))?;
         meta.voting.validate().map_err(|e| Error::format(path, format!("voting parameters: {e}")))?;
+        if let Some(t) = &meta.thresholds {
+            t.validate().map_err(|e| Error::format(path, format!("operating thresholds: {e}")))?;
+        }
         if meta.fusion == Fusion::None && meta.cutout.time_steps != 1 {
             return Err(Error::format(path, format!("fusion 'none' with time_steps = {}", meta.cutout.time_steps)));
         }
@@ -136,6 +192,21 @@ mod tests {
         assert!(e.contains("fusion 'none'"), "{e}");
         let e = ModelMeta::from_json("{}", p).unwrap_err().to_string();
         assert!(e.contains("m.onnx") && e.contains("not a valid DROW model"), "{e}");
+    }
+
+    #[test]
+    fn operating_thresholds_are_optional_checked_and_accept_per_class() {
+        let p = Path::new("m.onnx");
+        assert!(ModelMeta::from_json(&meta_json(1, "none"), p).unwrap().thresholds.is_none(), "older models have none");
+        let with = |t: &str| meta_json(1, "none").strip_suffix('}').unwrap().to_string() + &format!(r#","thresholds":{t}}}"#);
+        let m = ModelMeta::from_json(&with(r#"{"wheelchair":0.4,"walker":0.2,"person":0.6,"chosen_by":"peak-F1 at 0.5 m","chosen_on":"val"}"#), p).unwrap();
+        let t = m.thresholds.unwrap();
+        assert!(t.accepts(&[0.5, 0.0, 0.25, 0.25]), "walker 0.25 >= 0.2");
+        assert!(!t.accepts(&[0.3, 0.1, 0.1, 0.5]), "person 0.5 < 0.6 and nothing else reaches its own");
+        assert!(t.accepts(&[0.4, 0.0, 0.0, 0.6]));
+        let e = ModelMeta::from_json(&with(r#"{"wheelchair":1.4,"walker":0.2,"person":0.6,"chosen_by":"x","chosen_on":"y"}"#), p).unwrap_err().to_string();
+        assert!(e.contains("m.onnx") && e.contains("wheelchair threshold 1.4"), "{e}");
+        assert!(OperatingThresholds::fallback().accepts(&[0.5, 0.0, 0.0, 0.5]));
     }
 
     #[test]

@@ -145,6 +145,29 @@ pub fn read_metadata(path: &Path) -> Result<Vec<(String, String)>> {
     metadata_from_bytes(&bytes, path)
 }
 
+/// The raw `drow` metadata JSON of the model file `path` (an error naming it where it has none).
+pub fn read_drow_metadata(path: &Path) -> Result<String> {
+    read_metadata(path)?
+        .into_iter()
+        .find(|(k, _)| k == METADATA_KEY)
+        .map(|(_, v)| v)
+        .ok_or_else(|| Error::format(path, format!("not a DROW model: no '{METADATA_KEY}' metadata")))
+}
+
+/// Rewrites the `drow` metadata of `input` into `output` (which may be `input`) with `edit`
+/// applied to its JSON object; every other field and byte is kept. The result must still parse
+/// as a model description.
+pub fn edit_drow_metadata(input: &Path, output: &Path, edit: impl FnOnce(&mut serde_json::Map<String, serde_json::Value>)) -> Result<()> {
+    let text = read_drow_metadata(input)?;
+    let mut value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::format(input, format!("'{METADATA_KEY}' metadata is not JSON: {e}")))?;
+    let obj = value.as_object_mut().ok_or_else(|| Error::format(input, format!("'{METADATA_KEY}' metadata is not a JSON object")))?;
+    edit(obj);
+    let text = value.to_string();
+    ModelMeta::from_json(&text, input)?;
+    rewrite_metadata(input, output, METADATA_KEY, Some(&text))
+}
+
 /// The DROW description of the model at `path`, read from its metadata without ONNX Runtime:
 /// what the cutout builder and the voting publisher need (the inference worker checks the rest).
 pub fn read_model_meta(path: &Path) -> Result<ModelMeta> {

@@ -1,6 +1,6 @@
 //! A consumer of a running DROW service set: subscribes to `drow/<prefix>/tracks` and prints
-//! every update's confirmed tracks, or with `--topic detections` every frame's detections (ROS
-//! frame: x forward, y left).
+//! every update's confirmed tracks, or with `--topic detections` every frame's detections that
+//! reach the model's operating thresholds (ROS frame: x forward, y left); `--all` everything.
 //!
 //! `cargo run --example consumer -- --prefix demo-1234 [--topic tracks|detections] [--all] [--count N] [--timeout S]`
 //!
@@ -31,7 +31,8 @@ pub struct Args {
     /// What to print: `tracks` (the tracker's) or `detections` (the voting publisher's).
     #[arg(long, default_value = "tracks", value_parser = ["tracks", "detections"])]
     pub topic: String,
-    /// Tracks: print the tentative ones too.
+    /// Print everything: the tentative tracks too, or every detection, not only those that
+    /// reach the model's operating thresholds.
     #[arg(long)]
     pub all: bool,
 }
@@ -44,6 +45,7 @@ pub fn run(args: Args) -> drow_core::Result<()> {
         consume::<Detections>(&args, |h, dets| {
             let items: Vec<String> = dets
                 .iter()
+                .filter(|d| args.all || d.above_threshold())
                 .take(5)
                 .map(|d: &DetectionRecord| format!("{} ({:+.2}, {:+.2}) {:.2}", CLASSES[d.class as usize % 4], d.x_ros, d.y_ros, d.confidence))
                 .collect();

@@ -57,7 +57,8 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this contract; bump on any change of a header or payload layout or meaning.
 pub const CONTRACT_VERSION: u32 = 2;
-// Version 2: a fifth stage (tracker) in the header's `stages`, and the `tracks` topic.
+// Version 2: a fifth stage (tracker) in the header's `stages`, the `tracks` topic, and
+// `DetectionRecord::flags` (was reserved).
 
 /// Service attribute under which the creator records [`CONTRACT_VERSION`].
 pub const CONTRACT_ATTRIBUTE: &str = "drow.contract";
@@ -515,8 +516,10 @@ impl FrameHeader {
 /// `confidence` is the *foreground sum* `wc + wa + wp` of the class distribution, i.e. how
 /// likely something of interest is there. Voting scales the foreground classes by the model's
 /// class weights, so `probs` need not sum to 1 and `confidence` is not `1 - bg`; it is what
-/// thresholds (`drow demo --min-confidence`) compare. `class` is the most probable foreground
-/// class (1 wheelchair, 2 walker, 3 person), so `probs[class]` is that class's own score.
+/// agnostic thresholds compare. `class` is the most probable foreground class (1 wheelchair,
+/// 2 walker, 3 person), so `probs[class]` is that class's own score. [`DETECTION_ABOVE_THRESHOLD`]
+/// in `flags` marks the detections that reach the model's per-class operating thresholds
+/// (chosen on validation data, in the model's metadata): what to show by default.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("drow::DetectionRecord")]
 #[repr(C)]
@@ -537,9 +540,13 @@ pub struct DetectionRecord {
     pub votes: u32,
     /// Most probable foreground class index (1..=3).
     pub class: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Bits: [`DETECTION_ABOVE_THRESHOLD`].
+    pub flags: u32,
 }
+
+/// [`DetectionRecord::flags`] bit: some foreground class's probability reaches the model's
+/// operating threshold for that class.
+pub const DETECTION_ABOVE_THRESHOLD: u32 = 1 << 0;
 
 impl DetectionRecord {
     /// A record from a DROW-frame position, class distribution and vote count; derives the ROS
@@ -556,8 +563,21 @@ impl DetectionRecord {
             confidence: (probs[1] + probs[2] + probs[3]) as f32,
             votes,
             class: class as u32,
-            reserved: 0,
+            flags: 0,
         }
+    }
+
+    /// The record flagged when `thresholds` accept its class distribution.
+    pub fn with_thresholds(mut self, thresholds: &drow_core::model::OperatingThresholds) -> Self {
+        if thresholds.accepts(&self.probs.map(f64::from)) {
+            self.flags |= DETECTION_ABOVE_THRESHOLD;
+        }
+        self
+    }
+
+    /// True if it reaches the model's operating threshold (see [`DETECTION_ABOVE_THRESHOLD`]).
+    pub fn above_threshold(&self) -> bool {
+        self.flags & DETECTION_ABOVE_THRESHOLD != 0
     }
 
     /// As a JSONL [`drow_core::detections::Detection`] of `sequence`/`seq`.

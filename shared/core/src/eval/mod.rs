@@ -333,6 +333,19 @@ impl EvalReport {
         Ok(out)
     }
 
+    /// Each foreground class's score threshold at its peak F1 at `radius` (`None` where the
+    /// class has no labels or nothing matched), and the peak F1.
+    pub fn peak_f1_thresholds(&self, radius: f64) -> Vec<(Class, Option<(f64, f64)>)> {
+        let Some(r) = self.radii.iter().find(|r| r.radius == radius) else { return Vec::new() };
+        r.scopes
+            .iter()
+            .filter_map(|s| match s.scope {
+                Scope::Class(c) => Some((c, s.curve.peak_f1_step().zip(s.curve.peak_f1()).map(|(step, f1)| (s.curve.threshold[step], f1)))),
+                Scope::Agnostic => None,
+            })
+            .collect()
+    }
+
     /// The human-readable table: per radius, one row per scope with the number of labels,
     /// AUC, peak-F1 and EER in percent.
     pub fn table(&self) -> String {

@@ -198,6 +198,8 @@ pub struct Voting {
     pub voter: Voter,
     /// Static-scene suppression after the voting, if asked for.
     pub static_scene: Option<StaticScene>,
+    /// The model's operating thresholds, which flag the detections to show by default.
+    pub thresholds: drow_core::model::OperatingThresholds,
 }
 
 /// The voting state between frames.
@@ -263,7 +265,8 @@ impl VotingState {
             }
         }
         self.records.clear();
-        self.records.extend(self.dets.iter().map(|d| DetectionRecord::new(d.x, d.y, d.probs, d.votes)));
+        let thresholds = &self.voting.thresholds;
+        self.records.extend(self.dets.iter().map(|d| DetectionRecord::new(d.x, d.y, d.probs, d.votes).with_thresholds(thresholds)));
         header.shape = TensorShape::detections(self.records.len());
         output.publish_slice(&header, &self.records)?;
         summary.published += 1;
