@@ -84,11 +84,7 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     Ok(move || {
         let _node = node;
         let summary = drow_service::stages::voting::run(&mut input, &args.stage.prefix, transport, &mut output, Voting { voter, static_scene, thresholds }, sinks, args.stage.mode)?;
-        if to_stdout {
-            drow_ipc::logging::eprint_line(&summary.to_string());
-        } else {
-            drow_ipc::logging::print_line(&summary.to_string());
-        }
+        drow_ipc::logging::print_summary(&summary.to_string(), to_stdout);
         Ok(())
     })
 }

@@ -298,33 +298,58 @@ fn next_detections(input: &mut drow_ipc::transport::Input<Detections>, timeout: 
     None
 }
 
+/// A real-time set of the five services replaying leigh_pos1 in a loop, followed until the
+/// launcher started `stage` (e.g. "inference-worker.0"); `None` without the model or the data.
+struct LoopingSet {
+    _dir: tempfile::TempDir,
+    prefix: String,
+    launcher: std::process::Child,
+    lines: std::sync::mpsc::Receiver<String>,
+    /// The launcher's log so far.
+    log: Vec<String>,
+    /// The pid of `stage`.
+    pid: u32,
+}
+
+impl LoopingSet {
+    fn start(test: &str, tag: &str, stage: &str) -> Option<Self> {
+        model_path()?;
+        let leigh = leigh_dir(test)?;
+        let dir = tempfile::tempdir().unwrap();
+        let prefix = unique_prefix(tag);
+        let source = format!("kind = \"sequence\"\npath = \"{}\"\nloop = true", leigh.join("leigh_pos1").display());
+        let config = launch_config(dir.path(), &prefix, Mode::Realtime, &source, "", 1);
+        let mut launcher =
+            Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::piped()).spawn().unwrap();
+        let lines = stderr_lines(&mut launcher);
+        let mut log = Vec::new();
+        let started = loop {
+            let line = lines.recv_timeout(Duration::from_secs(10)).expect("launcher output");
+            log.push(line.clone());
+            if line.contains(&format!("started {stage} (pid ")) {
+                break line;
+            }
+        };
+        Some(LoopingSet { _dir: dir, prefix, launcher, lines, log, pid: pid_in(&started) })
+    }
+
+    /// Stops the set (SIGTERM to the launcher, which must exit 0) and returns its whole log.
+    fn stop(mut self) -> Vec<String> {
+        signal(self.launcher.id(), libc::SIGTERM);
+        let status = wait_with_timeout(&mut self.launcher, Duration::from_secs(8)).expect("the launcher stops on SIGTERM");
+        assert!(status.success());
+        self.log.extend(self.lines.try_iter());
+        self.log
+    }
+}
+
 #[test]
 fn a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops() {
-    if model_path().is_none() {
-        return;
-    }
-    let Some(leigh) = leigh_dir("a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops") else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let prefix = unique_prefix("kill");
-    let source = format!("kind = \"sequence\"\npath = \"{}\"\nloop = true", leigh.join("leigh_pos1").display());
-    let config = launch_config(dir.path(), &prefix, Mode::Realtime, &source, "", 1);
-    let node = StageNode::new(Stage::External, &prefix, TransportOptions::default()).unwrap();
+    let name = "a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops";
+    let Some(set) = LoopingSet::start(name, "kill", "inference-worker.0") else { return };
+    let node = StageNode::new(Stage::External, &set.prefix, TransportOptions::default()).unwrap();
     let mut detections = node.input::<Detections>().unwrap();
-    let mut launcher = Command::new(bin("drow"))
-        .args(["launch", "--config", config.to_str().unwrap()])
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let lines = stderr_lines(&mut launcher);
-    let mut log = Vec::new();
-    let started = loop {
-        let line = lines.recv_timeout(Duration::from_secs(10)).expect("launcher output");
-        log.push(line.clone());
-        if line.contains("started inference-worker.0 (pid ") {
-            break line;
-        }
-    };
-    let worker = pid_in(&started);
+    let worker = set.pid;
     let mut before = next_detections(&mut detections, Duration::from_secs(15)).expect("detections flow");
     for _ in 0..2 {
         before = next_detections(&mut detections, Duration::from_secs(5)).expect("detections keep flowing");
@@ -342,10 +367,7 @@ fn a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops(
         before = h;
     };
     let outage = killed_at.elapsed().as_secs_f64();
-    signal(launcher.id(), libc::SIGTERM);
-    let status = wait_with_timeout(&mut launcher, Duration::from_secs(8)).expect("the launcher stops on SIGTERM");
-    assert!(status.success());
-    log.extend(lines.try_iter());
+    let log = set.stop();
 
     assert_eq!(after.stream_id, before.stream_id, "scan-ingest was not restarted: same stream");
     let gap = after.frame - before.frame - 1;
@@ -360,15 +382,9 @@ fn a_killed_inference_worker_is_restarted_alone_and_the_gap_is_counted_as_drops(
 
 #[test]
 fn a_killed_tracker_is_restarted_and_its_consumers_see_a_new_stream() {
-    if model_path().is_none() {
-        return;
-    }
-    let Some(leigh) = leigh_dir("a_killed_tracker_is_restarted_and_its_consumers_see_a_new_stream") else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let prefix = unique_prefix("killtrack");
-    let source = format!("kind = \"sequence\"\npath = \"{}\"\nloop = true", leigh.join("leigh_pos1").display());
-    let config = launch_config(dir.path(), &prefix, Mode::Realtime, &source, "", 1);
-    let node = StageNode::new(Stage::External, &prefix, TransportOptions::default()).unwrap();
+    let name = "a_killed_tracker_is_restarted_and_its_consumers_see_a_new_stream";
+    let Some(set) = LoopingSet::start(name, "killtrack", "tracker.0") else { return };
+    let node = StageNode::new(Stage::External, &set.prefix, TransportOptions::default()).unwrap();
     let mut tracks = node.input::<Tracks>().unwrap();
     let mut next_update = |timeout: Duration| {
         let deadline = Instant::now() + timeout;
@@ -379,29 +395,15 @@ fn a_killed_tracker_is_restarted_and_its_consumers_see_a_new_stream() {
         }
         None
     };
-    let mut launcher =
-        Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::piped()).spawn().unwrap();
-    let lines = stderr_lines(&mut launcher);
-    let mut log = Vec::new();
-    let started = loop {
-        let line = lines.recv_timeout(Duration::from_secs(10)).expect("launcher output");
-        log.push(line.clone());
-        if line.contains("started tracker.0 (pid ") {
-            break line;
-        }
-    };
     let before = next_update(Duration::from_secs(20)).expect("tracks flow");
-    signal(pid_in(&started), libc::SIGKILL);
+    signal(set.pid, libc::SIGKILL);
     let after = loop {
         let h = next_update(Duration::from_secs(15)).expect("tracks resume after the restart");
         if h.stream_id != before.stream_id {
             break h;
         }
     };
-    signal(launcher.id(), libc::SIGTERM);
-    let status = wait_with_timeout(&mut launcher, Duration::from_secs(8)).expect("the launcher stops on SIGTERM");
-    assert!(status.success());
-    log.extend(lines.try_iter());
+    let log = set.stop();
     assert!(after.frame < 10, "the restarted tracker counts its updates from 0: {after:?}");
     assert_eq!(tracks.stats().restarts, 1, "the consumer counted the new stream as a restart");
     let restarts: Vec<&String> = log.iter().filter(|l| l.contains("exited") && l.contains("restarting")).collect();

@@ -33,6 +33,16 @@ pub fn eprint_line(line: &str) -> bool {
     writeln!(std::io::stderr().lock(), "{line}").is_ok()
 }
 
+/// A stage's one-line exit summary: on stdout, or on stderr when the stage's JSON lines go to
+/// stdout (`--jsonl -`) and must stay machine-readable.
+pub fn print_summary(summary: &str, data_on_stdout: bool) {
+    if data_on_stdout {
+        eprint_line(summary);
+    } else {
+        print_line(summary);
+    }
+}
+
 /// Restores the default action of SIGPIPE, which Rust's runtime ignores: a one-shot command
 /// whose reader went away (`drow sensors | head -1`) then ends as `cat` does, silently, instead
 /// of panicking in `println!`. Not for long-running commands that must outlive their readers
