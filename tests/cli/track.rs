@@ -42,6 +42,10 @@ fn labels_as_detections_give_stable_tracks_that_drow_eval_scores() {
     assert_eq!(person[1].parse::<usize>().unwrap(), dets.len(), "every person label is a truth: {mot}");
     let (mota, idf1): (f64, f64) = (person[2].parse().unwrap(), person[7].parse().unwrap());
     assert!(mota > 0.0 && idf1 > 0.0, "tracks of exact labels beat none: {mot}");
+    // --min-score above every track's score leaves nothing: no false positives, every truth missed.
+    let none = drow_ok(&["eval", "--data", data.to_str().unwrap(), "--tracks", tracks.to_str().unwrap(), "--min-score", "1"]);
+    let person: Vec<&str> = none.lines().find(|l| l.starts_with("person")).expect("a person row").split_whitespace().collect();
+    assert_eq!((person[5], person[6].parse::<usize>().unwrap()), ("0", dets.len()), "{none}");
     std::fs::remove_file(data.join(format!("{}.ids.jsonl", seq.name))).unwrap();
     let out = drow(&["eval", "--data", data.to_str().unwrap(), "--tracks", tracks.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&out.stderr);

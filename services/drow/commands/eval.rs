@@ -33,6 +33,10 @@ pub struct Args {
     /// positions (DROW frame, metres).
     #[arg(long, value_name = "FILE.json", requires = "tracks")]
     export_frames: Option<PathBuf>,
+    /// With `--tracks`: score only the confirmed tracks whose score (support and motion) reaches
+    /// this, the tracker's counterpart of a detection threshold.
+    #[arg(long, value_name = "S", default_value_t = 0.0, requires = "tracks")]
+    min_score: f64,
     /// Matching radius in metres; repeat (or separate with commas) for several.
     #[arg(long, default_values_t = [0.5], value_delimiter = ',')]
     radius: Vec<f64>,
@@ -71,7 +75,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let mut sequences = drow_core::dataset::load_sequences(&a.data, sensor.as_ref())?;
     let Some(detections_path) = &a.detections else {
         let path = a.tracks.as_ref().expect("clap requires --detections or --tracks");
-        return score_tracks(&sequences, path, &a.radius, a.json.as_deref(), a.export_frames.as_deref());
+        anyhow::ensure!((0.0..=1.0).contains(&a.min_score), "--min-score {}: need a score in [0, 1]", a.min_score);
+        return score_tracks(&sequences, path, a.min_score, &a.radius, a.json.as_deref(), a.export_frames.as_deref());
     };
     let mut detections = drow_core::detections::read_jsonl(detections_path)?;
     if let Some(text) = &a.region {
@@ -136,8 +141,9 @@ fn write_thresholds(report: &drow_core::eval::EvalReport, sequences: &[Sequence]
 
 /// `--tracks`: CLEAR-MOT, IDF1 and HOTA per class and class-agnostic, per radius; `export`
 /// gets the frames they were computed from.
-fn score_tracks(sequences: &[Sequence], path: &Path, radii: &[f64], json: Option<&Path>, export: Option<&Path>) -> anyhow::Result<()> {
-    let records: Vec<TrackRecord> = drow_core::detections::read_json_lines(path, "track", |_| Ok(()))?;
+fn score_tracks(sequences: &[Sequence], path: &Path, min_score: f64, radii: &[f64], json: Option<&Path>, export: Option<&Path>) -> anyhow::Result<()> {
+    let mut records: Vec<TrackRecord> = drow_core::detections::read_json_lines(path, "track", |_| Ok(()))?;
+    records.retain(|t| t.score >= min_score);
     let mut identities = Vec::new();
     for seq in sequences {
         let ids = seq.identities()?.with_context(|| {
