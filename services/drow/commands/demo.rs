@@ -95,7 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.duration
     ));
     let mut profiler = Profiler::new(false);
-    let mut pending: Option<(u64, String)> = None;
+    let mut lines = FrameLines::default();
     let end = Instant::now() + Duration::from_secs_f64(args.duration);
     while !reader_gone && Instant::now() < end && !shutdown_requested() && !supervisor.is_finished() {
         let Ok(obs) = rx.recv_timeout(Duration::from_millis(50)) else { continue };
@@ -104,28 +104,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if h.is_end_of_stream() {
             continue;
         }
-        match obs.stage {
-            Stage::VotingPublisher => {
-                // Printed with the frame's tracks when they come; alone if the tracker lags.
-                if let Some(line) = pending.replace((h.seq, detections_line(&obs, &args))) {
-                    reader_gone = !print_line(&line.1);
-                }
-            }
+        let (seq, part) = match obs.stage {
+            Stage::VotingPublisher => (h.seq, Part::Detections(detections_line(&obs, &args))),
             Stage::Tracker => {
-                let dets = match pending.take() {
-                    Some((seq, line)) if seq == h.seq => line,
-                    other => {
-                        pending = other;
-                        format!("frame {:>4} seq {:>4}", h.frame, h.seq)
-                    }
-                };
                 let e2e = h.latency_to(Stage::Tracker).map_or(0.0, |ns| ns as f64 * 1e-6);
-                reader_gone = !print_line(&format!("{dets}; {}  [{e2e:.0} ms]", tracks_text(&obs.tracks, args.all)));
+                (h.seq, Part::Tracks(format!("{}  [{e2e:.0} ms]", tracks_text(&obs.tracks, args.all))))
             }
             Stage::ScanIngest if !with_model && h.frame % 10 == 0 => {
                 reader_gone = !print_line(&format!("frame {:>4} seq {:>4}  scan of {} beams", h.frame, h.seq, h.sensor.n_beams));
+                continue;
             }
-            _ => {}
+            _ => continue,
+        };
+        for line in lines.add(seq, part) {
+            reader_gone = reader_gone || !print_line(&line);
         }
     }
     stop.store(true, Ordering::Relaxed);
@@ -153,6 +145,48 @@ fn detections_line(obs: &drow_service::profile::Observation, args: &Args) -> Str
     let shown = if shown.is_empty() { "-".into() } else { shown.join(" ") };
     let what = if args.all { "all" } else { "above the model's thresholds" };
     format!("frame {:>4} seq {:>4}  {:>3} detections, {what} (class ROS x, y m, p): {shown}", h.frame, h.seq, obs.detections.len())
+}
+
+/// One half of a frame's printed line.
+enum Part {
+    Detections(String),
+    Tracks(String),
+}
+
+/// Joins each frame's detections and tracks (they arrive from two collector threads, in either
+/// order) into one line; a half whose other half has not come within a few frames (a busy or
+/// restarting tracker) is printed alone.
+#[derive(Default)]
+struct FrameLines {
+    detections: std::collections::BTreeMap<u64, String>,
+    tracks: std::collections::BTreeMap<u64, String>,
+}
+
+impl FrameLines {
+    /// Halves older than this many pending frames are printed alone.
+    const WAIT: usize = 3;
+
+    fn add(&mut self, seq: u64, part: Part) -> Vec<String> {
+        let mut out = Vec::new();
+        match part {
+            Part::Detections(d) => match self.tracks.remove(&seq) {
+                Some(t) => out.push(format!("{d}; {t}")),
+                None => drop(self.detections.insert(seq, d)),
+            },
+            Part::Tracks(t) => match self.detections.remove(&seq) {
+                Some(d) => out.push(format!("{d}; {t}")),
+                None => drop(self.tracks.insert(seq, t)),
+            },
+        }
+        while self.detections.len() > Self::WAIT {
+            out.push(self.detections.pop_first().expect("non-empty").1);
+        }
+        while self.tracks.len() > Self::WAIT {
+            let (seq, t) = self.tracks.pop_first().expect("non-empty");
+            out.push(format!("seq {seq:>4}; {t}"));
+        }
+        out
+    }
 }
 
 /// Class names by index, as the contract numbers them.
