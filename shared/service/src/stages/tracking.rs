@@ -24,7 +24,7 @@ use drow_ipc::contract::{DetectionRecord, Detections, FrameHeader, Mode, Stage, 
 use drow_ipc::transport::{wait_any, Frame, Input, Next, Output};
 use std::io::Write;
 use std::time::{Duration, Instant};
-use super::{reject, StageSummary, POLL, REPORT_EVERY};
+use super::{StageSummary, POLL, REPORT_EVERY};
 
 /// How long an input may stay silent, while the stage runs, before a warning names it.
 pub const SILENCE: Duration = Duration::from_secs(2);
@@ -109,23 +109,19 @@ pub fn run(
                             tracing::info!("{}: detections arrive again", input.name());
                         }
                         let t0 = Instant::now();
-                        match update(&f, state.mount, &mut tracker, stream_id, frame, &mut objects) {
-                            Ok(header) => {
-                                if let Err(e) = output.publish_slice(&header, &objects) {
-                                    break 'outer Err(e);
-                                }
-                                if let Some((w, name)) = sinks.jsonl.as_mut() {
-                                    if let Err(e) = write_records(w, name, &header, state.mount, &tracker) {
-                                        break 'outer Err(Error::Invalid(format!("writing the tracks' JSON lines: {e}")));
-                                    }
-                                }
-                                frame += 1;
-                                summary.published += 1;
-                                summary.busy += t0.elapsed();
-                                last_header = Some(header);
-                            }
-                            Err(why) => reject(&mut summary, f.header(), &why),
+                        let header = update(&f, state.mount, &mut tracker, stream_id, frame, &mut objects);
+                        if let Err(e) = output.publish_slice(&header, &objects) {
+                            break 'outer Err(e);
                         }
+                        if let Some((w, name)) = sinks.jsonl.as_mut() {
+                            if let Err(e) = write_records(w, name, &header, state.mount, &tracker) {
+                                break 'outer Err(Error::Invalid(format!("writing the tracks' JSON lines: {e}")));
+                            }
+                        }
+                        frame += 1;
+                        summary.published += 1;
+                        summary.busy += t0.elapsed();
+                        last_header = Some(header);
                     }
                     Ok(Next::EndOfStream(h)) => {
                         tracing::info!("{}: stream {:x} ended after {} frames", input.name(), h.stream_id, h.frame);
@@ -213,7 +209,7 @@ fn update(
     stream_id: u64,
     frame: u64,
     objects: &mut Vec<TrackedObject>,
-) -> std::result::Result<FrameHeader, String> {
+) -> FrameHeader {
     let h = f.header();
     let view = viewpoint(h, mount);
     let inputs: Vec<TrackInput> = f.payload().iter().map(track_input).collect();
@@ -229,7 +225,7 @@ fn update(
     header.stream_id = stream_id;
     header.frame = frame;
     header.shape = TensorShape::detections(objects.len());
-    Ok(header)
+    header
 }
 
 /// A detection as the tracker takes it (ROS convention, sensor frame).
