@@ -406,11 +406,13 @@ impl TensorShape {
         &self.dims[..(self.rank as usize).min(4)]
     }
     /// Number of payload elements the shape implies. Predictions `[N, 4, 2]` hold `N * 6`.
+    /// A shape from a peer may claim more than any payload holds: a product beyond `usize`
+    /// saturates at `usize::MAX`, which no payload length equals.
     pub fn element_count(&self) -> usize {
         match self.dims() {
             [] => 0,
-            [n, 4, 2] => *n as usize * 6,
-            d => d.iter().map(|&v| v as usize).product(),
+            [n, 4, 2] => (*n as usize).saturating_mul(6),
+            d => d.iter().try_fold(1usize, |acc, &v| acc.checked_mul(v as usize)).unwrap_or(usize::MAX),
         }
     }
 }
@@ -498,9 +500,9 @@ impl FrameHeader {
         stage.index().map(|i| &mut self.stages[i])
     }
 
-    /// Sum of the drop counters of all stages.
+    /// Sum of the drop counters of all stages (saturating: the counters come from peers).
     pub fn total_dropped(&self) -> u64 {
-        self.stages.iter().map(|s| s.dropped).sum()
+        self.stages.iter().fold(0u64, |sum, s| sum.saturating_add(s.dropped))
     }
 
     /// Latency from the scan entering the pipeline to `stage` publishing it, ns.
@@ -687,9 +689,10 @@ impl TrackedObject {
     }
 }
 
-/// Splits a predictions payload `[N, 4, 2]` into its probabilities (`N*4`) and votes (`N*2`).
+/// Splits a predictions payload `[N, 4, 2]` into its probabilities (`N*4`) and votes (`N*2`);
+/// `None` unless it holds exactly `N*6` values (a beam count from a header may be anything).
 pub fn split_predictions(payload: &[f32], n_beams: usize) -> Option<(&[f32], &[f32])> {
-    (payload.len() == n_beams * 6).then(|| payload.split_at(n_beams * 4))
+    (n_beams.checked_mul(6) == Some(payload.len())).then(|| payload.split_at(n_beams * 4))
 }
 
 /// `CLOCK_MONOTONIC` now, ns — the clock of every [`StageRecord`].
@@ -747,6 +750,25 @@ mod tests {
         let (probs, votes) = split_predictions(&p, 2).unwrap();
         assert_eq!((probs.len(), votes[0]), (8, 8.0));
         assert!(split_predictions(&p, 3).is_none());
+    }
+
+    /// Fuzz finds (`fuzz/corpus/frame_header/crash-*`): a peer's header with dims whose
+    /// product overflows `usize`, a beam count whose `* 6` overflows, or drop counters whose
+    /// sum overflows made a consumer panic (debug) or wrap (release).
+    #[test]
+    fn headers_from_peers_never_overflow() {
+        let huge = TensorShape { dims: [u32::MAX; 4], rank: 4, reserved: 0 };
+        assert_eq!(huge.element_count(), usize::MAX, "saturates: no payload has that many elements");
+        let over = TensorShape { dims: [u32::MAX, u32::MAX, u32::MAX, 0], rank: 3, reserved: 0 };
+        assert_eq!(over.element_count(), usize::MAX);
+        let five = TensorShape { dims: [7, 7, 7, 7], rank: 9, reserved: 0 };
+        assert_eq!(five.element_count(), 7 * 7 * 7 * 7, "rank beyond 4 reads 4 dimensions");
+        assert!(split_predictions(&[0.0; 12], usize::MAX).is_none());
+        assert!(split_predictions(&[], usize::MAX / 3).is_none(), "N * 6 wraps to 0 in release");
+        let mut h = FrameHeader::default();
+        h.stages[0].dropped = u64::MAX;
+        h.stages[3].dropped = 2;
+        assert_eq!(h.total_dropped(), u64::MAX);
     }
 
     #[test]

@@ -655,19 +655,21 @@ impl GapTracker {
         self.stats
     }
 
-    /// Accounts one received header (frame or end-of-stream) taken at `rx_ns`.
+    /// Accounts one received header (frame or end-of-stream) taken at `rx_ns`. The counters
+    /// saturate: a header from a peer may carry any `frame` (e.g. `u64::MAX`).
     pub fn observe(&mut self, h: &FrameHeader, rx_ns: u64) {
         let same_stream = self.stream == Some(h.stream_id);
+        let stats = &mut self.stats;
         if !same_stream {
             if self.stream.is_some() {
-                self.stats.restarts += 1;
+                stats.restarts = stats.restarts.saturating_add(1);
                 // Frames the sensor produced while its publisher was down (new stream's own
                 // missing first frames included).
                 let outage_s = rx_ns.saturating_sub(self.last_rx_ns) as f64 * 1e-9;
                 let by_time = (outage_s * h.sensor.rate_hz).round() as u64;
-                self.stats.dropped += by_time.saturating_sub(1).max(h.frame);
+                stats.dropped = stats.dropped.saturating_add(by_time.saturating_sub(1).max(h.frame));
             } else {
-                self.stats.dropped += h.frame;
+                stats.dropped = stats.dropped.saturating_add(h.frame);
             }
             self.stream = Some(h.stream_id);
             self.next_frame = h.frame;
@@ -675,18 +677,18 @@ impl GapTracker {
         self.last_rx_ns = rx_ns;
         if h.is_end_of_stream() {
             // `frame` of the marker is the stream's length: trailing frames lost count too.
-            self.stats.dropped += h.frame.saturating_sub(self.next_frame);
+            stats.dropped = stats.dropped.saturating_add(h.frame.saturating_sub(self.next_frame));
             self.next_frame = self.next_frame.max(h.frame);
-            self.stats.ended += 1;
+            stats.ended = stats.ended.saturating_add(1);
             return;
         }
-        self.stats.received += 1;
+        stats.received = stats.received.saturating_add(1);
         if h.frame >= self.next_frame {
-            self.stats.dropped += h.frame - self.next_frame;
-            self.next_frame = h.frame + 1;
+            stats.dropped = stats.dropped.saturating_add(h.frame - self.next_frame);
+            self.next_frame = h.frame.saturating_add(1);
         } else if self.next_frame - h.frame <= REORDER_WINDOW {
-            self.stats.late += 1;
-            self.stats.dropped = self.stats.dropped.saturating_sub(1);
+            stats.late = stats.late.saturating_add(1);
+            stats.dropped = stats.dropped.saturating_sub(1);
         } else {
             // Far behind within the same stream: the publisher rewound; follow it.
             self.next_frame = h.frame + 1;
@@ -890,6 +892,23 @@ mod tests {
         let mut g = SensorGeometry::from_profile(&SensorProfile::drow_s300());
         g.rate_hz = 10.0;
         FrameHeader::new(stream, frame, frame, 0, g)
+    }
+
+    /// Fuzz find (`fuzz/corpus/frame_header/crash-194fefed...`): a header with `frame =
+    /// u64::MAX` (or two of them) overflowed the drop counters and `next_frame`.
+    #[test]
+    fn gap_counters_saturate_on_absurd_frames() {
+        let mut g = GapTracker::default();
+        let mut h = header(1, u64::MAX);
+        g.observe(&h, 0);
+        g.observe(&h, 1);
+        h.stream_id = 2;
+        g.observe(&h, 2);
+        h.flags = crate::contract::flags::END_OF_STREAM;
+        g.observe(&h, u64::MAX);
+        let s = g.stats();
+        assert_eq!(s.dropped, u64::MAX);
+        assert_eq!((s.received, s.restarts, s.ended), (3, 1, 1));
     }
 
     #[test]
