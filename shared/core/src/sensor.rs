@@ -10,6 +10,11 @@ use std::path::Path;
 /// Range value that marks "no return" in DROW files.
 pub const NO_RETURN: f32 = 29.96;
 
+/// Most beams a profile may have: far above any 2D scanner (a UTM-30LX has 1081), and a bound
+/// on what a `.sensor.json` or profile can make a reader allocate per scan (the contract's
+/// header carries the count as a `u32`).
+pub const MAX_BEAMS: usize = 1 << 16;
+
 /// A scanner's geometry and (for the simulator) its noise model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -89,8 +94,8 @@ impl SensorProfile {
     }
 
     fn validate(&self) -> std::result::Result<(), String> {
-        if self.n_beams < 2 {
-            return Err(format!("n_beams = {} (need at least 2)", self.n_beams));
+        if !(2..=MAX_BEAMS).contains(&self.n_beams) {
+            return Err(format!("n_beams = {} (need 2 to {MAX_BEAMS})", self.n_beams));
         }
         if !(self.fov_deg > 0.0 && self.fov_deg <= 360.0) {
             return Err(format!("fov_deg = {} (need 0 < fov <= 360)", self.fov_deg));
@@ -109,7 +114,13 @@ impl SensorProfile {
     /// Reads a sequence's `.sensor.json`; its geometry overrides the S300 defaults.
     pub fn from_sensor_json(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let j: SensorJson = serde_json::from_str(&text).map_err(|e| Error::format(path, e.to_string()))?;
+        Self::parse_sensor_json(&text, path)
+    }
+
+    /// Parses the text of a `.sensor.json` (see [`SensorProfile::from_sensor_json`]); `path`
+    /// names it in errors and, without a `name` field, gives the profile its name.
+    pub fn parse_sensor_json(text: &str, path: &Path) -> Result<Self> {
+        let j: SensorJson = serde_json::from_str(text).map_err(|e| Error::format(path, e.to_string()))?;
         let mut p = Self::drow_s300();
         p.name = j.name.unwrap_or_else(|| path.file_name().unwrap_or_default().to_string_lossy().into_owned());
         p.n_beams = j.n_points;
@@ -193,5 +204,18 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("bogus"), "{e}");
+    }
+
+    /// A `.sensor.json` claiming 10^15 beams passed validation and made the scan reader reserve
+    /// 4 PB per line (`fuzz/corpus/sensor_json/review-n-points-1e15.sensor.json`).
+    #[test]
+    fn absurd_beam_counts_are_refused() {
+        let json = r#"{"n_points": 1000000000000000, "fov_deg": 270, "rate_hz": 40}"#;
+        let e = SensorProfile::parse_sensor_json(json, Path::new("a.sensor.json")).unwrap_err().to_string();
+        assert!(e.contains("a.sensor.json") && e.contains("n_beams"), "{e}");
+        let p = SensorProfile::parse_sensor_json(r#"{"n_points": 1081, "fov_deg": 270, "rate_hz": 40}"#, Path::new("b.sensor.json")).unwrap();
+        assert_eq!((p.n_beams, p.name.as_str()), (1081, "b.sensor.json"));
+        let e = SensorProfile::from_toml("name='x'\nn_beams=65537\nfov_deg=90\nrate_hz=1", Path::new("x.toml")).unwrap_err().to_string();
+        assert!(e.contains("n_beams"), "{e}");
     }
 }

@@ -191,10 +191,11 @@ fn parse_connection(header: &RecordHeader, data: &[u8]) -> ReadResult<Connection
     })
 }
 
-/// Streaming reader: messages in file order.
-pub struct BagReader {
+/// Streaming reader: messages in file order. It reads a file ([`BagReader::open`]) or any
+/// seekable bytes ([`BagReader::from_source`], e.g. a `std::io::Cursor` over a bag in memory).
+pub struct BagReader<R = std::io::BufReader<std::fs::File>> {
     path: PathBuf,
-    file: std::io::BufReader<std::fs::File>,
+    file: R,
     file_len: u64,
     pos: u64,
     connections: BTreeMap<u32, Connection>,
@@ -209,34 +210,47 @@ impl BagReader {
     /// Opens a bag and learns its connections (from the index at its end, or — for a bag whose
     /// index was never written — from a pass over the whole file).
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref().to_path_buf();
-        let mut reader = Self::open_at_start(&path)?;
-        if !reader.read_index_connections() {
-            let mut scan = Self::open_at_start(&path)?;
-            while let Ok(Some(_)) = scan.next_message() {}
-            reader.connections = scan.connections;
-        }
-        Ok(reader)
-    }
-
-    fn open_at_start(path: &Path) -> Result<Self> {
+        let path = path.as_ref();
         let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-        let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-        let mut file = std::io::BufReader::with_capacity(1 << 16, file);
+        Self::from_source(std::io::BufReader::with_capacity(1 << 16, file), path)
+    }
+}
+
+impl<R: Read + Seek> BagReader<R> {
+    /// A reader of the bag in `source` (read from its start to its end), learning its
+    /// connections as [`BagReader::open`] does; `path` names the bag in errors.
+    pub fn from_source(mut source: R, path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let file_len = source.seek(SeekFrom::End(0)).map_err(|e| Error::io(path, e))?;
+        source.seek(SeekFrom::Start(0)).map_err(|e| Error::io(path, e))?;
         let mut magic = [0u8; MAGIC.len()];
-        if file.read_exact(&mut magic).is_err() || magic != MAGIC {
+        if source.read_exact(&mut magic).is_err() || magic != MAGIC {
             return Err(Error::format(path, "not a ROS1 bag v2.0 (missing '#ROSBAG V2.0' magic)"));
         }
-        Ok(BagReader {
+        let mut reader = BagReader {
             path: path.to_path_buf(),
-            file,
+            file: source,
             file_len,
             pos: MAGIC.len() as u64,
             connections: BTreeMap::new(),
             chunk: None,
             cut: None,
             stopped: None,
-        })
+        };
+        if !reader.read_index_connections() {
+            // No usable index: one pass over the records learns the connections, then the
+            // reader starts over (keeping them).
+            if reader.seek(MAGIC.len() as u64).is_err() {
+                return Err(Error::format(path, "cannot seek back to the first record"));
+            }
+            reader.connections.clear();
+            while let Ok(Some(_)) = reader.next_message() {}
+            reader.seek(MAGIC.len() as u64).map_err(|e| Error::io(path, e))?;
+            reader.chunk = None;
+            reader.cut = None;
+            reader.stopped = None;
+        }
+        Ok(reader)
     }
 
     /// Reads the connection records after the bag header's `index_pos`; false if there is no
@@ -277,7 +291,7 @@ impl BagReader {
         let offset = self.pos;
         let remaining = self.file_len.saturating_sub(offset);
         let mut len4 = [0u8; 4];
-        let mut read_u32 = |file: &mut std::io::BufReader<std::fs::File>, what: &str| -> ReadResult<u32> {
+        let mut read_u32 = |file: &mut R, what: &str| -> ReadResult<u32> {
             match file.read_exact(&mut len4) {
                 Ok(()) => Ok(u32::from_le_bytes(len4)),
                 Err(_) => damaged(offset, format!("record cut off in its {what}")),
@@ -470,7 +484,15 @@ pub struct Stamped<M> {
 impl Bag {
     /// Reads every message. A truncated or corrupt bag is not an error: see [`Bag::stopped`].
     pub fn read(path: impl AsRef<Path>) -> Result<Bag> {
-        let mut reader = BagReader::open(path)?;
+        Self::read_all(BagReader::open(path)?)
+    }
+
+    /// As [`Bag::read`], from the bytes of a bag in memory; `path` names it in errors.
+    pub fn from_bytes(bytes: &[u8], path: impl AsRef<Path>) -> Result<Bag> {
+        Self::read_all(BagReader::from_source(std::io::Cursor::new(bytes), path)?)
+    }
+
+    fn read_all<R: Read + Seek>(mut reader: BagReader<R>) -> Result<Bag> {
         let mut messages = Vec::new();
         while let Some(m) = reader.next_message()? {
             messages.push(m);
@@ -1101,6 +1123,24 @@ pub(crate) mod tests {
         assert!((odom[1].msg.pose.yaw() - 0.5).abs() < 1e-12);
         let e = bag.decode::<Odometry>("/scan").unwrap_err().to_string();
         assert!(e.contains("carries sensor_msgs/LaserScan") && e.contains("nav_msgs/Odometry"), "{e}");
+    }
+
+    /// The bytes of a bag read in memory (the fuzz target's entry point) give what the file
+    /// gives, for an indexed bag and for a cut one whose connections need the full pass.
+    #[test]
+    fn bags_in_memory_read_as_files_do() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.bag");
+        for bytes in [small_bag(3), small_bag(10)[..MAGIC.len() + 4096 + 8 + 1500].to_vec()] {
+            std::fs::write(&p, &bytes).unwrap();
+            let (file, mem) = (Bag::read(&p).unwrap(), Bag::from_bytes(&bytes, &p).unwrap());
+            assert_eq!((file.connections, file.messages, file.stopped), (mem.connections, mem.messages, mem.stopped));
+            let mut r = BagReader::from_source(std::io::Cursor::new(&bytes), "mem.bag").unwrap();
+            assert_eq!(r.topics(), vec!["/odom", "/scan"], "connections known before the first message");
+            assert!(r.next_message().unwrap().is_some(), "the reader starts over after learning them");
+        }
+        let e = Bag::from_bytes(b"#ROSBAG V1.2\n", "old.bag").unwrap_err().to_string();
+        assert!(e.contains("old.bag") && e.contains("not a ROS1 bag"), "{e}");
     }
 
     #[test]

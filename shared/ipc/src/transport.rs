@@ -894,8 +894,8 @@ mod tests {
         FrameHeader::new(stream, frame, frame, 0, g)
     }
 
-    /// Fuzz find (`fuzz/corpus/frame_header/crash-194fefed...`): a header with `frame =
-    /// u64::MAX` (or two of them) overflowed the drop counters and `next_frame`.
+    /// Fuzz find (`fuzz/corpus/frame_header/crash-gap-tracker-frame-max-194fefed`): a header
+    /// with `frame = u64::MAX` (or two of them) overflowed the drop counters and `next_frame`.
     #[test]
     fn gap_counters_saturate_on_absurd_frames() {
         let mut g = GapTracker::default();

@@ -52,6 +52,9 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// Most replicas of one stage (each is a process the launcher starts and supervises).
+pub const MAX_REPLICAS: usize = 256;
+
 /// A launch configuration file.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -206,8 +209,8 @@ impl LaunchConfig {
             ));
         }
         for (i, s) in self.stages.iter().enumerate() {
-            if s.replicas == 0 {
-                return Err(Error::config(path, format!("stage {} ({}): replicas = 0", i + 1, s.label())));
+            if !(1..=MAX_REPLICAS).contains(&s.replicas) {
+                return Err(Error::config(path, format!("stage {} ({}): replicas = {} (need 1 to {MAX_REPLICAS})", i + 1, s.label(), s.replicas)));
             }
             // Render once so that placeholder errors show up before anything starts.
             self.render_args(s, 0).map_err(|m| Error::config(path, format!("stage {} ({}): {m}", i + 1, s.label())))?;
@@ -631,6 +634,10 @@ loop = true
         assert!(e.contains("l.toml") && e.contains("replica"), "{e}");
         let e = config("[[stage]]\nbinary = \"x\"\nreplicas = 0\n").unwrap_err().to_string();
         assert!(e.contains("replicas = 0"), "{e}");
+        // `replicas = 1000000000000` had `plan` build a trillion processes' command lines
+        // (`fuzz/corpus/launch_toml/review-replicas-1e12.toml`).
+        let e = config("[[stage]]\nbinary = \"x\"\nreplicas = 1000000000000\n").unwrap_err().to_string();
+        assert!(e.contains("replicas = 1000000000000") && e.contains("256"), "{e}");
         let e = config("").unwrap_err().to_string();
         assert!(e.contains("no [[stage]]"), "{e}");
         let e = LaunchConfig::from_toml(&format!("{}[[stage]]\nbinary = \"x\"\n", BASE.replace("front", "a b")), Path::new("l.toml")).unwrap_err().to_string();

@@ -60,6 +60,12 @@ pub enum Odometry {
     Rotation,
 }
 
+/// Most scans per cutout: far above the paper's T = 5 (and 10 in its ablation), and a bound on
+/// what a model's metadata or a cutouts TOML can make the cutout builder allocate.
+pub const MAX_TIME_STEPS: usize = 64;
+/// Most values per window (the paper uses 48).
+pub const MAX_SAMPLES: usize = 4096;
+
 /// Cutout parameters. [`Default`] is the paper's setting with `T = 1`.
 ///
 /// Serialises as `{"time_steps":1,"samples":48,"width_m":1.66,"depth_m":1.0,"pad_value":29.99,
@@ -107,11 +113,11 @@ impl CutoutParams {
     /// Checks that the parameters describe a computable cutout.
     pub fn validate(&self) -> Result<()> {
         let bad = |msg: String| Err(Error::Invalid(format!("cutout parameters: {msg}")));
-        if self.time_steps == 0 {
-            return bad("time_steps = 0 (need at least 1)".into());
+        if !(1..=MAX_TIME_STEPS).contains(&self.time_steps) {
+            return bad(format!("time_steps = {} (need 1 to {MAX_TIME_STEPS})", self.time_steps));
         }
-        if self.samples == 0 {
-            return bad("samples = 0 (need at least 1)".into());
+        if !(1..=MAX_SAMPLES).contains(&self.samples) {
+            return bad(format!("samples = {} (need 1 to {MAX_SAMPLES})", self.samples));
         }
         if !(self.width_m.is_finite() && self.width_m > 0.0) {
             return bad(format!("width_m = {} (need a positive width)", self.width_m));
@@ -149,9 +155,10 @@ impl CutoutParams {
         [n_beams, self.time_steps, self.samples]
     }
 
-    /// Number of floats in one frame's tensor.
+    /// Number of floats in one frame's tensor (saturating; [`CutoutParams::validate`] bounds
+    /// `time_steps` and `samples`, so validated parameters never get there).
     pub fn len(&self, n_beams: usize) -> usize {
-        n_beams * self.time_steps * self.samples
+        n_beams.saturating_mul(self.time_steps).saturating_mul(self.samples)
     }
 }
 

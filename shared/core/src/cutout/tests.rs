@@ -78,6 +78,19 @@ fn invalid_params_are_named() {
     assert!(e.contains("c.toml") && e.contains("time_steps"), "{e}");
 }
 
+/// Model metadata with `"samples": 2^62` passed validation and overflowed `len` in the
+/// cutout builder (`fuzz/corpus/model_meta_json/review-cutout-samples-2e62.json`).
+#[test]
+fn absurd_sizes_are_refused_and_len_saturates() {
+    let e = CutoutParams::from_toml("samples = 4611686018427387904", Path::new("c.toml")).unwrap_err().to_string();
+    assert!(e.contains("samples") && e.contains("4096"), "{e}");
+    let e = CutoutParams::from_toml("time_steps = 65", Path::new("c.toml")).unwrap_err().to_string();
+    assert!(e.contains("time_steps"), "{e}");
+    let p = CutoutParams { time_steps: MAX_TIME_STEPS, samples: MAX_SAMPLES, ..Default::default() };
+    p.validate().unwrap();
+    assert_eq!(CutoutParams { samples: 1 << 62, ..Default::default() }.len(450), usize::MAX);
+}
+
 #[test]
 fn rounding_is_half_to_even() {
     // i = 10, half = 2.5: 7.5 -> 8 and 12.5 -> 12 (Python's round), not 13.

@@ -1,4 +1,7 @@
 //! Line formats of the DROW v2 files. Every parse error names file, line and field.
+//!
+//! Each `read_*` opens a file and hands it to its `parse_*`, which reads any [`BufRead`] (a
+//! file, bytes in memory, the fuzz targets' input): one parser per format.
 
 use crate::error::{Error, Result};
 use crate::pose::{heading, pose};
@@ -8,13 +11,18 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 use super::{FrameIds, Odom, Polar, Scan};
 
-fn open_lines(path: &Path) -> Result<impl Iterator<Item = (usize, Result<String>)> + '_> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    Ok(BufReader::new(file)
+/// The non-blank lines of `reader` with their 1-based line numbers; `origin` names the source
+/// in errors (a file path, or whatever the bytes came from).
+fn text_lines<'a>(reader: impl BufRead + 'a, origin: &'a Path) -> impl Iterator<Item = (usize, Result<String>)> + 'a {
+    reader
         .lines()
         .enumerate()
-        .map(move |(i, l)| (i + 1, l.map_err(|e| Error::io(path, e))))
-        .filter(|(_, l)| !matches!(l, Ok(s) if s.trim().is_empty())))
+        .map(move |(i, l)| (i + 1, l.map_err(|e| Error::io(origin, e))))
+        .filter(|(_, l)| !matches!(l, Ok(s) if s.trim().is_empty()))
+}
+
+fn open(path: &Path) -> Result<BufReader<std::fs::File>> {
+    std::fs::File::open(path).map(BufReader::new).map_err(|e| Error::io(path, e))
 }
 
 fn field<T: std::str::FromStr>(path: &Path, line: usize, name: &str, text: Option<&str>) -> Result<T>
@@ -28,13 +36,20 @@ where
 /// Reads a `.csv` of scans. Beam counts must equal the sensor's; NaN, inf, <= 0 and
 /// values beyond 29.96 become the no-return marker 29.96.
 pub fn read_scans(path: &Path, sensor: &SensorProfile) -> Result<Vec<Scan>> {
+    parse_scans(open(path)?, path, sensor)
+}
+
+/// Parses the text of a `.csv` of scans (see [`read_scans`]); `path` names it in errors.
+pub fn parse_scans(reader: impl BufRead, path: &Path, sensor: &SensorProfile) -> Result<Vec<Scan>> {
     let mut scans = Vec::new();
-    for (line_no, line) in open_lines(path)? {
+    for (line_no, line) in text_lines(reader, path) {
         let line = line?;
         let mut parts = line.split(',');
         let seq = field::<u64>(path, line_no, "seq", parts.next())?;
         let time = field::<f64>(path, line_no, "time", parts.next())?;
-        let mut ranges = Vec::with_capacity(sensor.n_beams);
+        // Every range takes at least two bytes (",x"): the line bounds the allocation, not the
+        // sensor profile alone.
+        let mut ranges = Vec::with_capacity(sensor.n_beams.min(line.len() / 2 + 1));
         for (i, text) in parts.enumerate() {
             let name = format!("r_{i}");
             let r: f32 = field(path, line_no, &name, Some(text))?;
@@ -64,8 +79,13 @@ pub fn read_scans(path: &Path, sensor: &SensorProfile) -> Result<Vec<Scan>> {
 
 /// Reads a `.wp/.wc/.wa` label file: `seq,[[r,phi],...]` per labelled frame.
 pub fn read_labels(path: &Path) -> Result<Vec<(u64, Vec<Polar>)>> {
+    parse_labels(open(path)?, path)
+}
+
+/// Parses the text of a label file (see [`read_labels`]); `path` names it in errors.
+pub fn parse_labels(reader: impl BufRead, path: &Path) -> Result<Vec<(u64, Vec<Polar>)>> {
     let mut out = Vec::new();
-    for (line_no, line) in open_lines(path)? {
+    for (line_no, line) in text_lines(reader, path) {
         let line = line?;
         let (seq, rest) = line
             .split_once(',')
@@ -85,8 +105,13 @@ pub fn read_labels(path: &Path) -> Result<Vec<(u64, Vec<Polar>)>> {
 
 /// Reads a `.odom2`: `seq,time,x,y,phi` per line.
 pub fn read_odom(path: &Path) -> Result<Vec<Odom>> {
+    parse_odom(open(path)?, path)
+}
+
+/// Parses the text of a `.odom2` (see [`read_odom`]); `path` names it in errors.
+pub fn parse_odom(reader: impl BufRead, path: &Path) -> Result<Vec<Odom>> {
     let mut out: Vec<Odom> = Vec::new();
-    for (line_no, line) in open_lines(path)? {
+    for (line_no, line) in text_lines(reader, path) {
         let line = line?;
         let mut p = line.split(',');
         let seq = field(path, line_no, "seq", p.next())?;
@@ -174,8 +199,13 @@ pub fn write_ids(path: &Path, ids: &std::collections::BTreeMap<u64, FrameIds>) -
 
 /// Reads a `NAME.ids.jsonl`; errors name the line.
 pub fn read_ids(path: &Path) -> Result<std::collections::BTreeMap<u64, FrameIds>> {
+    parse_ids(open(path)?, path)
+}
+
+/// Parses the text of a `NAME.ids.jsonl` (see [`read_ids`]); `path` names it in errors.
+pub fn parse_ids(reader: impl BufRead, path: &Path) -> Result<std::collections::BTreeMap<u64, FrameIds>> {
     let mut out = std::collections::BTreeMap::new();
-    for (line_no, line) in open_lines(path)? {
+    for (line_no, line) in text_lines(reader, path) {
         let line = line?;
         if line.trim().is_empty() {
             continue;

@@ -434,4 +434,20 @@ mod tests {
         let e = Sequence::load(dir.path().join("missing"), None).unwrap_err().to_string();
         assert!(e.contains("missing.csv"), "{e}");
     }
+
+    /// The `parse_*` entry points read bytes as the file readers do (the fuzz targets use them);
+    /// a profile built in code with an absurd beam count no longer makes the reader reserve
+    /// that many ranges per line.
+    #[test]
+    fn parsers_read_bytes_and_bound_their_allocations() {
+        let scans = parse_scans(&b"0,0.0,1.0,2.0,3.0\n\n1,0.1,1.0,2.0,29.96\n"[..], Path::new("m.csv"), &sensor(3)).unwrap();
+        assert_eq!((scans.len(), scans[1].ranges[2]), (2, NO_RETURN));
+        let e = parse_scans(&b"0,0.0,1.0\n"[..], Path::new("m.csv"), &sensor(usize::MAX / 8)).unwrap_err().to_string();
+        assert!(e.contains("m.csv:1") && e.contains("has 1"), "{e}");
+        let e = parse_scans(&b"0,0.0,\xff\n"[..], Path::new("m.csv"), &sensor(3)).unwrap_err().to_string();
+        assert!(e.contains("m.csv"), "{e}");
+        assert_eq!(parse_labels(&b"3,[[1.0, 0.5]]\n"[..], Path::new("m.wp")).unwrap(), vec![(3, vec![(1.0, 0.5)])]);
+        assert_eq!(parse_odom(&b"0,0.5,1,2,0\n"[..], Path::new("m.odom2")).unwrap().len(), 1);
+        assert!(parse_ids(&b"{\"seq\": 1, \"wc\": [], \"wa\": [], \"wp\": [4]}\n"[..], Path::new("m.ids.jsonl")).unwrap().contains_key(&1));
+    }
 }

@@ -44,7 +44,7 @@ mod params;
 pub mod static_scene;
 
 pub use global::window_votes_to_xy;
-pub use params::{VotingMode, VotingParams, DEFAULT_TOML};
+pub use params::{VotingMode, VotingParams, DEFAULT_TOML, MAX_BLUR_WIN, MAX_GRID_CELLS};
 pub use static_scene::{StaticScene, StaticSceneParams};
 
 use blur::{blur_columns, blur_rows, GaussianKernel, Shape, Span};

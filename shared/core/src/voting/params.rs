@@ -69,6 +69,12 @@ impl Default for VotingParams {
     }
 }
 
+/// Most taps of the blur window (the paper's tuned value is 11; the tuner searches 3 to 21).
+pub const MAX_BLUR_WIN: usize = 255;
+/// Most cells of the voting grid: the voter keeps three `f32` grids (48 MiB at this bound; the
+/// paper's grid has 656 x 437, the tuner's finest bin 1500 x 1000).
+pub const MAX_GRID_CELLS: usize = 1 << 22;
+
 /// The shipped defaults file, embedded.
 pub const DEFAULT_TOML: &str = include_str!("../../../../config/voting.toml");
 
@@ -114,8 +120,8 @@ impl VotingParams {
         positive("bin_size", self.bin_size)?;
         positive("vote_collect_radius", self.vote_collect_radius)?;
         positive("split_nms_radius", self.split_nms_radius)?;
-        if self.blur_win == 0 || self.blur_win.is_multiple_of(2) {
-            return Err(format!("blur_win = {} (need an odd number of taps)", self.blur_win));
+        if self.blur_win == 0 || self.blur_win.is_multiple_of(2) || self.blur_win > MAX_BLUR_WIN {
+            return Err(format!("blur_win = {} (need an odd number of taps, at most {MAX_BLUR_WIN})", self.blur_win));
         }
         if !(self.min_thresh.is_finite() && self.min_thresh >= 0.0) {
             return Err(format!("min_thresh = {} (need a finite value >= 0)", self.min_thresh));
@@ -135,8 +141,12 @@ impl VotingParams {
         if nx < 2 || ny < 2 {
             return Err(format!("grid of {nx} x {ny} cells (bin_size {} too large for the ranges)", self.bin_size));
         }
-        if nx.max(ny) > 1 << 14 {
-            return Err(format!("grid of {nx} x {ny} cells is too large (bin_size {} too small)", self.bin_size));
+        if nx.max(ny) > 1 << 14 || nx * ny > MAX_GRID_CELLS {
+            return Err(format!(
+                "grid of {nx} x {ny} cells is too large (at most {} per side and {MAX_GRID_CELLS} in all; bin_size {} too small)",
+                1 << 14,
+                self.bin_size
+            ));
         }
         Ok(())
     }
@@ -182,5 +192,20 @@ mod tests {
         assert!(e.contains("class_weights"), "{e}");
         let e = VotingParams::from_json(r#"{"bin_size": 20}"#, "m").unwrap_err().to_string();
         assert!(e.contains("grid"), "{e}");
+    }
+
+    /// `blur_win = 999999999999` made the voter allocate a 4 TB kernel, and a 16000 x 16000
+    /// grid (bin 1 mm) 3 GB of grids (`fuzz/corpus/voting_toml/review-*.toml`).
+    #[test]
+    fn absurd_windows_and_grids_are_refused() {
+        let e = VotingParams::from_toml("blur_win = 999999999999", Path::new("v.toml")).unwrap_err().to_string();
+        assert!(e.contains("blur_win") && e.contains("255"), "{e}");
+        let e = VotingParams::from_toml("bin_size = 0.001\nx_range = [-8.0, 8.0]\ny_range = [-8.0, 8.0]", Path::new("v.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("too large"), "{e}");
+        let finest_tuned = VotingParams { bin_size: 0.02, blur_win: 21, ..Default::default() };
+        finest_tuned.validate().unwrap();
+        assert!(crate::voting::Voter::new(VotingParams { blur_win: MAX_BLUR_WIN, ..Default::default() }).is_ok());
     }
 }
