@@ -109,12 +109,12 @@ pub fn run(
                             tracing::info!("{}: detections arrive again", input.name());
                         }
                         let t0 = Instant::now();
-                        let header = update(&f, state.mount, &mut tracker, stream_id, frame, &mut objects);
+                        let (header, view) = update(&f, state.mount, &mut tracker, stream_id, frame, &mut objects);
                         if let Err(e) = output.publish_slice(&header, &objects) {
                             break 'outer Err(e);
                         }
                         if let Some((w, name)) = sinks.jsonl.as_mut() {
-                            if let Err(e) = write_records(w, name, &header, state.mount, &tracker) {
+                            if let Err(e) = write_records(w, name, header.seq, &view, &tracker) {
                                 break 'outer Err(Error::Invalid(format!("writing the tracks' JSON lines: {e}")));
                             }
                         }
@@ -201,7 +201,8 @@ pub fn viewpoint(header: &FrameHeader, mount: Pose) -> Viewpoint {
     }
 }
 
-/// Feeds one detections frame to the tracker; fills `objects` and returns the tracks' header.
+/// Feeds one detections frame to the tracker; fills `objects` and returns the tracks' header
+/// and the frame's viewpoint.
 fn update(
     f: &Frame<Detections>,
     mount: Pose,
@@ -209,7 +210,7 @@ fn update(
     stream_id: u64,
     frame: u64,
     objects: &mut Vec<TrackedObject>,
-) -> FrameHeader {
+) -> (FrameHeader, Viewpoint) {
     let h = f.header();
     let view = viewpoint(h, mount);
     let inputs: Vec<TrackInput> = f.payload().iter().map(track_input).collect();
@@ -225,7 +226,7 @@ fn update(
     header.stream_id = stream_id;
     header.frame = frame;
     header.shape = TensorShape::detections(objects.len());
-    header
+    (header, view)
 }
 
 /// A detection as the tracker takes it (ROS convention, sensor frame).
@@ -234,10 +235,9 @@ fn track_input(d: &DetectionRecord) -> TrackInput {
 }
 
 /// The tracks of this update as `drow track` writes them.
-fn write_records(w: &mut Box<dyn Write + Send>, sequence: &str, header: &FrameHeader, mount: Pose, tracker: &Tracker) -> std::io::Result<()> {
-    let view = viewpoint(header, mount);
+fn write_records(w: &mut Box<dyn Write + Send>, sequence: &str, seq: u64, view: &Viewpoint, tracker: &Tracker) -> std::io::Result<()> {
     let pose = view.sensor_pose();
-    let records: Vec<TrackRecord> = tracker.tracks().iter().map(|t| TrackRecord::from_track(sequence, header.seq, t, &pose, view.stamp_s)).collect();
+    let records: Vec<TrackRecord> = tracker.tracks().iter().map(|t| TrackRecord::from_track(sequence, seq, t, &pose, view.stamp_s)).collect();
     drow_core::detections::write_json_lines(&mut *w, &records)
 }
 
