@@ -11,8 +11,9 @@
 //!     inference time varies on a loaded machine).
 //!
 //! `cargo bench --bench pipeline` (needs the models and ONNX Runtime, e.g.
-//! `ORT_DYLIB_PATH=.venv/libonnxruntime.so`; `PIPELINE_FRAMES=N` to change the 30 frames,
-//! `PIPELINE_SPIN_US=N` the 1000 us low-latency window).
+//! `ORT_DYLIB_PATH=.venv/libonnxruntime.so`; `PIPELINE_FRAMES=N` to change the 300 frames (enough
+//! that a p99 is not the maximum; 10 when `cargo test` runs it as a smoke test), `PIPELINE_SPIN_US=N` the 1000 us low-latency window,
+//! `PIPELINE_MODELS=drow3-t1` for fewer models). About 13 minutes on a 2-core machine.
 //! Goals: every IPC hop < 50 us at p99; end to end < 2 ms beyond the model's inference.
 
 use drow_core::cutout::CutoutBuilder;
@@ -110,6 +111,8 @@ struct Services {
 fn services(dir: &Path, model_path: &Path, seq_prefix: &Path, speed: f64, spin_us: u64, frames: usize, period_s: f64) -> Services {
     let prefix = format!("bench-pipeline-{}-{}", std::process::id(), drow_ipc::contract::monotonic_ns());
     let config = dir.join(format!("{prefix}.toml"));
+    // Every output waits for its subscribers, this bench's collector among them: the scans go to
+    // the cutout builder and the voting publisher (its scan history), the tensors to one stage.
     std::fs::write(
         &config,
         format!(
@@ -127,13 +130,13 @@ speed = {speed}
 when = "never"
 [[stage]]
 binary = "{}"
-args = ["{{source}}", "--sensor", "{{sensor}}", "--min-subscribers", "2"]
+args = ["{{source}}", "--sensor", "{{sensor}}", "--min-subscribers", "3"]
 [[stage]]
 binary = "{}"
-args = ["--model", "{{model}}"]
+args = ["--model", "{{model}}", "--min-subscribers", "2"]
 [[stage]]
 binary = "{}"
-args = ["--model", "{{model}}", "--threads", "{{threads}}"]
+args = ["--model", "{{model}}", "--threads", "{{threads}}", "--min-subscribers", "2"]
 [[stage]]
 binary = "{}"
 args = ["--model", "{{model}}"]
@@ -218,12 +221,15 @@ fn goals(what: &str, s: &Services) -> String {
 }
 
 fn main() {
-    let paths: Vec<PathBuf> = MODELS.iter().map(|m| PathBuf::from(format!("{}/models/{m}.onnx", env!("CARGO_MANIFEST_DIR")))).collect();
+    let models = std::env::var("PIPELINE_MODELS").unwrap_or_else(|_| MODELS.join(","));
+    let paths: Vec<PathBuf> = models.split(',').map(|m| PathBuf::from(format!("{}/models/{m}.onnx", env!("CARGO_MANIFEST_DIR")))).collect();
     if let Some(missing) = paths.iter().find(|p| !p.exists()) {
         println!("pipeline bench SKIPPED: {} is absent", missing.display());
         return;
     }
-    let frames: usize = env_or("PIPELINE_FRAMES", 30);
+    // `cargo bench` passes --bench; `cargo test --all-targets` runs this once as a smoke test.
+    let measuring = std::env::args().any(|a| a == "--bench");
+    let frames: usize = env_or("PIPELINE_FRAMES", if measuring { 300 } else { 10 });
     let spin_us: u64 = env_or("PIPELINE_SPIN_US", 1000);
     let dir = tempfile::tempdir().unwrap();
     let (seq, seq_prefix) = simulated_sequence(dir.path(), frames);

@@ -96,10 +96,12 @@ const MAX_BORROWED: usize = 4;
 const WAIT_SLICE: Duration = Duration::from_millis(50);
 /// Silence after which an input looks for dead peers to clean up.
 const IDLE_CLEANUP: Duration = Duration::from_secs(1);
-/// Lossless mode: pause after new subscribers appear, so that each of them (polling in
-/// [`Input::next`], at most [`WAIT_SLICE`] apart) attaches before samples are sent — iceoryx2
-/// discards rather than blocks for a subscriber that has not attached yet.
-/// Generous: on a loaded 2-core machine a freshly started process can go unscheduled that long.
+/// Lossless mode: time a new subscriber gets to attach (poll in [`Input::next`], at most
+/// [`WAIT_SLICE`] apart) before samples that must reach it are sent — iceoryx2 queues samples
+/// for a subscriber that has not attached only until its buffer is full, and then discards
+/// rather than blocks. Generous: on a loaded 2-core machine a freshly started process can go
+/// unscheduled that long. Counted from when the subscriber was first seen, so a stage that
+/// looks while idle ([`Output::attach_new_subscribers`]) has it behind it when frames come.
 const ATTACH_GRACE: Duration = Duration::from_millis(400);
 /// Frames an out-of-order sample may lag and still count as "late" rather than a new stream.
 const REORDER_WINDOW: u64 = 64;
@@ -319,7 +321,7 @@ impl StageNode {
             stalls,
             stalls_seen: 0,
             published: 0,
-            attached_subscribers: 0,
+            attach: Attach::default(),
         })
     }
 
@@ -457,7 +459,41 @@ pub struct Output<T: Topic> {
     stalls: Arc<AtomicU64>,
     stalls_seen: u64,
     published: u64,
-    attached_subscribers: usize,
+    attach: Attach,
+}
+
+/// Lossless mode: which subscribers have had [`ATTACH_GRACE`] to attach.
+#[derive(Clone, Copy, Debug, Default)]
+struct Attach {
+    /// Subscribers that have had their grace.
+    attached: usize,
+    /// When more subscribers than `attached` were first seen (and notified).
+    pending_since: Option<Instant>,
+}
+
+impl Attach {
+    /// Accounts `subscribers` seen at `now`; the instant until which sending must wait for
+    /// newcomers to attach, if any.
+    fn observe(&mut self, subscribers: usize, now: Instant) -> Option<Instant> {
+        if subscribers <= self.attached {
+            // Departures lower the count, so that a restarted subscriber gets its grace too.
+            self.attached = subscribers;
+            self.pending_since = None;
+            return None;
+        }
+        let since = *self.pending_since.get_or_insert(now);
+        let ready = since + ATTACH_GRACE;
+        if now >= ready {
+            self.attached = subscribers;
+            self.pending_since = None;
+            return None;
+        }
+        Some(ready)
+    }
+
+    fn is_new(&self) -> bool {
+        self.pending_since.is_none()
+    }
 }
 
 impl<T: Topic> Output<T> {
@@ -502,6 +538,44 @@ impl<T: Topic> Output<T> {
         Ok(true)
     }
 
+    /// Lossless mode, without blocking: notes subscribers that appeared since the last look and
+    /// wakes them, so that their [`ATTACH_GRACE`] runs while this stage is idle rather than when
+    /// its next frame is sent. Stages call it when their input is idle; a no-op in real-time
+    /// mode (nothing waits for anyone there).
+    pub fn attach_new_subscribers(&mut self) {
+        self.look_for_new_subscribers();
+    }
+
+    /// Lossless mode: waits for `min_subscribers` subscribers and until every subscriber has
+    /// had its grace to attach. [`Output::publish`] does this first; a source calls it before
+    /// it reads its first scan, so that the stream's first frame does not carry the wait.
+    pub fn prepare(&mut self) -> Result<()> {
+        if self.options.mode != Mode::Lossless {
+            return Ok(());
+        }
+        self.wait_for_subscribers(self.options.min_subscribers, Duration::MAX)?;
+        while let Some(ready) = self.look_for_new_subscribers() {
+            if !sleep_unless_shutdown(ready.saturating_duration_since(Instant::now())) {
+                return Err(Error::Shutdown);
+            }
+        }
+        Ok(())
+    }
+
+    /// The instant until which newcomers are still attaching, waking each newcomer once.
+    fn look_for_new_subscribers(&mut self) -> Option<Instant> {
+        if self.options.mode != Mode::Lossless {
+            return None;
+        }
+        let was_new = self.attach.is_new();
+        let ready = self.attach.observe(self.subscribers(), Instant::now());
+        if ready.is_some() && was_new {
+            // Wakes a subscriber sleeping on the event listener; it attaches in its receive.
+            let _ = self.notifier.notify();
+        }
+        ready
+    }
+
     /// Publishes one sample: loans `len` elements of shared memory (zeroed), lets `fill` write
     /// them in place, stamps the header (`contract_version`, this stage's `published_ns`) and
     /// sends. `header.shape` must describe `len` elements. Returns the number of receivers.
@@ -516,17 +590,7 @@ impl<T: Topic> Output<T> {
                 ),
             ));
         }
-        if self.options.mode == Mode::Lossless {
-            self.wait_for_subscribers(self.options.min_subscribers, Duration::MAX)?;
-            let n = self.subscribers();
-            if n > self.attached_subscribers {
-                let _ = self.notifier.notify();
-                if !sleep_unless_shutdown(ATTACH_GRACE) {
-                    return Err(Error::Shutdown);
-                }
-            }
-            self.attached_subscribers = n;
-        }
+        self.prepare()?;
         let mut sample = self
             .publisher
             .loan_slice(len)
@@ -1053,6 +1117,23 @@ mod tests {
         p.arrived(t0 + ms(26));
         // Period smoothed: (10 * 7 + 16) / 8 = 10.75 ms, so the next frame is due at 36.75 ms.
         assert!(matches!(p.plan(t0 + ms(36)), Wait::Poll), "a new frame opens a new window");
+    }
+
+    /// The start-up stall of issue 22: each stage slept the whole grace when it sent its first
+    /// frame. The grace now runs from when a subscriber was first seen (by an idle stage).
+    #[test]
+    fn a_new_subscribers_grace_runs_from_when_it_was_first_seen() {
+        let t0 = Instant::now();
+        let mut a = Attach::default();
+        assert_eq!(a.observe(0, t0), None, "nobody to wait for");
+        assert_eq!(a.observe(2, t0), Some(t0 + ATTACH_GRACE), "two newcomers: wait out their grace");
+        let later = t0 + ATTACH_GRACE / 2;
+        assert_eq!(a.observe(2, later), Some(t0 + ATTACH_GRACE), "seen while idle: only the rest is left");
+        assert_eq!(a.observe(2, t0 + ATTACH_GRACE), None, "grace over");
+        assert_eq!(a.observe(2, t0 + ATTACH_GRACE * 2), None, "attached stays attached");
+        let t1 = t0 + ATTACH_GRACE * 3;
+        assert_eq!(a.observe(1, t1), None, "a departure lowers the count");
+        assert_eq!(a.observe(2, t1), Some(t1 + ATTACH_GRACE), "so its replacement gets a grace of its own");
     }
 
     #[test]

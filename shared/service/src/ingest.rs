@@ -464,6 +464,12 @@ impl std::fmt::Display for IngestSummary {
 /// Replays `source` into `output` until it ends (then sends end-of-stream), a limit is reached
 /// or a termination signal arrives.
 pub fn run(source: &mut dyn ScanSource, output: &mut Output<Scans>, options: &IngestOptions) -> Result<IngestSummary> {
+    // Lossless: the subscribers' wait is over before the first scan is read and stamped.
+    match output.prepare() {
+        Ok(()) => {}
+        Err(Error::Shutdown) => return Ok(IngestSummary::default()),
+        Err(e) => return Err(e),
+    }
     let start = Instant::now();
     let mut summary = IngestSummary::default();
     let mut geometry: Option<SensorGeometry> = None;

@@ -195,7 +195,7 @@ pub(crate) enum Event<'a, T: Topic> {
 
 /// [`drive`] for a stage with one output that only handles frames: an end-of-stream marker is
 /// passed downstream (a lossless pipeline then finishes, a realtime one waits for the next
-/// stream) and an idle poll does nothing.
+/// stream) and an idle poll lets new subscribers of the output attach.
 pub fn drive_frames<T: Topic, U: Topic>(
     input: &mut Input<T>,
     output: &mut Output<U>,
@@ -209,7 +209,10 @@ pub fn drive_frames<T: Topic, U: Topic>(
             output.end_of_stream(&h)?;
             Ok(if mode == Mode::Lossless { Flow::Finish } else { Flow::Continue })
         }
-        Event::Idle => Ok(Flow::Continue),
+        Event::Idle => {
+            output.attach_new_subscribers();
+            Ok(Flow::Continue)
+        }
     })
 }
 

@@ -155,6 +155,7 @@ pub fn run(
             tracing::debug!("{summary}, {} track(s), {} reset(s)", tracker.tracks().len(), tracker.resets);
         }
         if !got {
+            output.attach_new_subscribers();
             if let Err(e) = wait_any(inputs, POLL) {
                 break Err(e);
             }

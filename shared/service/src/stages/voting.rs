@@ -360,7 +360,7 @@ pub fn run(
                         output.end_of_stream(&h)?;
                     }
                 }
-                Event::Idle => {}
+                Event::Idle => output.attach_new_subscribers(),
             }
             return Ok(Flow::Continue);
         }
@@ -392,7 +392,7 @@ pub fn run(
                 order.end.get_or_insert(h);
                 order.last_progress.get_or_insert_with(Instant::now);
             }
-            Event::Idle => {}
+            Event::Idle => output.attach_new_subscribers(),
         }
         let Some(end) = order.end else { return Ok(Flow::Continue) };
         let stalled = order.last_progress.is_some_and(|t| t.elapsed() > LOSSLESS_WAIT);
