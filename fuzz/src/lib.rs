@@ -31,6 +31,7 @@ pub const TARGETS: &[(&str, fn(&[u8]))] = &[
     ("tracker_toml", tracker_toml),
     ("launch_toml", launch_toml),
     ("frame_header", frame_header),
+    ("scip", scip),
 ];
 
 fn s300() -> &'static SensorProfile {
@@ -258,4 +259,38 @@ pub fn frame_header(data: &[u8]) {
         let _ = (h.odom.pose(), h.odom.heading());
     }
     let _ = gaps.stats();
+}
+
+/// A byte stream from a Hokuyo scanner (SCIP 2.0), as the live source reads it: split into
+/// blocks in reads of varying size, each block parsed, the first `PP` answer taken as the
+/// parameters and every later block read as an `MD` scan of that many steps.
+pub fn scip(data: &[u8]) {
+    use drow_io::scip::{range_m, Block, BlockSplitter, MdScan, Params, MAX_BLOCK};
+    let mut splitter = BlockSplitter::default();
+    let mut params: Option<Params> = None;
+    // The first byte sets the read size, so that blocks straddle reads; the rest is the stream.
+    let Some((&size, stream)) = data.split_first() else { return };
+    let step = 1 + size as usize;
+    for chunk in stream.chunks(step) {
+        splitter.feed(chunk);
+        while let Ok(Some(raw)) = splitter.next_block() {
+            assert!(raw.len() <= MAX_BLOCK + step, "a block of {} bytes got through", raw.len());
+            let Ok(block) = Block::parse(&raw) else { continue };
+            match &params {
+                None => params = Params::from_block(&block).ok(),
+                Some(p) => {
+                    assert!(p.steps() <= drow_io::scip::MAX_STEPS && p.amin < p.amax && p.dmin_mm < p.dmax_mm);
+                    assert!(p.rate_hz() > 0.0 && p.angle_increment() > 0.0 && p.angle_min().is_finite());
+                    if let Ok(scan) = MdScan::from_block(&block, p.steps() as usize) {
+                        assert_eq!(scan.ranges_mm.len(), p.steps() as usize);
+                        assert!(scan.timestamp_ms < 1 << 24);
+                        for &mm in &scan.ranges_mm {
+                            let r = range_m(mm, p, NO_RETURN);
+                            assert!(r.is_finite() && r > 0.0);
+                        }
+                    }
+                }
+            }
+        }
+    }
 }

@@ -1,9 +1,11 @@
-//! `scan-ingest`: the first DROW service. Replays a DROW-format sequence or a ROS1 bag and
-//! publishes its scans (with odometry in the header) on `drow/<prefix>/scans`.
+//! `scan-ingest`: the first DROW service. Replays a DROW-format sequence, a ROS1 bag or the
+//! simulator, or reads a live Hokuyo scanner, and publishes its scans (with odometry in the
+//! header) on `drow/<prefix>/scans`.
 //!
 //! `scan-ingest --prefix front --path ../shared/data/leigh/leigh_pos1 --loop` (`--kind sequence`)
 //! `scan-ingest --prefix front --kind bag --path x.bag --topic /scan --mode lossless --fast`
 //! `scan-ingest --prefix demo --kind sim --world office --profile sick-s300 --seed 1`
+//! `scan-ingest --prefix front --kind hokuyo --address 192.168.0.10:10940` (or `--serial /dev/ttyACM0`)
 //!
 //! Exits on SIGINT/SIGTERM or when the source ends, printing a one-line summary.
 
@@ -16,7 +18,7 @@ use drow_service::ingest::{self, IngestOptions, SourceConfig};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "scan-ingest", version, about = "Publish laser scans from a recording, a ROS1 bag or the simulator on drow/<prefix>/scans")]
+#[command(name = "scan-ingest", version, about = "Publish laser scans from a recording, a ROS1 bag, the simulator or a live Hokuyo on drow/<prefix>/scans")]
 struct Args {
     /// Service prefix: services are drow/<prefix>/scans, .../cutouts, ...
     #[arg(long, default_value = "default")]
@@ -27,7 +29,8 @@ struct Args {
     /// The source: the fields of a launch config's `[source]` table, as flags.
     #[command(flatten)]
     source: SourceConfig,
-    /// Sensor profile (name or TOML) of a sequence without .sensor.json; rate for bags.
+    /// Sensor profile (name or TOML) of a sequence without .sensor.json; rate for bags (a
+    /// Hokuyo reports its own geometry).
     #[arg(long, default_value = "sick-s300")]
     sensor: String,
     /// Stop after this many frames.

@@ -1,8 +1,10 @@
 //! DROW's file formats beyond the DROW text files: ROS1 bags ([`rosbag`]), NumPy arrays
 //! ([`npy`]), training shards ([`shards`]) and the metadata inside ONNX models
-//! ([`onnx_props`]), read without ONNX Runtime.
+//! ([`onnx_props`]), read without ONNX Runtime; and the wire protocol of Hokuyo scanners
+//! ([`scip`]).
 
 pub mod npy;
 pub mod onnx_props;
 pub mod rosbag;
+pub mod scip;
 pub mod shards;

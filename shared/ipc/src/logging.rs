@@ -68,7 +68,7 @@ pub const EXIT_STARTUP: u8 = 78;
 
 /// The life of a service: `setup` opens what it needs (the model, the ports, the source) and
 /// returns the loop, which then runs. A failure of `setup` exits with [`EXIT_STARTUP`], one of
-/// the loop with 1; either is printed as in [`exit`].
+/// the loop with 1; either is printed as in [`exit`]. A setup cut short by SIGINT/SIGTERM exits 0.
 pub fn run_service<S, E1, E2>(binary: &str, setup: impl FnOnce() -> Result<S, E1>) -> std::process::ExitCode
 where
     S: FnOnce() -> Result<(), E2>,
@@ -77,6 +77,11 @@ where
 {
     match setup() {
         Ok(serve) => exit(binary, serve()),
+        // Stopped while it waited for something (a live sensor that is not up yet): a clean stop.
+        Err(_) if crate::transport::shutdown_requested() => {
+            eprint_line(&format!("{binary}: stopped by a signal before it started"));
+            std::process::ExitCode::SUCCESS
+        }
         Err(e) => fail(binary, e, std::process::ExitCode::from(EXIT_STARTUP)),
     }
 }

@@ -2,10 +2,12 @@
 //! (paper Sec. "Deep Person Detection": the network consumes one laser scan at a time).
 //!
 //! Sources: a DROW-format sequence ([`SequenceSource`]), a ROS1 bag ([`BagSource`],
-//! `sensor_msgs/LaserScan` plus `nav_msgs/Odometry` when the bag has it) and the live scan
-//! simulator ([`SimSource`], endless, with its drifting odometry). Each is replayed at its
-//! recorded pace — for the simulator, the sensor's rate — (optionally sped up) or as fast as the
-//! pipeline takes it; recordings optionally loop.
+//! `sensor_msgs/LaserScan` plus `nav_msgs/Odometry` when the bag has it), the live scan
+//! simulator ([`SimSource`], endless, with its drifting odometry) and a live Hokuyo scanner
+//! ([`crate::hokuyo::HokuyoSource`], SCIP 2.0 over TCP or serial). Recordings and the simulator
+//! are replayed at their recorded pace — for the simulator, the sensor's rate — (optionally sped
+//! up) or as fast as the pipeline takes it, and optionally loop; a live scanner is published as
+//! its scans come.
 //!
 //! **Beam-count changes.** The first scan fixes the stream's geometry. A later scan with another
 //! beam count (or a bag message that does not decode) is *skipped*: logged with where it was,
@@ -53,6 +55,12 @@ pub trait ScanSource {
     fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>>;
     /// Starts over from the first scan (for looping).
     fn rewind(&mut self) -> Result<()>;
+    /// Scans the sensor produced that never arrived whole, so far (a live sensor's corrupt
+    /// scans and outages); the replay leaves that many frame numbers out, so downstream counts
+    /// them as drops.
+    fn lost(&self) -> u64 {
+        0
+    }
 }
 
 /// Replays a DROW-format sequence (`PREFIX.csv` and its `.odom2`, `.sensor.json`).
@@ -250,7 +258,8 @@ impl ScanSource for SimSource {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
-    /// `sequence` (a DROW-format recording), `bag` (ROS1 bag) or `sim` (live simulator).
+    /// `sequence` (a DROW-format recording), `bag` (ROS1 bag), `sim` (live simulator) or
+    /// `hokuyo` (a live Hokuyo scanner, SCIP 2.0).
     #[arg(long, value_enum, default_value = "sequence")]
     pub kind: SourceKind,
     /// Sequence prefix (or its `.csv`) or bag file; relative to the working directory.
@@ -290,6 +299,18 @@ pub struct SourceConfig {
     #[serde(default, rename = "loop")]
     #[arg(long = "loop")]
     pub looping: bool,
+    /// Hokuyo over Ethernet: `HOST:PORT` (the sensors' default is 192.168.0.10:10940).
+    #[serde(default)]
+    #[arg(long, value_name = "HOST:PORT")]
+    pub address: Option<String>,
+    /// Hokuyo over USB or RS-232: the serial device, e.g. /dev/ttyACM0.
+    #[serde(default)]
+    #[arg(long, value_name = "DEVICE")]
+    pub serial: Option<PathBuf>,
+    /// Hokuyo serial: baud rate (default 115200; USB models ignore it).
+    #[serde(default)]
+    #[arg(long)]
+    pub baud: Option<u32>,
 }
 
 /// Kinds of [`SourceConfig`].
@@ -302,6 +323,8 @@ pub enum SourceKind {
     Bag,
     /// The live scan simulator.
     Sim,
+    /// A live Hokuyo scanner (SCIP 2.0 over TCP or a serial port).
+    Hokuyo,
 }
 
 impl SourceConfig {
@@ -320,6 +343,29 @@ impl SourceConfig {
         if self.kind == SourceKind::Sim && (self.topic.is_some() || self.odom_topic.is_some() || self.looping) {
             return Err(Error::config(what, "source: kind = \"sim\" is endless and takes no topic, odom_topic or loop"));
         }
+        let hokuyo_fields = self.address.is_some() || self.serial.is_some() || self.baud.is_some();
+        if self.kind != SourceKind::Hokuyo && hokuyo_fields {
+            return Err(Error::config(what, "source: address/serial/baud apply to kind = \"hokuyo\" only"));
+        }
+        if self.kind == SourceKind::Hokuyo {
+            if self.address.is_some() == self.serial.is_some() {
+                return Err(Error::config(what, "source: kind = \"hokuyo\" needs either address = \"HOST:PORT\" or serial = \"/dev/...\""));
+            }
+            if let Some(a) = &self.address {
+                let port_ok = a.rsplit_once(':').is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok());
+                if !port_ok {
+                    return Err(Error::config(what, format!("source: hokuyo address {a:?} is not HOST:PORT (e.g. 192.168.0.10:10940)")));
+                }
+            }
+            if self.address.is_some() && self.baud.is_some() {
+                return Err(Error::config(what, "source: baud applies to a serial hokuyo only"));
+            }
+            let file_fields = self.path.is_some() || self.topic.is_some() || self.odom_topic.is_some();
+            if file_fields || self.looping || self.speed.is_some() || self.fast {
+                return Err(Error::config(what, "source: a live hokuyo takes no path, topic, odom_topic, loop, speed or fast"));
+            }
+            return Ok(());
+        }
         if self.kind != SourceKind::Sim && self.path.as_deref().is_none_or(|p| p.as_os_str().is_empty()) {
             return Err(Error::config(what, "source: path = \"...\" is missing"));
         }
@@ -333,7 +379,8 @@ impl SourceConfig {
 
     /// The pacing it asks for.
     pub fn pacing(&self) -> Pacing {
-        if self.fast {
+        // A live scanner paces itself: each scan goes out as it arrives.
+        if self.fast || self.kind == SourceKind::Hokuyo {
             Pacing::Fast
         } else {
             Pacing::Recorded { speed: self.speed.unwrap_or(1.0) }
@@ -378,6 +425,14 @@ impl SourceConfig {
                     None => sensor.clone(),
                 };
                 Box::new(SimSource::new(world, profile, self.seed.unwrap_or(0)))
+            }
+            SourceKind::Hokuyo => {
+                let link = match (&self.address, &self.serial) {
+                    (Some(a), _) => crate::hokuyo::Link::Tcp(a.clone()),
+                    (None, Some(p)) => crate::hokuyo::Link::Serial { path: p.clone(), baud: self.baud.unwrap_or(115_200) },
+                    (None, None) => return Err(Error::Invalid("source: hokuyo without address or serial".into())),
+                };
+                Box::new(crate::hokuyo::HokuyoSource::open(link)?)
             }
         })
     }
@@ -435,6 +490,8 @@ pub struct IngestSummary {
     pub sent: u64,
     /// Scans not published (beam count changed, undecodable message).
     pub skipped: u64,
+    /// Scans a live sensor produced that never arrived whole (corrupt, or during an outage).
+    pub lost: u64,
     /// Times the source was started over.
     pub loops: u64,
     /// True if the source ended (an end-of-stream marker was sent); false on a signal or limit.
@@ -450,10 +507,11 @@ impl std::fmt::Display for IngestSummary {
         let secs = self.elapsed.as_secs_f64();
         write!(
             f,
-            "sent {} frames in {secs:.2} s ({:.1} Hz), dropped {} (skipped scans), loops {}, stalled subscribers {}{}",
+            "sent {} frames in {secs:.2} s ({:.1} Hz), dropped {} (skipped scans), lost {} (sensor), loops {}, stalled subscribers {}{}",
             self.sent,
             if secs > 0.0 { self.sent as f64 / secs } else { 0.0 },
             self.skipped,
+            self.lost,
             self.loops,
             self.stalls,
             if self.completed { ", source finished" } else { "" }
@@ -477,11 +535,17 @@ pub fn run(source: &mut dyn ScanSource, output: &mut Output<Scans>, options: &In
     let mut time_origin: Option<f64> = None;
     let (mut loop_offset, mut first_time, mut last_time) = (0.0f64, None::<f64>, 0.0f64);
     let mut last_header: Option<FrameHeader> = None;
+    // Frame numbers leave out the scans the source lost, so downstream counts them as drops.
+    let mut next_frame = 0u64;
     loop {
         if shutdown_requested() || options.max_frames.is_some_and(|m| summary.sent >= m) {
             break;
         }
-        let scan = match source.next_scan()? {
+        let next = match source.next_scan() {
+            Err(Error::Shutdown) => break,
+            other => other?,
+        };
+        let scan = match next {
             Some(Ok(s)) => s,
             Some(Err(skipped)) => {
                 summary.skipped += 1;
@@ -524,9 +588,11 @@ pub fn run(source: &mut dyn ScanSource, output: &mut Output<Scans>, options: &In
                 }
             }
         }
+        next_frame = next_frame.saturating_add(source.lost().saturating_sub(summary.lost));
+        summary.lost = source.lost();
         let mut header = FrameHeader::new(
             options.stream_id,
-            summary.sent,
+            next_frame,
             scan.seq,
             (scan.time_s.max(0.0) * 1e9) as u64,
             g,
@@ -537,19 +603,20 @@ pub fn run(source: &mut dyn ScanSource, output: &mut Output<Scans>, options: &In
             header.odom = Odometry::from_pose(&pose);
         }
         header.stages[0].received_ns = drow_ipc::contract::monotonic_ns();
-        header.stages[0].dropped = summary.skipped;
+        header.stages[0].dropped = summary.skipped.saturating_add(summary.lost);
         match output.publish_slice(&header, &scan.ranges) {
             Ok(_) => {}
             Err(Error::Shutdown) => break,
             Err(e) => return Err(e),
         }
         summary.sent += 1;
+        next_frame += 1;
         last_header = Some(header);
     }
     if summary.completed {
         let mut eos = last_header.unwrap_or_else(|| FrameHeader::new(options.stream_id, 0, 0, 0, geometry.unwrap_or_default()));
-        eos.frame = summary.sent;
-        eos.stages[0].dropped = summary.skipped;
+        eos.frame = next_frame;
+        eos.stages[0].dropped = summary.skipped.saturating_add(summary.lost);
         match output.end_of_stream(&eos) {
             Ok(_) | Err(Error::Shutdown) => {}
             Err(e) => return Err(e),
@@ -630,6 +697,23 @@ mod tests {
         assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("endless"));
         let c: SourceConfig = toml::from_str("kind = \"sequence\"\nseed = 1\npath = \"x\"").unwrap();
         assert!(c.validate(Path::new("l.toml")).unwrap_err().to_string().contains("sim"));
+        let c: SourceConfig = toml::from_str("kind = \"hokuyo\"\nserial = \"/dev/ttyACM0\"\nbaud = 19200").unwrap();
+        c.validate(Path::new("l.toml")).unwrap();
+        assert_eq!(c.to_args(), ["--baud", "19200", "--kind", "hokuyo", "--serial", "/dev/ttyACM0"]);
+        assert_eq!(parsed(&c.to_args()), c);
+        assert_eq!(c.pacing(), Pacing::Fast, "a live scanner paces itself");
+        for (bad, why) in [
+            ("kind = \"hokuyo\"", "either address"),
+            ("kind = \"hokuyo\"\naddress = \"10.0.0.1:10940\"\nserial = \"/dev/x\"", "either address"),
+            ("kind = \"hokuyo\"\naddress = \"10.0.0.1\"", "not HOST:PORT"),
+            ("kind = \"hokuyo\"\naddress = \"10.0.0.1:10940\"\nbaud = 9600", "serial hokuyo only"),
+            ("kind = \"hokuyo\"\naddress = \"10.0.0.1:10940\"\nloop = true", "no path"),
+            ("kind = \"sim\"\naddress = \"10.0.0.1:10940\"", "hokuyo\" only"),
+        ] {
+            let c: SourceConfig = toml::from_str(bad).unwrap();
+            let e = c.validate(Path::new("l.toml")).unwrap_err().to_string();
+            assert!(e.contains(why), "{bad}: {e}");
+        }
     }
 
     #[test]

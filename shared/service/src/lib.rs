@@ -1,8 +1,9 @@
 //! The service side of DROW: the stages' loops ([`stages`]), the scan sources of `scan-ingest`
-//! ([`ingest`]), the launcher that supervises a set ([`launch`]) and the profiler ([`profile`]).
+//! ([`ingest`], the live Hokuyo in [`hokuyo`]), the launcher that supervises a set ([`launch`]) and the profiler ([`profile`]).
 //! The inference stage's loop lives in the `inference-worker` crate, the only service that links
 //! ONNX Runtime.
 
+pub mod hokuyo;
 pub mod ingest;
 pub mod launch;
 pub mod profile;
