@@ -41,6 +41,8 @@ enum Command {
     Demo(commands::demo::Args),
     /// Measure a running service set: per stage and end to end latency, throughput, drops.
     Profile(commands::profile::Args),
+    /// Time every shipped model (fp32, int8) at 1 and 2 threads on the same simulated scans.
+    Bench(commands::bench::Args),
 }
 
 fn main() -> ExitCode {
@@ -64,6 +66,7 @@ fn main() -> ExitCode {
         Command::Launch(a) => commands::launch::run(a),
         Command::Demo(a) => commands::demo::run(a),
         Command::Profile(a) => commands::profile::run(a),
+        Command::Bench(a) => commands::bench::run(a),
     };
     // One clear line (with its causes), never a panic trace.
     drow_ipc::logging::exit("drow", result)

@@ -1,0 +1,178 @@
+//! `drow bench`: the detector's speed on this machine, every shipped model (or the ones named)
+//! on the same simulated scans, at each thread count: the whole `drow detect` step per scan
+//! (cutouts and network, then voting), its rate, the beams the network evaluated, and the CPU
+//! it ran on — the rows of the README's speed table.
+
+use drow_core::dataset::{Scan, Sequence};
+use drow_core::model::resolve_model_path;
+use drow_core::sensor::SensorProfile;
+use drow_runtime::detector::{Detector, Prediction};
+use drow_runtime::model::DrowModel;
+use drow_runtime::runtime::{Device, RuntimeOptions};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// The shipped models, fastest first.
+const SHIPPED: [&str; 4] = ["drow3-t1-int8", "drow3-t1", "drow3-lf-t5-int8", "drow3-lf-t5"];
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Models (files or shipped names) [default: every shipped model].
+    #[arg(long, value_name = "M", num_args = 1.., value_delimiter = ',')]
+    models: Vec<String>,
+    /// ONNX Runtime intra-op thread counts to measure.
+    #[arg(long, value_name = "N", num_args = 1.., value_delimiter = ',', default_values_t = [1usize, 2])]
+    threads: Vec<usize>,
+    /// Scans timed per model and thread count.
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
+    /// Scans run first and not timed (ONNX Runtime's first runs allocate).
+    #[arg(long, default_value_t = 3)]
+    warmup: usize,
+    /// Sensor profile of the simulated scans (name or TOML).
+    #[arg(long, default_value = "sick-s300")]
+    sensor: String,
+    /// World preset or TOML of the simulated scans.
+    #[arg(long, default_value = "care-home-aisle")]
+    world: String,
+    #[arg(long, value_enum, default_value_t = Device::Cpu)]
+    device: Device,
+    /// Also write the rows as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// One measured row.
+#[derive(Serialize)]
+struct Row {
+    model: String,
+    precision: String,
+    time_steps: usize,
+    threads: usize,
+    frames: usize,
+    p50_ms: f64,
+    p90_ms: f64,
+    mean_ms: f64,
+    hz: f64,
+    voting_ms: f64,
+    beams: usize,
+    beams_evaluated: usize,
+}
+
+/// The machine, as the speed table names it.
+#[derive(Serialize)]
+struct Machine {
+    cpu: String,
+    cores: usize,
+    isa: Vec<&'static str>,
+}
+
+fn machine() -> Machine {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+            .unwrap_or_default()
+    };
+    let flags = field("flags");
+    let flags: Vec<&str> = flags.split_whitespace().collect();
+    // What decides ONNX Runtime's kernels here: AVX2 (fp32, int8 via u8s8), AVX-512, VNNI, AMX.
+    let isa = ["avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "amx_int8"].into_iter().filter(|f| flags.contains(f)).collect();
+    let cpu = field("model name");
+    Machine {
+        cpu: if cpu.is_empty() { "unknown CPU".into() } else { cpu },
+        cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        isa,
+    }
+}
+
+fn simulated(sensor: &SensorProfile, world: &str, frames: usize) -> anyhow::Result<Sequence> {
+    let world = drow_sim::WorldConfig::load(world)?;
+    let mut sim = drow_sim::Simulator::new(&world, sensor.clone(), 1);
+    let steps: Vec<_> = (0..frames).map(|_| sim.step()).collect();
+    let odom = Some(steps.iter().map(|f| f.odom).collect());
+    let scans = steps.into_iter().map(|f| Scan { seq: f.seq, time: f.time, ranges: f.ranges }).collect();
+    Ok(Sequence { name: "bench".into(), prefix: PathBuf::from("bench"), sensor: sensor.clone(), scans, labels: Default::default(), odom })
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn measure(path: &std::path::Path, threads: usize, device: Device, seq: &Sequence, warmup: usize) -> anyhow::Result<Row> {
+    let model = DrowModel::load(path, &RuntimeOptions { threads, device, ..Default::default() })?;
+    let meta = model.meta().clone();
+    let mut detector = Detector::new(model, None)?;
+    let mut builder = detector.builder_for(seq)?;
+    let (mut pred, mut dets) = (Prediction::default(), Vec::new());
+    let (mut totals, mut voting) = (Vec::new(), Vec::new());
+    for row in 0..seq.scans.len() {
+        let t0 = Instant::now();
+        detector.predict_row(&mut builder, seq, row, &mut pred)?;
+        let t1 = Instant::now();
+        detector.vote(seq, row, &pred, &mut dets)?;
+        let t2 = Instant::now();
+        if row >= warmup {
+            totals.push((t2 - t0).as_secs_f64() * 1e3);
+            voting.push((t2 - t1).as_secs_f64() * 1e3);
+        }
+    }
+    totals.sort_by(f64::total_cmp);
+    let mean = totals.iter().sum::<f64>() / totals.len() as f64;
+    Ok(Row {
+        model: path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned()),
+        precision: meta.quantization.clone().unwrap_or_else(|| "fp32".into()),
+        time_steps: meta.cutout.time_steps,
+        threads,
+        frames: totals.len(),
+        p50_ms: percentile(&totals, 0.5),
+        p90_ms: percentile(&totals, 0.9),
+        mean_ms: mean,
+        hz: 1e3 / mean,
+        voting_ms: voting.iter().sum::<f64>() / voting.len() as f64,
+        beams: seq.sensor.n_beams,
+        // Every beam's cutout goes through the network today (issue 22's gate would lower it).
+        beams_evaluated: seq.sensor.n_beams,
+    })
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.frames >= 1, "--frames must be at least 1");
+    anyhow::ensure!(args.threads.iter().all(|&t| t >= 1), "--threads: counts of at least 1 (0 would be ONNX Runtime's default, which differs between machines)");
+    let names: Vec<String> = if args.models.is_empty() { SHIPPED.iter().map(|s| s.to_string()).collect() } else { args.models.clone() };
+    let paths: Vec<PathBuf> = names.iter().map(|n| resolve_model_path(n)).collect();
+    if let Some((name, path)) = names.iter().zip(&paths).find(|(_, p)| !p.exists()) {
+        anyhow::bail!("model {name}: {} does not exist", path.display());
+    }
+    let sensor = SensorProfile::load(&args.sensor)?;
+    let seq = simulated(&sensor, &args.world, args.frames + args.warmup)?;
+    let m = machine();
+    println!(
+        "drow bench: {} scans of a simulated {} ({} beams, {:.1} Hz), world {}, {} warm-up scans left out",
+        args.frames, sensor.name, sensor.n_beams, sensor.rate_hz, args.world, args.warmup
+    );
+    println!("machine: {}, {} cores, {}", m.cpu, m.cores, if m.isa.is_empty() { "no AVX2".to_string() } else { m.isa.join(" ") });
+    println!(
+        "{:<22} {:<9} {:>2} {:>7} {:>9} {:>9} {:>7} {:>10} {:>15}",
+        "model", "precision", "T", "threads", "p50 ms", "p90 ms", "Hz", "voting ms", "beams evaluated"
+    );
+    let mut rows = Vec::new();
+    for path in &paths {
+        for &threads in &args.threads {
+            let r = measure(path, threads, args.device, &seq, args.warmup)?;
+            println!(
+                "{:<22} {:<9} {:>2} {:>7} {:>9.1} {:>9.1} {:>7.1} {:>10.2} {:>9} of {:<4}",
+                r.model, r.precision, r.time_steps, r.threads, r.p50_ms, r.p90_ms, r.hz, r.voting_ms, r.beams_evaluated, r.beams
+            );
+            rows.push(r);
+        }
+    }
+    if let Some(path) = &args.json {
+        let doc = serde_json::json!({ "machine": m, "sensor": sensor.name, "world": args.world, "rows": rows });
+        std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n").map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
+    }
+    Ok(())
+}
