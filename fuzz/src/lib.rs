@@ -32,6 +32,7 @@ pub const TARGETS: &[(&str, fn(&[u8]))] = &[
     ("launch_toml", launch_toml),
     ("frame_header", frame_header),
     ("scip", scip),
+    ("rosbag2", rosbag2),
 ];
 
 fn s300() -> &'static SensorProfile {
@@ -290,6 +291,34 @@ pub fn scip(data: &[u8]) {
                         }
                     }
                 }
+            }
+        }
+    }
+}
+
+/// A ROS 2 bag's parts: the bytes as one CDR `LaserScan` and one `Odometry` (what a rosbag2
+/// message holds), then as an MCAP file whose scans and odometry are decoded and converted as
+/// the rosbag2 source does.
+pub fn rosbag2(data: &[u8]) {
+    use drow_io::rosbag2::{decode_laser_scan, decode_odometry, read_mcap_bytes, Bag2, LASER_SCAN, ODOMETRY};
+    let check_scan = |bytes: &[u8]| {
+        if let Ok(scan) = decode_laser_scan(bytes, 0) {
+            let ranges = scan.to_drow();
+            assert_eq!(ranges.len(), scan.ranges.len());
+            assert!(ranges.iter().all(|r| r.is_finite()));
+            let _ = scan.geometry(10.0);
+        }
+    };
+    check_scan(data);
+    if let Ok(o) = decode_odometry(data, 0) {
+        let _ = o.pose.yaw();
+    }
+    let mut bag = Bag2::default();
+    if read_mcap_bytes(data, Path::new("fuzz.mcap"), &[LASER_SCAN, ODOMETRY], &mut bag).is_ok() {
+        for topic in bag.read.values() {
+            for (_, msg) in &topic.messages {
+                check_scan(msg);
+                let _ = decode_odometry(msg, 0);
             }
         }
     }

@@ -100,7 +100,7 @@ fn a_stage_that_is_not_built_is_named_before_anything_starts() {
 
 #[test]
 fn shipped_configs_parse_and_name_all_five_stages() {
-    for name in ["drow-s300", "hokuyo-leigh", "hokuyo-ethernet"] {
+    for name in ["drow-s300", "hokuyo-leigh", "hokuyo-ethernet", "rosbag2"] {
         let path = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/config/launch")).join(format!("{name}.toml"));
         let c = drow_service::launch::LaunchConfig::load(&path).unwrap();
         let bins: Vec<&str> = c.stages.iter().map(|s| s.binary.as_str()).collect();

@@ -12,6 +12,7 @@ mod launch;
 mod malformed;
 mod pipeline;
 mod rejoin;
+mod rosbag2;
 mod replay;
 mod sinks;
 mod stages;

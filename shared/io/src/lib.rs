@@ -1,4 +1,5 @@
-//! DROW's file formats beyond the DROW text files: ROS1 bags ([`rosbag`]), NumPy arrays
+//! DROW's file formats beyond the DROW text files: ROS1 bags ([`rosbag`]), ROS 2 bags
+//! ([`rosbag2`], MCAP and sqlite3), NumPy arrays
 //! ([`npy`]), training shards ([`shards`]) and the metadata inside ONNX models
 //! ([`onnx_props`]), read without ONNX Runtime; and the wire protocol of Hokuyo scanners
 //! ([`scip`]).
@@ -6,5 +7,6 @@
 pub mod npy;
 pub mod onnx_props;
 pub mod rosbag;
+pub mod rosbag2;
 pub mod scip;
 pub mod shards;

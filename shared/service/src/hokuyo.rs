@@ -247,7 +247,7 @@ impl ScanSource for HokuyoSource {
             let time_s = self.clock.to_host(sensor_s, wall_s);
             let ranges = scan.ranges_mm.iter().map(|&mm| drow_io::scip::range_m(mm, &self.params, NO_RETURN)).collect();
             self.seq += 1;
-            return Ok(Some(Ok(SourceScan { seq: self.seq - 1, time_s, ranges, geometry: self.geometry, odom: None })));
+            return Ok(Some(Ok(SourceScan { seq: self.seq - 1, time_s, stamp_ns: None, ranges, geometry: self.geometry, odom: None })));
         }
     }
 

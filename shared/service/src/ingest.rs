@@ -2,7 +2,8 @@
 //! (paper Sec. "Deep Person Detection": the network consumes one laser scan at a time).
 //!
 //! Sources: a DROW-format sequence ([`SequenceSource`]), a ROS1 bag ([`BagSource`],
-//! `sensor_msgs/LaserScan` plus `nav_msgs/Odometry` when the bag has it), the live scan
+//! `sensor_msgs/LaserScan` plus `nav_msgs/Odometry` when the bag has it), a ROS 2 bag
+//! ([`Rosbag2Source`], MCAP or sqlite3 storage, the same messages in CDR), the live scan
 //! simulator ([`SimSource`], endless, with its drifting odometry) and a live Hokuyo scanner
 //! ([`crate::hokuyo::HokuyoSource`], SCIP 2.0 over TCP or serial). Recordings and the simulator
 //! are replayed at their recorded pace — for the simulator, the sensor's rate — (optionally sped
@@ -32,6 +33,9 @@ pub struct SourceScan {
     pub seq: u64,
     /// Sensor time, seconds (recording time column or ROS stamp); paces replays.
     pub time_s: f64,
+    /// The stamp exactly, ns, where the source has one (ROS stamps: an f64 of seconds since
+    /// 1970 keeps only about 0.2 us); the header's stamp is `time_s` otherwise.
+    pub stamp_ns: Option<u64>,
     /// Ranges in the DROW convention (beam 0 rightmost, no-return 29.96).
     pub ranges: Vec<f32>,
     /// Geometry of this scan.
@@ -94,6 +98,7 @@ impl ScanSource for SequenceSource {
         let out = SourceScan {
             seq: scan.seq,
             time_s: scan.time,
+            stamp_ns: None,
             ranges: scan.ranges.clone(),
             geometry: self.geometry,
             odom: self.sequence.pose_at(self.row),
@@ -197,6 +202,7 @@ impl ScanSource for BagSource {
             return Ok(Some(Ok(SourceScan {
                 seq: scan.msg.header.seq as u64,
                 time_s,
+                stamp_ns: Some(stamp_ns),
                 ranges: scan.msg.to_drow(),
                 geometry: scan.msg.geometry(self.rate_hz),
                 odom: self.odom.as_deref().map(|o| interpolate_pose(o, time_s)),
@@ -206,6 +212,88 @@ impl ScanSource for BagSource {
 
     fn rewind(&mut self) -> Result<()> {
         self.reader = BagReader::open(&self.path)?;
+        Ok(())
+    }
+}
+
+/// Replays the `LaserScan`s of one topic of a ROS 2 bag ([`drow_io::rosbag2`]: a rosbag2
+/// directory, or one `.mcap` / `.db3` file), with odometry from a `nav_msgs/msg/Odometry` topic
+/// (named, or the bag's first) interpolated at each scan, as [`BagSource`] does for ROS1. The
+/// scan topic's messages are read up front (like a DROW sequence); each decodes when it is sent.
+pub struct Rosbag2Source {
+    path: PathBuf,
+    topic: String,
+    scans: Vec<(u64, Vec<u8>)>,
+    odom: Option<Vec<Odom>>,
+    odom_topic: Option<String>,
+    rate_hz: f64,
+    row: usize,
+}
+
+impl Rosbag2Source {
+    /// Reads the bag; a missing topic is an error listing the topics present, a damaged file
+    /// keeps what came before the damage (and says so).
+    pub fn open(path: &Path, topic: &str, odom_topic: Option<&str>, rate_hz: f64) -> Result<Self> {
+        use drow_io::rosbag2::{decode_odometry, read, LASER_SCAN, ODOMETRY};
+        let bag = read(path, &[LASER_SCAN, ODOMETRY])?;
+        let scans = bag.topic(path, topic, LASER_SCAN)?.messages.clone();
+        let odom_topic = match odom_topic {
+            Some(t) => Some(bag.topic(path, t, ODOMETRY)?.info.as_ref().map_or_else(|| t.to_string(), |i| i.name.clone())),
+            None => bag.first_of_type(ODOMETRY).map(|t| t.name.clone()),
+        };
+        let odom = match &odom_topic {
+            None => None,
+            Some(t) => {
+                let mut poses = Vec::new();
+                for (i, (log_ns, data)) in bag.topic(path, t, ODOMETRY)?.messages.iter().enumerate() {
+                    let o = decode_odometry(data, i as u32).map_err(|e| Error::Invalid(format!("{}: {t} message {i}: {e}", path.display())))?;
+                    let stamp = if o.header.stamp_ns != 0 { o.header.stamp_ns } else { *log_ns };
+                    poses.push(Odom { seq: i as u64, time: stamp as f64 * 1e-9, pose: pose(o.pose.position[0], o.pose.position[1], o.pose.yaw()) });
+                }
+                poses.sort_by(|a, b| a.time.total_cmp(&b.time));
+                Some(poses)
+            }
+        };
+        if let Some(stop) = &bag.stopped {
+            tracing::warn!("rosbag2 {} is damaged, replay ends early: {stop}", path.display());
+        }
+        Ok(Rosbag2Source { path: path.to_path_buf(), topic: topic.to_string(), scans, odom, odom_topic, rate_hz, row: 0 })
+    }
+
+    /// The odometry topic in use, if any.
+    pub fn odom_topic(&self) -> Option<&str> {
+        self.odom_topic.as_deref()
+    }
+}
+
+impl ScanSource for Rosbag2Source {
+    fn describe(&self) -> String {
+        let odom = self.odom_topic.as_deref().map(|t| format!(", odometry from {t}")).unwrap_or_default();
+        format!("rosbag2 {} topic {} ({} scans){odom}", self.path.display(), self.topic, self.scans.len())
+    }
+
+    fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>> {
+        let Some((log_ns, data)) = self.scans.get(self.row) else { return Ok(None) };
+        let row = self.row;
+        self.row += 1;
+        let scan = match drow_io::rosbag2::decode_laser_scan(data, row as u32) {
+            Ok(s) => s,
+            Err(e) => return Ok(Some(Err(Skipped { reason: format!("rosbag2 {}: {} message {row}: {e}", self.path.display(), self.topic) }))),
+        };
+        let stamp_ns = if scan.header.stamp_ns != 0 { scan.header.stamp_ns } else { *log_ns };
+        let time_s = stamp_ns as f64 * 1e-9;
+        Ok(Some(Ok(SourceScan {
+            seq: row as u64,
+            time_s,
+            stamp_ns: Some(stamp_ns),
+            ranges: scan.to_drow(),
+            geometry: scan.geometry(self.rate_hz),
+            odom: self.odom.as_deref().map(|o| interpolate_pose(o, time_s)),
+        })))
+    }
+
+    fn rewind(&mut self) -> Result<()> {
+        self.row = 0;
         Ok(())
     }
 }
@@ -239,6 +327,7 @@ impl ScanSource for SimSource {
         Ok(Some(Ok(SourceScan {
             seq: f.seq,
             time_s: f.time,
+            stamp_ns: None,
             ranges: f.ranges,
             geometry: self.geometry,
             odom: Some(f.odom.pose),
@@ -258,7 +347,7 @@ impl ScanSource for SimSource {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
-    /// `sequence` (a DROW-format recording), `bag` (ROS1 bag), `sim` (live simulator) or
+    /// `sequence` (a DROW-format recording), `bag` (ROS1 bag or rosbag2), `sim` (live simulator) or
     /// `hokuyo` (a live Hokuyo scanner, SCIP 2.0).
     #[arg(long, value_enum, default_value = "sequence")]
     pub kind: SourceKind,
@@ -319,7 +408,7 @@ pub struct SourceConfig {
 pub enum SourceKind {
     /// A DROW-format sequence.
     Sequence,
-    /// A ROS1 bag.
+    /// A ROS1 bag, or a ROS 2 bag (rosbag2 directory, `.mcap` or `.db3`).
     Bag,
     /// The live scan simulator.
     Sim,
@@ -412,6 +501,12 @@ impl SourceConfig {
         let path = || self.path.as_deref().ok_or_else(|| Error::Invalid("source: no path".into()));
         Ok(match self.kind {
             SourceKind::Sequence => Box::new(SequenceSource::open(path()?, Some(sensor))?),
+            SourceKind::Bag if drow_io::rosbag2::is_rosbag2(path()?) => Box::new(Rosbag2Source::open(
+                path()?,
+                self.topic.as_deref().unwrap_or_default(),
+                self.odom_topic.as_deref(),
+                sensor.rate_hz,
+            )?),
             SourceKind::Bag => Box::new(BagSource::open(
                 path()?,
                 self.topic.as_deref().unwrap_or_default(),
@@ -594,7 +689,7 @@ pub fn run(source: &mut dyn ScanSource, output: &mut Output<Scans>, options: &In
             options.stream_id,
             next_frame,
             scan.seq,
-            (scan.time_s.max(0.0) * 1e9) as u64,
+            scan.stamp_ns.unwrap_or((scan.time_s.max(0.0) * 1e9) as u64),
             g,
         );
         header.frame_id = options.frame_id;
