@@ -148,7 +148,17 @@ fn read_mcap(file: &Path, types: &[&str], bag: &mut Bag2) -> Result<()> {
 
 /// [`read`]'s MCAP reading, on the file's bytes (`file` names it in errors).
 pub fn read_mcap_bytes(map: &[u8], file: &Path, types: &[&str], bag: &mut Bag2) -> Result<()> {
-    let stream = mcap::MessageStream::new(map).map_err(|e| Error::Invalid(format!("{}: not an MCAP file: {e}", file.display())))?;
+    // The mcap crate allocates what a record's length fields say before it reads them; the
+    // check stops the reading where a length cannot be true, as damage.
+    let valid = check_mcap_lengths(map);
+    let map = &map[..valid.end];
+    if let Some(why) = &valid.damage {
+        if valid.end <= MCAP_MAGIC.len() {
+            return Err(Error::Invalid(format!("{}: not an MCAP file: {why}", file.display())));
+        }
+        bag.stopped = Some(format!("{}: damaged at byte {}: {why}", file.display(), valid.end));
+    }
+    let stream = mcap::MessageStream::new_with_options(map, enumset::enum_set!(mcap::read::Options::IgnoreEndMagic)).map_err(|e| Error::Invalid(format!("{}: not an MCAP file: {e}", file.display())))?;
     for (record, message) in stream.enumerate() {
         let m = match message {
             Ok(m) => m,
@@ -196,6 +206,106 @@ fn read_sqlite(file: &Path, types: &[&str], bag: &mut Bag2) -> Result<()> {
         }
     }
     Ok(())
+}
+
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+/// A chunk that claims to inflate more than this (or 1000 times its compressed size) is damage.
+const MAX_CHUNK: u64 = 1 << 30;
+
+/// How much of an MCAP file has plausible record lengths.
+struct McapCheck {
+    /// Bytes from the start that hold whole, plausible records.
+    end: usize,
+    damage: Option<String>,
+}
+
+/// Walks the records of an MCAP file (and of its uncompressed chunks), checking every length
+/// field of the records whose strings the reader allocates (schema, channel, chunk) against the
+/// bytes the record has. Written here because the crate trusts those lengths. A file cut short
+/// keeps its last, cut record when that is a chunk: the reader then yields the messages the cut
+/// chunk still holds whole.
+fn check_mcap_lengths(data: &[u8]) -> McapCheck {
+    if !data.starts_with(MCAP_MAGIC) {
+        return McapCheck { end: 0, damage: Some("no MCAP magic".into()) };
+    }
+    let mut pos = MCAP_MAGIC.len();
+    while pos < data.len() {
+        if data[pos..] == *MCAP_MAGIC {
+            break; // the closing magic
+        }
+        match check_record(&data[pos..], true) {
+            Ok((n, false)) => pos += n,
+            Ok((_, true)) => return McapCheck { end: data.len(), damage: Some("the file ends inside a chunk".into()) },
+            Err(why) => return McapCheck { end: pos, damage: Some(why) },
+        }
+    }
+    McapCheck { end: data.len(), damage: None }
+}
+
+/// The length of the record at the start of `data` if its lengths are plausible, and whether it
+/// is cut by the end of `data` (allowed for a chunk when `cut_ok`; its whole records are checked).
+fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool), String> {
+    let (&op, rest) = data.split_first().ok_or("empty record")?;
+    let len = rest.get(..8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes"))).ok_or("record cut in its length")?;
+    let available = rest.len() as u64 - 8;
+    let cut = len > available;
+    if cut && !(cut_ok && op == 0x06) {
+        return Err(format!("record 0x{op:02x} of {len} bytes runs past the end"));
+    }
+    let mut c = &rest[8..8 + len.min(available) as usize];
+    let mut take = |n: u64, what: &str| -> std::result::Result<&[u8], String> {
+        if n > c.len() as u64 {
+            return Err(format!("record 0x{op:02x}: {what} of {n} bytes in {} left", c.len()));
+        }
+        let (a, b) = c.split_at(n as usize);
+        c = b;
+        Ok(a)
+    };
+    let u32_of = |b: &[u8]| u32::from_le_bytes(b.try_into().expect("4 bytes")) as u64;
+    match op {
+        // Schema: id, name, encoding, data (u32-prefixed each).
+        0x03 => {
+            take(2, "id")?;
+            for what in ["name", "encoding", "data"] {
+                let n = u32_of(take(4, what)?);
+                take(n, what)?;
+            }
+        }
+        // Channel: id, schema id, topic, message encoding, metadata map.
+        0x04 => {
+            take(4, "ids")?;
+            for what in ["topic", "message encoding", "metadata"] {
+                let n = u32_of(take(4, what)?);
+                take(n, what)?;
+            }
+        }
+        // Chunk: times, uncompressed size and CRC, compression, records (u64-prefixed).
+        0x06 => {
+            take(16, "times")?;
+            let size = u64::from_le_bytes(take(8, "uncompressed size")?.try_into().expect("8 bytes"));
+            take(4, "crc")?;
+            let n = u32_of(take(4, "compression")?);
+            let compression = take(n, "compression")?.to_vec();
+            let n = u64::from_le_bytes(take(8, "records length")?.try_into().expect("8 bytes"));
+            let records = if cut { c } else { take(n, "records")? };
+            if size > MAX_CHUNK || size > 1000 * n.max(1024) {
+                return Err(format!("chunk claims {size} bytes uncompressed from {n}"));
+            }
+            if compression.is_empty() {
+                let mut p = 0;
+                while p < records.len() {
+                    match check_record(&records[p..], false) {
+                        Ok((m, _)) => p += m,
+                        // The cut end of a cut chunk: the reader stops there.
+                        Err(_) if cut => break,
+                        Err(e) => return Err(e),
+                    }
+                }
+            }
+        }
+        _ => {}
+    }
+    Ok((1 + 8 + len.min(available) as usize, cut))
 }
 
 // The ROS 2 message layouts, as CDR lays them out (serde field order is wire order).
@@ -317,4 +427,42 @@ pub fn decode_odometry(data: &[u8], seq: u32) -> std::result::Result<Odometry, S
         angular: [m.angular.x, m.angular.y, m.angular.z],
         twist_covariance: full(&m.twist_covariance),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Fuzz find (`fuzz/corpus/rosbag2/crash-oom-mcap-channel-topic-length-08641145`): a channel
+    /// record whose topic claims 3.3 GB made the mcap crate allocate that much.
+    #[test]
+    fn an_mcap_length_that_cannot_be_true_is_damage_not_an_allocation() {
+        let data = include_bytes!("../../../fuzz/corpus/rosbag2/crash-oom-mcap-channel-topic-length-08641145");
+        let check = check_mcap_lengths(data);
+        assert!(check.damage.is_some(), "the damaged record is found");
+        let mut bag = Bag2::default();
+        let e = read_mcap_bytes(data, Path::new("x.mcap"), &[LASER_SCAN], &mut bag);
+        assert!(e.is_err() || bag.stopped.is_some());
+    }
+
+    #[test]
+    fn records_are_walked_and_bounded() {
+        let mut f = MCAP_MAGIC.to_vec();
+        // A channel: id 1, schema 0, topic "/s", encoding "cdr", empty metadata.
+        let mut body = vec![1, 0, 0, 0];
+        for s in [&b"/s"[..], b"cdr", b""] {
+            body.extend((s.len() as u32).to_le_bytes());
+            body.extend(s);
+        }
+        f.push(0x04);
+        f.extend((body.len() as u64).to_le_bytes());
+        f.extend(&body);
+        assert_eq!(check_mcap_lengths(&f).damage, None);
+        let good = f.len();
+        f.extend([0x04, 200, 0, 0, 0, 0, 0, 0, 0]);
+        let c = check_mcap_lengths(&f);
+        assert_eq!(c.end, good, "stops at the record that runs past the end");
+        assert!(c.damage.unwrap().contains("runs past the end"));
+        assert!(check_mcap_lengths(b"not an mcap").damage.is_some());
+    }
 }
