@@ -43,6 +43,8 @@ enum Command {
     Profile(commands::profile::Args),
     /// Time every shipped model (fp32, int8) at 1 and 2 threads on the same simulated scans.
     Bench(commands::bench::Args),
+    /// Run the whole set in real time for a while; fail if memory, descriptors or latency grow.
+    Soak(commands::soak::Args),
 }
 
 fn main() -> ExitCode {
@@ -50,7 +52,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // The long-running commands handle a closed output themselves (they must stop their
     // services cleanly); every other command ends silently when its reader goes away.
-    if !matches!(cli.command, Command::Launch(_) | Command::Demo(_)) {
+    if !matches!(cli.command, Command::Launch(_) | Command::Demo(_) | Command::Soak(_)) {
         drow_ipc::logging::default_sigpipe();
     }
     let result: anyhow::Result<()> = match cli.command {
@@ -67,6 +69,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => commands::demo::run(a),
         Command::Profile(a) => commands::profile::run(a),
         Command::Bench(a) => commands::bench::run(a),
+        Command::Soak(a) => commands::soak::run(a),
     };
     // One clear line (with its causes), never a panic trace.
     drow_ipc::logging::exit("drow", result)

@@ -11,5 +11,6 @@ pub mod profile;
 pub mod render;
 pub mod sensors;
 pub mod sim;
+pub mod soak;
 pub mod track;
 pub mod tune_voting;
