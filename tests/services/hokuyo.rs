@@ -99,7 +99,7 @@ fn a_hokuyo_on_tcp_keeps_streaming_through_corrupt_scans_a_dropped_link_and_a_re
     let address = format!("127.0.0.1:{}", emulator.endpoint);
     let prefix = unique_prefix("hokuyo-tcp");
     let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
-    let mut ingest = spawn_ingest(&["--prefix", &prefix, "--kind", "hokuyo", "--address", &address]);
+    let mut ingest = KillOnDrop(spawn_ingest(&["--prefix", &prefix, "--kind", "hokuyo", "--address", &address]));
     let log = stderr_lines(&mut ingest);
 
     // (frame, emulator scan) of everything published, until well after the reboot.
@@ -152,7 +152,7 @@ fn a_usb_hokuyo_on_a_serial_port_streams_its_own_geometry() {
     let emulator = start_emulator(&["--pty", "--model", "urg-04lx", "--max-s", "30"]);
     let prefix = unique_prefix("hokuyo-pty");
     let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
-    let mut ingest = spawn_ingest(&["--prefix", &prefix, "--kind", "hokuyo", "--serial", &emulator.endpoint]);
+    let mut ingest = KillOnDrop(spawn_ingest(&["--prefix", &prefix, "--kind", "hokuyo", "--serial", &emulator.endpoint]));
     let _log = stderr_lines(&mut ingest);
     let mut scans = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(15);
@@ -180,7 +180,7 @@ fn a_hokuyo_that_is_not_there_is_retried_and_bad_arguments_are_one_clear_error()
     assert!(!ok && err.contains("apply to kind = \"hokuyo\" only"), "{err}");
 
     // Nothing listens on port 1: a robot's PC may boot before its scanner, so it waits.
-    let mut ingest = spawn_ingest(&["--prefix", &unique_prefix("hokuyo-absent"), "--kind", "hokuyo", "--address", "127.0.0.1:1"]);
+    let mut ingest = KillOnDrop(spawn_ingest(&["--prefix", &unique_prefix("hokuyo-absent"), "--kind", "hokuyo", "--address", "127.0.0.1:1"]));
     let log = stderr_lines(&mut ingest);
     let line = log.recv_timeout(Duration::from_secs(10)).expect("a log line");
     assert!(line.contains("127.0.0.1:1") && line.contains("retrying in"), "{line}");

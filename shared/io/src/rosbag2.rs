@@ -235,7 +235,7 @@ fn check_mcap_lengths(data: &[u8]) -> McapCheck {
         }
         match check_record(&data[pos..], true) {
             Ok((n, false)) => pos += n,
-            Ok((_, true)) => return McapCheck { end: data.len(), damage: Some("the file ends inside a chunk".into()) },
+            Ok((n, true)) => return McapCheck { end: pos + n, damage: Some("the file ends inside a chunk".into()) },
             Err(why) => return McapCheck { end: pos, damage: Some(why) },
         }
     }
@@ -243,7 +243,8 @@ fn check_mcap_lengths(data: &[u8]) -> McapCheck {
 }
 
 /// The length of the record at the start of `data` if its lengths are plausible, and whether it
-/// is cut by the end of `data` (allowed for a chunk when `cut_ok`; its whole records are checked).
+/// is cut by the end of `data` (allowed for an uncompressed chunk when `cut_ok`: the length is
+/// then that of the chunk up to its last whole, plausible record).
 fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool), String> {
     let (&op, rest) = data.split_first().ok_or("empty record")?;
     let len = rest.get(..8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes"))).ok_or("record cut in its length")?;
@@ -291,15 +292,20 @@ fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool),
             if size > MAX_CHUNK || size > 1000 * n.max(1024) {
                 return Err(format!("chunk claims {size} bytes uncompressed from {n}"));
             }
+            if cut && !compression.is_empty() {
+                return Err("the file ends inside a compressed chunk".into());
+            }
             if compression.is_empty() {
                 let mut p = 0;
                 while p < records.len() {
-                    match check_record(&records[p..], false) {
-                        Ok((m, _)) => p += m,
-                        // The cut end of a cut chunk: the reader stops there.
-                        Err(_) if cut => break,
-                        Err(e) => return Err(e),
+                    let rest = &records[p..];
+                    let runs_past = rest.get(1..9).is_none_or(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) > rest.len() as u64 - 9);
+                    if cut && runs_past {
+                        // The cut end: the reader sees the chunk up to its last whole record.
+                        let header = 1 + 8 + (records.as_ptr() as usize - data[9..].as_ptr() as usize);
+                        return Ok((header + p, true));
                     }
+                    p += check_record(rest, false)?.0;
                 }
             }
         }
