@@ -9,11 +9,9 @@ use drow_core::model::resolve_model_path;
 use drow_ipc::contract::{Mode, Stage};
 use drow_ipc::logging::print_line;
 use drow_ipc::transport::shutdown_requested;
-use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
+use drow_service::launch::LaunchConfig;
 use drow_service::profile::{spawn_collectors, Profiler};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// The embedded service set (`config/demo.toml`).
@@ -63,27 +61,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         config.stages.retain(|s| s.binary == "scan-ingest");
     }
-    let bin_dir = match args.bin_dir.clone() {
-        Some(d) => d,
-        None => sibling_dir()?,
-    };
-    let config_path = Path::new("config/demo.toml");
-    let mut plans = plan(&config, config_path, &bin_dir)?;
-    check_binaries(&plans, config_path)?;
-    // The services' own logs would drown the demo's lines; warnings and errors still show.
-    if std::env::var_os("DROW_LOG").is_none() {
-        for p in &mut plans {
-            p.env.push(("DROW_LOG".into(), "warn".into()));
-        }
-    }
-    drow_ipc::transport::install_signal_handler();
+    let plans = super::set::prepare(&config, Path::new("config/demo.toml"), args.bin_dir.clone())?;
     let topics: &[Stage] = if with_model { &Stage::PIPELINE } else { &[Stage::ScanIngest] };
     let (collectors, rx) = spawn_collectors(&config.prefix, Mode::Realtime, topics)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let supervisor = {
-        let (stop, policy, timeout) = (stop.clone(), config.restart.clone(), Duration::from_millis(config.stop_timeout_ms));
-        std::thread::spawn(move || supervise(plans, &policy, timeout, move || stop.load(Ordering::Relaxed) || shutdown_requested()))
-    };
+    let set = super::set::start(plans, &config);
     // A closed stdout (`drow demo | head`) ends the demo as its end time would: the services
     // are stopped and the command succeeds.
     let mut reader_gone = !print_line(&format!(
@@ -97,7 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut profiler = Profiler::new(false);
     let mut lines = FrameLines::default();
     let end = Instant::now() + Duration::from_secs_f64(args.duration);
-    while !reader_gone && Instant::now() < end && !shutdown_requested() && !supervisor.is_finished() {
+    while !reader_gone && Instant::now() < end && !shutdown_requested() && !set.is_finished() {
         let Ok(obs) = rx.recv_timeout(Duration::from_millis(50)) else { continue };
         profiler.observe(&obs);
         let h = &obs.header;
@@ -120,8 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             reader_gone = reader_gone || !print_line(&line);
         }
     }
-    stop.store(true, Ordering::Relaxed);
-    let summary = supervisor.join().map_err(|_| anyhow::anyhow!("the supervisor thread panicked"))?.context("supervising the demo set")?;
+    let summary = set.finish("demo")?;
     collectors.stop()?;
     print_line(&format!("\n{}", profiler.report().to_string().trim_end()));
     for (label, restarts, _) in &summary.processes {

@@ -10,6 +10,7 @@ pub mod launch;
 pub mod profile;
 pub mod render;
 pub mod sensors;
+pub mod set;
 pub mod sim;
 pub mod soak;
 pub mod track;

@@ -5,17 +5,14 @@
 //! set's memory grows by more than `--max-growth`, descriptors leak, latency grows (a queue
 //! filling up) or a service restarts. `scripts/soak.sh` runs it from a fresh build.
 
-use anyhow::Context;
 use drow_core::model::resolve_model_path;
 use drow_ipc::contract::{Mode, Stage};
 use drow_ipc::logging::print_line;
 use drow_ipc::transport::shutdown_requested;
-use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
+use drow_service::launch::LaunchConfig;
 use drow_service::profile::{spawn_collectors, Profiler, Report};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 const SOAK_CONFIG: &str = include_str!("../../../config/soak.toml");
@@ -178,25 +175,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let model = resolve_model_path("drow3-t1-int8");
     anyhow::ensure!(model.exists(), "the soak's model {} is missing", model.display());
     config.model = Some(model.clone());
-    let bin_dir = match args.bin_dir.clone() {
-        Some(d) => d,
-        None => sibling_dir()?,
-    };
-    let config_path = Path::new("config/soak.toml");
-    let mut plans = plan(&config, config_path, &bin_dir)?;
-    check_binaries(&plans, config_path)?;
-    if std::env::var_os("DROW_LOG").is_none() {
-        for p in &mut plans {
-            p.env.push(("DROW_LOG".into(), "warn".into()));
-        }
-    }
-    drow_ipc::transport::install_signal_handler();
+    let plans = super::set::prepare(&config, Path::new("config/soak.toml"), args.bin_dir.clone())?;
     let (collectors, rx) = spawn_collectors(&config.prefix, Mode::Realtime, &Stage::PIPELINE)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let supervisor = {
-        let (stop, policy, timeout) = (stop.clone(), config.restart.clone(), Duration::from_millis(config.stop_timeout_ms));
-        std::thread::spawn(move || supervise(plans, &policy, timeout, move || stop.load(Ordering::Relaxed) || shutdown_requested()))
-    };
+    let set = super::set::start(plans, &config);
     print_line(&format!(
         "drow soak: simulator as {} -> {} on drow/{}/*, real time, {:.1} min, a sample every {:.0} s, growth measured from t={:.0} s",
         config.sensor,
@@ -209,7 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let start = Instant::now();
     let end = start + Duration::from_secs_f64(args.minutes * 60.0);
     let mut samples = Vec::new();
-    while Instant::now() < end && !shutdown_requested() && !supervisor.is_finished() {
+    while Instant::now() < end && !shutdown_requested() && !set.is_finished() {
         let window_end = (Instant::now() + Duration::from_secs_f64(args.sample_s)).min(end);
         let mut profiler = Profiler::new(false);
         while Instant::now() < window_end && !shutdown_requested() {
@@ -227,8 +208,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         print_sample(&sample);
         samples.push(sample);
     }
-    stop.store(true, Ordering::Relaxed);
-    let summary = supervisor.join().map_err(|_| anyhow::anyhow!("the supervisor thread panicked"))?.context("supervising the soak set")?;
+    let summary = set.finish("soak")?;
     collectors.stop()?;
     let restarts: u32 = summary.processes.iter().map(|(_, r, _)| *r).sum();
     let (lines, ok) = verdicts(&samples, args.baseline_s, args.max_growth, restarts);
