@@ -233,6 +233,10 @@ fn check_mcap_lengths(data: &[u8]) -> McapCheck {
         if data[pos..] == *MCAP_MAGIC {
             break; // the closing magic
         }
+        // The data end record: what comes after (the summary) is not read.
+        if data[pos] == 0x0F {
+            return McapCheck { end: data.len().min(pos + 9 + 4), damage: None };
+        }
         match check_record(&data[pos..], true) {
             Ok((n, false)) => pos += n,
             Ok((n, true)) => return McapCheck { end: pos + n, damage: Some("the file ends inside a chunk".into()) },
@@ -263,23 +267,33 @@ fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool),
         Ok(a)
     };
     let u32_of = |b: &[u8]| u32::from_le_bytes(b.try_into().expect("4 bytes")) as u64;
+    // The data section's records that hold length-prefixed fields: fixed bytes (n), or a u32
+    // length and that many bytes (0: a string, a map or an array); the chunk below.
+    let fields: &[i64] = match op {
+        0x01 => &[0, 0],                 // header: profile, library
+        0x03 => &[2, 0, 0, 0],           // schema: id, name, encoding, data
+        0x04 => &[4, 0, 0, 0],           // channel: ids, topic, message encoding, metadata
+        0x07 => &[2, 0],                 // message index: channel, records
+        0x09 => &[16, 0, 0, -8, 4],      // attachment: times, name, media type, data (u64 length), crc
+        0x0C => &[0, 0],                 // metadata: name, map
+        _ => &[],
+    };
+    for &f in fields {
+        match f {
+            0 => {
+                let n = u32_of(take(4, "length")?);
+                take(n, "field")?;
+            }
+            -8 => {
+                let n = u64::from_le_bytes(take(8, "length")?.try_into().expect("8 bytes"));
+                take(n, "field")?;
+            }
+            n => {
+                take(n as u64, "fixed field")?;
+            }
+        }
+    }
     match op {
-        // Schema: id, name, encoding, data (u32-prefixed each).
-        0x03 => {
-            take(2, "id")?;
-            for what in ["name", "encoding", "data"] {
-                let n = u32_of(take(4, what)?);
-                take(n, what)?;
-            }
-        }
-        // Channel: id, schema id, topic, message encoding, metadata map.
-        0x04 => {
-            take(4, "ids")?;
-            for what in ["topic", "message encoding", "metadata"] {
-                let n = u32_of(take(4, what)?);
-                take(n, what)?;
-            }
-        }
         // Chunk: times, uncompressed size and CRC, compression, records (u64-prefixed).
         0x06 => {
             take(16, "times")?;
@@ -449,6 +463,20 @@ mod tests {
         let mut bag = Bag2::default();
         let e = read_mcap_bytes(data, Path::new("x.mcap"), &[LASER_SCAN], &mut bag);
         assert!(e.is_err() || bag.stopped.is_some());
+    }
+
+    /// Fuzz find (`crash-oom-mcap-header-string-length-d1ce4156`): the header record's profile
+    /// string claimed 4.3 GB.
+    #[test]
+    fn every_data_record_with_a_length_prefixed_field_is_checked() {
+        let data = include_bytes!("../../../fuzz/corpus/rosbag2/crash-oom-mcap-header-string-length-d1ce4156");
+        assert!(check_mcap_lengths(data).damage.is_some());
+        let mut f = MCAP_MAGIC.to_vec();
+        f.push(0x01); // header: profile "ros2", library of 4 GB
+        let body = [&4u32.to_le_bytes()[..], b"ros2", &u32::MAX.to_le_bytes()].concat();
+        f.extend((body.len() as u64).to_le_bytes());
+        f.extend(&body);
+        assert!(check_mcap_lengths(&f).damage.unwrap().contains("record 0x01"));
     }
 
     #[test]
