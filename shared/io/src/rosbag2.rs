@@ -302,7 +302,7 @@ fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool),
             let n = u32_of(take(4, "compression")?);
             let compression = take(n, "compression")?.to_vec();
             let n = u64::from_le_bytes(take(8, "records length")?.try_into().expect("8 bytes"));
-            let records = if cut { c } else { take(n, "records")? };
+            let records = if cut { &c[..c.len().min(usize::try_from(n).unwrap_or(usize::MAX))] } else { take(n, "records")? };
             if size > MAX_CHUNK || size > n.max(1024).saturating_mul(1000) {
                 return Err(format!("chunk claims {size} bytes uncompressed from {n}"));
             }
