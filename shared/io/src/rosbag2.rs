@@ -267,15 +267,16 @@ fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool),
         Ok(a)
     };
     let u32_of = |b: &[u8]| u32::from_le_bytes(b.try_into().expect("4 bytes")) as u64;
-    // The data section's records that hold length-prefixed fields: fixed bytes (n), or a u32
-    // length and that many bytes (0: a string, a map or an array); the chunk below.
+    // The data section's records that hold length-prefixed fields: fixed bytes (n > 1), a u32
+    // length and that many bytes (0: a string or an array), a map of strings (1: a u32 length,
+    // then key and value strings within it), a u64 length and bytes (-8); the chunk below.
     let fields: &[i64] = match op {
         0x01 => &[0, 0],                 // header: profile, library
         0x03 => &[2, 0, 0, 0],           // schema: id, name, encoding, data
-        0x04 => &[4, 0, 0, 0],           // channel: ids, topic, message encoding, metadata
+        0x04 => &[4, 0, 0, 1],           // channel: ids, topic, message encoding, metadata
         0x07 => &[2, 0],                 // message index: channel, records
         0x09 => &[16, 0, 0, -8, 4],      // attachment: times, name, media type, data (u64 length), crc
-        0x0C => &[0, 0],                 // metadata: name, map
+        0x0C => &[0, 1],                 // metadata: name, map
         _ => &[],
     };
     for &f in fields {
@@ -283,6 +284,14 @@ fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool),
             0 => {
                 let n = u32_of(take(4, "length")?);
                 take(n, "field")?;
+            }
+            1 => {
+                let n = u32_of(take(4, "map length")?);
+                let mut map = take(n, "map")?;
+                while !map.is_empty() {
+                    let len = map.get(..4).map(u32_of).ok_or(format!("record 0x{op:02x}: a map entry cut in its length"))?;
+                    map = map.get(4..).and_then(|m| m.get(len as usize..)).ok_or(format!("record 0x{op:02x}: a map string of {len} bytes runs past its map"))?;
+                }
             }
             -8 => {
                 let n = u64::from_le_bytes(take(8, "length")?.try_into().expect("8 bytes"));
@@ -471,6 +480,9 @@ mod tests {
     fn every_data_record_with_a_length_prefixed_field_is_checked() {
         let data = include_bytes!("../../../fuzz/corpus/rosbag2/crash-oom-mcap-header-string-length-d1ce4156");
         assert!(check_mcap_lengths(data).damage.is_some());
+        // And `crash-oom-mcap-map-string-length-12463e20`: a string inside a channel's metadata map.
+        let map = include_bytes!("../../../fuzz/corpus/rosbag2/crash-oom-mcap-map-string-length-12463e20");
+        assert!(check_mcap_lengths(map).damage.is_some());
         let mut f = MCAP_MAGIC.to_vec();
         f.push(0x01); // header: profile "ros2", library of 4 GB
         let body = [&4u32.to_le_bytes()[..], b"ros2", &u32::MAX.to_le_bytes()].concat();
