@@ -277,6 +277,11 @@ fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool),
         0x07 => &[2, 0],                 // message index: channel, records
         0x09 => &[16, 0, 0, -8, 4],      // attachment: times, name, media type, data (u64 length), crc
         0x0C => &[0, 1],                 // metadata: name, map
+        // Summary records, which the reader parses wherever they stand before the data end.
+        0x08 => &[32, 0, 8, 0, 16],      // chunk index: times, offsets, index map, length, compression, sizes
+        0x0A => &[40, 0, 0],             // attachment index: offsets, times, size, name, media type
+        0x0B => &[42, 0],                // statistics: counts and times, channel message counts
+        0x0D => &[16, 0],                // metadata index: offset, length, name
         _ => &[],
     };
     for &f in fields {
@@ -480,9 +485,12 @@ mod tests {
     fn every_data_record_with_a_length_prefixed_field_is_checked() {
         let data = include_bytes!("../../../fuzz/corpus/rosbag2/crash-oom-mcap-header-string-length-d1ce4156");
         assert!(check_mcap_lengths(data).damage.is_some());
-        // And `crash-oom-mcap-map-string-length-12463e20`: a string inside a channel's metadata map.
+        // And `crash-oom-mcap-map-string-length-12463e20`: a string inside a channel's metadata
+        // map; `crash-oom-mcap-metadata-index-name-b84c3a13`: a metadata index's name.
         let map = include_bytes!("../../../fuzz/corpus/rosbag2/crash-oom-mcap-map-string-length-12463e20");
         assert!(check_mcap_lengths(map).damage.is_some());
+        let index = include_bytes!("../../../fuzz/corpus/rosbag2/crash-oom-mcap-metadata-index-name-b84c3a13");
+        assert!(check_mcap_lengths(index).damage.is_some());
         let mut f = MCAP_MAGIC.to_vec();
         f.push(0x01); // header: profile "ros2", library of 4 GB
         let body = [&4u32.to_le_bytes()[..], b"ros2", &u32::MAX.to_le_bytes()].concat();
