@@ -151,3 +151,46 @@ fn the_launcher_outlives_a_closed_log_pipe_and_stops_all_on_a_group_sigint() {
     assert!(status.success(), "{status:?}");
     assert!(!alive(children[0]), "the child was stopped with the launcher");
 }
+
+/// True while a process runs (a zombie left for an init that does not reap counts as gone).
+fn running(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| s.rsplit_once(')').map(|(_, rest)| rest.trim_start().chars().next() != Some('Z')))
+        .unwrap_or(false)
+}
+
+/// Chaos (issue 25): SIGKILL of the launcher itself leaves no orphan service (the kernel sends
+/// each child SIGTERM, `PR_SET_PDEATHSIG`) and no stale shared memory that blocks the next start
+/// on the same prefix.
+#[test]
+fn a_killed_launcher_leaves_no_orphan_and_the_next_set_on_its_prefix_starts() {
+    let (_dir, prefix, mut cmd) = looping_bag_set("killedlauncher");
+    let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
+    let mut launcher = cmd.spawn().unwrap();
+    let lines = stderr_lines(&mut launcher);
+    let child = pid_of(&wait_for_line(&lines, "started scan-ingest.0 (pid ", Duration::from_secs(5)).expect("child started"));
+    let first = next_frame(&mut input, Duration::from_secs(5)).expect("the set publishes");
+
+    signal(launcher.id(), libc::SIGKILL);
+    launcher.wait().unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    while running(child) {
+        assert!(std::time::Instant::now() < deadline, "scan-ingest (pid {child}) outlived its killed launcher");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+
+    let mut again = cmd.spawn().unwrap();
+    let _lines = stderr_lines(&mut again);
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let h = next_frame(&mut input, Duration::from_secs(5)).expect("the next set on the same prefix publishes");
+        if h.stream_id != first.stream_id {
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "no frame of the new set");
+    }
+    signal(again.id(), libc::SIGTERM);
+    let status = wait_with_timeout(&mut again, Duration::from_secs(5)).expect("the second launcher stops on SIGTERM");
+    assert!(status.success(), "{status:?}");
+}
