@@ -293,9 +293,15 @@ fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool),
             1 => {
                 let n = u32_of(take(4, "map length")?);
                 let mut map = take(n, "map")?;
+                // Entries are key and value strings: both must lie inside the map.
+                let mut strings = 0;
                 while !map.is_empty() {
                     let len = map.get(..4).map(u32_of).ok_or(format!("record 0x{op:02x}: a map entry cut in its length"))?;
                     map = map.get(4..).and_then(|m| m.get(len as usize..)).ok_or(format!("record 0x{op:02x}: a map string of {len} bytes runs past its map"))?;
+                    strings += 1;
+                }
+                if strings % 2 == 1 {
+                    return Err(format!("record 0x{op:02x}: a map key without its value"));
                 }
             }
             -8 => {
@@ -323,7 +329,13 @@ fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool),
             if cut && !compression.is_empty() {
                 return Err("the file ends inside a compressed chunk".into());
             }
-            if compression.is_empty() {
+            if !compression.is_empty() {
+                let inflated = inflate(&compression, records, size).map_err(|e| format!("chunk ({}): {e}", String::from_utf8_lossy(&compression)))?;
+                let mut p = 0;
+                while p < inflated.len() {
+                    p += check_record(&inflated[p..], false)?.0;
+                }
+            } else {
                 let mut p = 0;
                 while p < records.len() {
                     let rest = &records[p..];
@@ -340,6 +352,25 @@ fn check_record(data: &[u8], cut_ok: bool) -> std::result::Result<(usize, bool),
         _ => {}
     }
     Ok((1 + 8 + len.min(available) as usize, cut))
+}
+
+/// A compressed chunk's records, inflated (at most `size` bytes, what the chunk claims), so that
+/// their lengths are checked before the reader trusts them.
+fn inflate(compression: &[u8], records: &[u8], size: u64) -> std::result::Result<Vec<u8>, String> {
+    use std::io::Read;
+    let mut out = Vec::new();
+    match compression {
+        b"zstd" => out = zstd::bulk::decompress(records, size as usize).map_err(|e| e.to_string())?,
+        b"lz4" => {
+            let decoder = lz4::Decoder::new(records).map_err(|e| e.to_string())?;
+            decoder.take(size + 1).read_to_end(&mut out).map_err(|e| e.to_string())?;
+        }
+        other => return Err(format!("unknown compression {:?}", String::from_utf8_lossy(other))),
+    }
+    if out.len() as u64 != size {
+        return Err(format!("inflates to {} bytes, not the {size} it claims", out.len()));
+    }
+    Ok(out)
 }
 
 // The ROS 2 message layouts, as CDR lays them out (serde field order is wire order).
@@ -491,12 +522,40 @@ mod tests {
         assert!(check_mcap_lengths(map).damage.is_some());
         let index = include_bytes!("../../../fuzz/corpus/rosbag2/crash-oom-mcap-metadata-index-name-b84c3a13");
         assert!(check_mcap_lengths(index).damage.is_some());
+        // `crash-oom-mcap-cut-chunk-channel-ffbd4c4a`: the same inside a chunk cut short.
+        let zipped = include_bytes!("../../../fuzz/corpus/rosbag2/crash-oom-mcap-cut-chunk-channel-ffbd4c4a");
+        assert!(check_mcap_lengths(zipped).damage.is_some());
         let mut f = MCAP_MAGIC.to_vec();
         f.push(0x01); // header: profile "ros2", library of 4 GB
         let body = [&4u32.to_le_bytes()[..], b"ros2", &u32::MAX.to_le_bytes()].concat();
         f.extend((body.len() as u64).to_le_bytes());
         f.extend(&body);
         assert!(check_mcap_lengths(&f).damage.unwrap().contains("record 0x01"));
+    }
+
+    /// `ros2 bag record`'s MCAP storage compresses chunks with zstd by default: the check inflates
+    /// them (zstd and lz4) and the reader still gets every message.
+    #[test]
+    fn compressed_chunks_are_checked_and_read() {
+        for compression in [mcap::Compression::Zstd, mcap::Compression::Lz4] {
+            let mut buf = std::io::Cursor::new(Vec::new());
+            let mut w = mcap::WriteOptions::new().compression(Some(compression)).create(&mut buf).unwrap();
+            let schema = w.add_schema(LASER_SCAN, "ros2msg", b"float32[] ranges").unwrap();
+            let meta = std::collections::BTreeMap::from([("offered_qos_profiles".to_string(), String::new())]);
+            let channel = w.add_channel(schema, "/scan", "cdr", &meta).unwrap();
+            for i in 0..50u32 {
+                let header = mcap::records::MessageHeader { channel_id: channel, sequence: i, log_time: i as u64, publish_time: i as u64 };
+                w.write_to_known_channel(&header, &vec![i as u8; 300]).unwrap();
+            }
+            w.finish().unwrap();
+            drop(w);
+            let bytes = buf.into_inner();
+            assert_eq!(check_mcap_lengths(&bytes).damage, None, "{compression:?}");
+            let mut bag = Bag2::default();
+            read_mcap_bytes(&bytes, Path::new("z.mcap"), &[LASER_SCAN], &mut bag).unwrap();
+            assert_eq!(bag.read["/scan"].messages.len(), 50, "{compression:?}");
+            assert_eq!(bag.read["/scan"].messages[7].1, vec![7u8; 300]);
+        }
     }
 
     #[test]
