@@ -9,6 +9,7 @@ use drow_core::sensor::SensorProfile;
 use drow_runtime::detector::{Detector, Prediction};
 use drow_runtime::model::DrowModel;
 use drow_runtime::runtime::{Device, RuntimeOptions};
+use drow_service::profile::percentile;
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -98,10 +99,6 @@ fn simulated(sensor: &SensorProfile, world: &str, frames: usize) -> anyhow::Resu
     Ok(Sequence { name: "bench".into(), prefix: PathBuf::from("bench"), sensor: sensor.clone(), scans, labels: Default::default(), odom })
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
 fn measure(path: &std::path::Path, threads: usize, device: Device, seq: &Sequence, warmup: usize) -> anyhow::Result<Row> {
     let model = DrowModel::load(path, &RuntimeOptions { threads, device, ..Default::default() })?;
     let meta = model.meta().clone();
@@ -116,23 +113,24 @@ fn measure(path: &std::path::Path, threads: usize, device: Device, seq: &Sequenc
         detector.vote(seq, row, &pred, &mut dets)?;
         let t2 = Instant::now();
         if row >= warmup {
-            totals.push((t2 - t0).as_secs_f64() * 1e3);
-            voting.push((t2 - t1).as_secs_f64() * 1e3);
+            totals.push((t2 - t0).as_nanos() as u64);
+            voting.push((t2 - t1).as_nanos() as u64);
         }
     }
-    totals.sort_by(f64::total_cmp);
-    let mean = totals.iter().sum::<f64>() / totals.len() as f64;
+    totals.sort_unstable();
+    let mean_ms = |v: &[u64]| v.iter().sum::<u64>() as f64 * 1e-6 / v.len() as f64;
+    let mean = mean_ms(&totals);
     Ok(Row {
         model: path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned()),
         precision: meta.quantization.clone().unwrap_or_else(|| "fp32".into()),
         time_steps: meta.cutout.time_steps,
         threads,
         frames: totals.len(),
-        p50_ms: percentile(&totals, 0.5),
-        p90_ms: percentile(&totals, 0.9),
+        p50_ms: percentile(&totals, 50.0) as f64 * 1e-6,
+        p90_ms: percentile(&totals, 90.0) as f64 * 1e-6,
         mean_ms: mean,
         hz: 1e3 / mean,
-        voting_ms: voting.iter().sum::<f64>() / voting.len() as f64,
+        voting_ms: mean_ms(&voting),
         beams: seq.sensor.n_beams,
         // Every beam's cutout goes through the network today (issue 22's gate would lower it).
         beams_evaluated: seq.sensor.n_beams,

@@ -96,6 +96,12 @@ impl Bag2 {
         Ok(self.read.get(&info.name).expect("topics of the asked types are read"))
     }
 
+    /// The messages of topic `name`, checked as [`Bag2::topic`] does, taken out of the bag.
+    pub fn take_topic(&mut self, path: &Path, name: &str, msg_type: &str) -> Result<Vec<(u64, Vec<u8>)>> {
+        let full = self.topic(path, name, msg_type)?.info.as_ref().map_or_else(|| name.to_string(), |i| i.name.clone());
+        Ok(self.read.get_mut(&full).map(|t| std::mem::take(&mut t.messages)).unwrap_or_default())
+    }
+
     /// The first topic of `msg_type`, if any.
     pub fn first_of_type(&self, msg_type: &str) -> Option<&TopicInfo> {
         self.topics.iter().find(|t| t.msg_type == msg_type)

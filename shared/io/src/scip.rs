@@ -197,6 +197,11 @@ impl Params {
         Ok(())
     }
 
+    /// The model, or "Hokuyo" when the sensor did not name it.
+    pub fn display_name(&self) -> &str {
+        if self.model.is_empty() { "Hokuyo" } else { &self.model }
+    }
+
     /// Steps from `AMIN` to `AMAX`: the beams of a full-range scan.
     pub fn steps(&self) -> u32 {
         self.amax - self.amin + 1

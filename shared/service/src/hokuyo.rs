@@ -88,51 +88,35 @@ pub struct HokuyoSource {
     /// Host time of the last scan delivered, and whether it came on the current connection.
     last_scan: Option<(Instant, bool)>,
     corrupt: u64,
-    reconnects: u64,
 }
 
 impl HokuyoSource {
     /// Connects and starts the measurement; retries with back-off until the sensor answers (a
     /// robot's PC may boot before its scanner) or a shutdown is requested.
     pub fn open(link: Link) -> Result<Self> {
-        let mut backoff = BACKOFF_FIRST;
-        loop {
-            match connect(&link, None) {
-                Ok((port, splitter, params)) => {
-                    let geometry = geometry(&params);
-                    tracing::info!(
-                        "{link}: {} ({} steps over {:.1} degrees, {:.1} Hz, {}..{} mm)",
-                        if params.model.is_empty() { "Hokuyo" } else { &params.model },
-                        params.steps(),
-                        geometry.fov_rad.to_degrees(),
-                        params.rate_hz(),
-                        params.dmin_mm,
-                        params.dmax_mm
-                    );
-                    return Ok(HokuyoSource {
-                        link,
-                        port: Some(port),
-                        splitter,
-                        params,
-                        geometry,
-                        clock: SensorClock::default(),
-                        lost: 0,
-                        seq: 0,
-                        last_scan: None,
-                        corrupt: 0,
-                        reconnects: 0,
-                    });
-                }
-                Err(LinkError::Fatal(e)) => return Err(e),
-                Err(LinkError::Retry(why)) => {
-                    tracing::warn!("{link}: {why}; retrying in {:.1} s", backoff.as_secs_f64());
-                    if !sleep_unless_shutdown(backoff) {
-                        return Err(Error::Shutdown);
-                    }
-                    backoff = (backoff * 2).min(BACKOFF_MAX);
-                }
-            }
-        }
+        let (port, splitter, params) = connect_retrying(&link, None, BACKOFF_FIRST)?;
+        let geometry = geometry(&params);
+        tracing::info!(
+            "{link}: {} ({} steps over {:.1} degrees, {:.1} Hz, {}..{} mm)",
+            params.display_name(),
+            params.steps(),
+            geometry.fov_rad.to_degrees(),
+            params.rate_hz(),
+            params.dmin_mm,
+            params.dmax_mm
+        );
+        Ok(HokuyoSource {
+            link,
+            port: Some(port),
+            splitter,
+            params,
+            geometry,
+            clock: SensorClock::default(),
+            lost: 0,
+            seq: 0,
+            last_scan: None,
+            corrupt: 0,
+        })
     }
 
     /// The sensor's parameters.
@@ -181,39 +165,27 @@ impl HokuyoSource {
     fn reconnect(&mut self, why: &str) -> Result<()> {
         self.port = None;
         self.splitter.clear();
-        self.reconnects += 1;
-        let mut backoff = BACKOFF_FIRST;
         tracing::warn!("{}: link lost ({why}); reconnecting", self.link);
-        loop {
-            if !sleep_unless_shutdown(backoff) {
-                return Err(Error::Shutdown);
-            }
-            match connect(&self.link, Some(&self.params)) {
-                Ok((port, splitter, _)) => {
-                    tracing::info!("{}: reconnected", self.link);
-                    self.port = Some(port);
-                    self.splitter = splitter;
-                    // The sensor may have rebooted: its clock starts over.
-                    self.clock = SensorClock::default();
-                    if let Some((_, current)) = self.last_scan.as_mut() {
-                        *current = false;
-                    }
-                    return Ok(());
-                }
-                Err(LinkError::Fatal(e)) => return Err(e),
-                Err(LinkError::Retry(why)) => {
-                    backoff = (backoff * 2).min(BACKOFF_MAX);
-                    tracing::warn!("{}: {why}; retrying in {:.1} s", self.link, backoff.as_secs_f64());
-                }
-            }
+        // A link that just failed is given the first back-off step before it is tried again.
+        if !sleep_unless_shutdown(BACKOFF_FIRST) {
+            return Err(Error::Shutdown);
         }
+        let (port, splitter, _) = connect_retrying(&self.link, Some(&self.params), BACKOFF_FIRST * 2)?;
+        tracing::info!("{}: reconnected", self.link);
+        self.port = Some(port);
+        self.splitter = splitter;
+        // The sensor may have rebooted: its clock starts over.
+        self.clock = SensorClock::default();
+        if let Some((_, current)) = self.last_scan.as_mut() {
+            *current = false;
+        }
+        Ok(())
     }
 }
 
 impl ScanSource for HokuyoSource {
     fn describe(&self) -> String {
-        let model = if self.params.model.is_empty() { "Hokuyo".to_string() } else { self.params.model.clone() };
-        format!("{model} on {} ({} beams, {:.1} Hz)", self.link, self.params.steps(), self.params.rate_hz())
+        format!("{} on {} ({} beams, {:.1} Hz)", self.params.display_name(), self.link, self.params.steps(), self.params.rate_hz())
     }
 
     fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>> {
@@ -382,6 +354,24 @@ fn open_port(link: &Link) -> std::result::Result<Box<dyn Port>, LinkError> {
                 .open_native()
                 .map_err(|e| LinkError::Retry(format!("cannot open {}: {e}", path.display())))?;
             Ok(Box::new(port))
+        }
+    }
+}
+
+/// [`connect`] until it succeeds, a fatal error or a shutdown: after each failure it logs and
+/// waits `backoff`, which doubles up to [`BACKOFF_MAX`].
+fn connect_retrying(link: &Link, expected: Option<&Params>, mut backoff: Duration) -> Result<(Box<dyn Port>, BlockSplitter, Params)> {
+    loop {
+        match connect(link, expected) {
+            Ok(connected) => return Ok(connected),
+            Err(LinkError::Fatal(e)) => return Err(e),
+            Err(LinkError::Retry(why)) => {
+                tracing::warn!("{link}: {why}; retrying in {:.1} s", backoff.as_secs_f64());
+                if !sleep_unless_shutdown(backoff) {
+                    return Err(Error::Shutdown);
+                }
+                backoff = (backoff * 2).min(BACKOFF_MAX);
+            }
         }
     }
 }

@@ -165,15 +165,36 @@ fn read_odometry(path: &Path, topic: &str) -> Result<Vec<Odom>> {
             continue;
         }
         let o = decode_raw::<RosOdometry>(path, topic, &m)?;
-        let stamp = if o.msg.header.stamp_ns != 0 { o.msg.header.stamp_ns } else { o.time_ns };
-        out.push(Odom {
-            seq: o.msg.header.seq as u64,
-            time: stamp as f64 * 1e-9,
-            pose: pose(o.msg.pose.position[0], o.msg.pose.position[1], o.msg.pose.yaw()),
-        });
+        out.push(odom_from_ros(&o.msg, o.msg.header.seq as u64, o.time_ns));
     }
     out.sort_by(|a, b| a.time.total_cmp(&b.time));
     Ok(out)
+}
+
+/// The header stamp, or the record time where the stamp is 0 (a driver that left it unset).
+fn stamp_or(header: &drow_io::rosbag::RosHeader, record_ns: u64) -> u64 {
+    if header.stamp_ns != 0 { header.stamp_ns } else { record_ns }
+}
+
+/// An odometry message (ROS1 or ROS 2) as a pose at its stamp.
+fn odom_from_ros(o: &RosOdometry, seq: u64, record_ns: u64) -> Odom {
+    let time = stamp_or(&o.header, record_ns) as f64 * 1e-9;
+    Odom { seq, time, pose: pose(o.pose.position[0], o.pose.position[1], o.pose.yaw()) }
+}
+
+/// A `LaserScan` (ROS1 or ROS 2) as a source scan: DROW ranges and geometry, its stamp, and the
+/// odometry interpolated there.
+fn scan_from_ros(scan: &LaserScan, seq: u64, record_ns: u64, rate_hz: f64, odom: Option<&[Odom]>) -> SourceScan {
+    let stamp_ns = stamp_or(&scan.header, record_ns);
+    let time_s = stamp_ns as f64 * 1e-9;
+    SourceScan {
+        seq,
+        time_s,
+        stamp_ns: Some(stamp_ns),
+        ranges: scan.to_drow(),
+        geometry: scan.geometry(rate_hz),
+        odom: odom.map(|o| interpolate_pose(o, time_s)),
+    }
 }
 
 impl ScanSource for BagSource {
@@ -197,16 +218,8 @@ impl ScanSource for BagSource {
                 Ok(s) => s,
                 Err(e) => return Ok(Some(Err(Skipped { reason: e.to_string() }))),
             };
-            let stamp_ns = if scan.msg.header.stamp_ns != 0 { scan.msg.header.stamp_ns } else { scan.time_ns };
-            let time_s = stamp_ns as f64 * 1e-9;
-            return Ok(Some(Ok(SourceScan {
-                seq: scan.msg.header.seq as u64,
-                time_s,
-                stamp_ns: Some(stamp_ns),
-                ranges: scan.msg.to_drow(),
-                geometry: scan.msg.geometry(self.rate_hz),
-                odom: self.odom.as_deref().map(|o| interpolate_pose(o, time_s)),
-            })));
+            let seq = scan.msg.header.seq as u64;
+            return Ok(Some(Ok(scan_from_ros(&scan.msg, seq, scan.time_ns, self.rate_hz, self.odom.as_deref()))));
         }
     }
 
@@ -235,8 +248,8 @@ impl Rosbag2Source {
     /// keeps what came before the damage (and says so).
     pub fn open(path: &Path, topic: &str, odom_topic: Option<&str>, rate_hz: f64) -> Result<Self> {
         use drow_io::rosbag2::{decode_odometry, read, LASER_SCAN, ODOMETRY};
-        let bag = read(path, &[LASER_SCAN, ODOMETRY])?;
-        let scans = bag.topic(path, topic, LASER_SCAN)?.messages.clone();
+        let mut bag = read(path, &[LASER_SCAN, ODOMETRY])?;
+        let scans = bag.take_topic(path, topic, LASER_SCAN)?;
         let odom_topic = match odom_topic {
             Some(t) => Some(bag.topic(path, t, ODOMETRY)?.info.as_ref().map_or_else(|| t.to_string(), |i| i.name.clone())),
             None => bag.first_of_type(ODOMETRY).map(|t| t.name.clone()),
@@ -247,8 +260,7 @@ impl Rosbag2Source {
                 let mut poses = Vec::new();
                 for (i, (log_ns, data)) in bag.topic(path, t, ODOMETRY)?.messages.iter().enumerate() {
                     let o = decode_odometry(data, i as u32).map_err(|e| Error::Invalid(format!("{}: {t} message {i}: {e}", path.display())))?;
-                    let stamp = if o.header.stamp_ns != 0 { o.header.stamp_ns } else { *log_ns };
-                    poses.push(Odom { seq: i as u64, time: stamp as f64 * 1e-9, pose: pose(o.pose.position[0], o.pose.position[1], o.pose.yaw()) });
+                    poses.push(odom_from_ros(&o, i as u64, *log_ns));
                 }
                 poses.sort_by(|a, b| a.time.total_cmp(&b.time));
                 Some(poses)
@@ -280,16 +292,7 @@ impl ScanSource for Rosbag2Source {
             Ok(s) => s,
             Err(e) => return Ok(Some(Err(Skipped { reason: format!("rosbag2 {}: {} message {row}: {e}", self.path.display(), self.topic) }))),
         };
-        let stamp_ns = if scan.header.stamp_ns != 0 { scan.header.stamp_ns } else { *log_ns };
-        let time_s = stamp_ns as f64 * 1e-9;
-        Ok(Some(Ok(SourceScan {
-            seq: row as u64,
-            time_s,
-            stamp_ns: Some(stamp_ns),
-            ranges: scan.to_drow(),
-            geometry: scan.geometry(self.rate_hz),
-            odom: self.odom.as_deref().map(|o| interpolate_pose(o, time_s)),
-        })))
+        Ok(Some(Ok(scan_from_ros(&scan, row as u64, *log_ns, self.rate_hz, self.odom.as_deref()))))
     }
 
     fn rewind(&mut self) -> Result<()> {
