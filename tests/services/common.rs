@@ -17,6 +17,11 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+/// This checkout's venv Python (`scripts/setup.sh` makes it), if there is one.
+pub fn venv_python() -> Option<PathBuf> {
+    Some(PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.venv/bin/python"))).filter(|p| p.exists())
+}
+
 /// A service prefix no other test (or test run) uses.
 pub fn unique_prefix(tag: &str) -> String {
     format!("test-{tag}-{}-{}", std::process::id(), drow_ipc::contract::monotonic_ns())

@@ -14,9 +14,8 @@ mod consumer_example;
 
 /// The project's Python with the iceoryx2 bindings: `.venv` of this checkout, else of /work/main.
 fn python() -> Option<PathBuf> {
-    let local = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.venv/bin/python"));
     let main = PathBuf::from("/work/main/.venv/bin/python");
-    [local, main].into_iter().find(|p| p.exists()).or_else(|| {
+    venv_python().or_else(|| main.exists().then_some(main)).or_else(|| {
         eprintln!("SKIPPED the Python consumer: no .venv/bin/python (run scripts/setup.sh)");
         None
     })

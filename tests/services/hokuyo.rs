@@ -21,8 +21,7 @@ const NO_RETURN: f32 = 29.96;
 
 /// The emulator needs only Python's standard library.
 fn python() -> PathBuf {
-    let venv = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.venv/bin/python"));
-    if venv.exists() { venv } else { PathBuf::from("python3") }
+    venv_python().unwrap_or_else(|| PathBuf::from("python3"))
 }
 
 struct Emulator {

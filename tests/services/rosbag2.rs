@@ -14,12 +14,11 @@ const WRITER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/support/write_r
 
 /// The venv's Python, which has `rosbags` (scripts/requirements.txt).
 fn python() -> Option<PathBuf> {
-    let venv = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.venv/bin/python"));
-    let ok = venv.exists() && Command::new(&venv).args(["-c", "import rosbags"]).output().is_ok_and(|o| o.status.success());
-    if !ok {
+    let with_rosbags = venv_python().filter(|p| Command::new(p).args(["-c", "import rosbags"]).output().is_ok_and(|o| o.status.success()));
+    if with_rosbags.is_none() {
         eprintln!("SKIPPED the rosbag2 tests: no .venv/bin/python with rosbags (run scripts/setup.sh)");
     }
-    ok.then_some(venv)
+    with_rosbags
 }
 
 fn write_bag(python: &Path, dir: &Path, storage: &str) -> (PathBuf, serde_json::Value) {
