@@ -45,6 +45,10 @@ enum Command {
     Bench(commands::bench::Args),
     /// Run the whole set in real time for a while; fail if memory, descriptors or latency grow.
     Soak(commands::soak::Args),
+    /// Record a running set's scans, detections, tracks and latency to MCAP (Foxglove's format).
+    Record(commands::record::Args),
+    /// Open a running set in the browser: the built-in live page (and a Foxglove WebSocket).
+    View(commands::view::Args),
 }
 
 fn main() -> ExitCode {
@@ -52,7 +56,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // The long-running commands handle a closed output themselves (they must stop their
     // services cleanly); every other command ends silently when its reader goes away.
-    if !matches!(cli.command, Command::Launch(_) | Command::Demo(_) | Command::Soak(_)) {
+    if !matches!(cli.command, Command::Launch(_) | Command::Demo(_) | Command::Soak(_) | Command::View(_) | Command::Record(_)) {
         drow_ipc::logging::default_sigpipe();
     }
     let result: anyhow::Result<()> = match cli.command {
@@ -70,6 +74,8 @@ fn main() -> ExitCode {
         Command::Profile(a) => commands::profile::run(a),
         Command::Bench(a) => commands::bench::run(a),
         Command::Soak(a) => commands::soak::run(a),
+        Command::Record(a) => commands::record::run(a),
+        Command::View(a) => commands::view::run(a),
     };
     // One clear line (with its causes), never a panic trace.
     drow_ipc::logging::exit("drow", result)

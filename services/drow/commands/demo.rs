@@ -35,6 +35,16 @@ pub struct Args {
     /// Directory of the service binaries (default: next to this `drow`).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
+    /// Also show it live: the viewer's Foxglove WebSocket server (--ws) and `drow view`'s page
+    /// (--page), whose URL is printed.
+    #[arg(long)]
+    view: bool,
+    /// With --view: the WebSocket server's address.
+    #[arg(long, value_name = "HOST:PORT", default_value = drow_view::sinks::DEFAULT_WS, requires = "view")]
+    ws: String,
+    /// With --view: where to serve the page.
+    #[arg(long, value_name = "HOST:PORT", default_value = "127.0.0.1:8080", requires = "view")]
+    page: String,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -64,6 +74,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let plans = super::set::prepare(&config, Path::new("config/demo.toml"), args.bin_dir.clone())?;
     let topics: &[Stage] = if with_model { &Stage::PIPELINE } else { &[Stage::ScanIngest] };
     let (collectors, rx) = spawn_collectors(&config.prefix, Mode::Realtime, topics)?;
+    let mut viewer = match args.view {
+        true => {
+            let listen = drow_view::listen::ListenArgs { prefix: config.prefix.clone(), tracks_prefix: None, mode: Mode::Realtime, mount: None };
+            Some(super::view::Viewer::start(&listen, &args.ws, &args.page)?)
+        }
+        false => None,
+    };
     let set = super::set::start(plans, &config);
     // A closed stdout (`drow demo | head`) ends the demo as its end time would: the services
     // are stopped and the command succeeds.
@@ -75,12 +92,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         config.prefix,
         args.duration
     ));
+    if let Some(v) = &viewer {
+        reader_gone = reader_gone || !print_line(&format!("drow demo: view it at {} (Foxglove: open connection {})", v.page.url, v.ws_url));
+    }
     let mut profiler = Profiler::new(false);
     let mut lines = FrameLines::default();
     let end = Instant::now() + Duration::from_secs_f64(args.duration);
     while !reader_gone && Instant::now() < end && !shutdown_requested() && !set.is_finished() {
         let Ok(obs) = rx.recv_timeout(Duration::from_millis(50)) else { continue };
         profiler.observe(&obs);
+        if let Some(v) = &mut viewer {
+            v.bridge.log(&obs);
+        }
         let h = &obs.header;
         if h.is_end_of_stream() {
             continue;
@@ -103,6 +126,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let summary = set.finish("demo")?;
     collectors.stop()?;
+    if let Some(v) = viewer {
+        v.stop();
+    }
     print_line(&format!("\n{}", profiler.report().to_string().trim_end()));
     for (label, restarts, _) in &summary.processes {
         if *restarts > 0 {

@@ -18,9 +18,17 @@ pub struct Args {
     /// Sequences to score against: prefixes (`DIR/NAME`), `.csv` files or dataset directories.
     #[arg(long, required = true, num_args = 1..)]
     data: Vec<PathBuf>,
-    /// Detections as JSON lines (`{"sequence","seq","x","y","probs"}`), e.g. from `drow detect`.
+    /// Detections as JSON lines (`{"sequence","seq","x","y","probs"}`), e.g. from `drow detect`,
+    /// or a `drow record` recording (`.mcap`: its detection records, by seq).
     #[arg(long)]
     detections: Option<PathBuf>,
+    /// With a recording: the sequence its detections belong to [default: the one --data
+    /// sequence].
+    #[arg(long)]
+    sequence_name: Option<String>,
+    /// With a recording of several scanners: the one to score.
+    #[arg(long)]
+    prefix: Option<String>,
     /// Tracks as JSON lines (`drow track --out`): scored by CLEAR-MOT (MOTA, MOTP, identity
     /// switches, false positives, misses), IDF1 and HOTA (DetA, AssA, LocA) against the
     /// identities of `drow sim`'s ground truth (`NAME.ids.jsonl`), on the labelled frames;
@@ -78,7 +86,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         anyhow::ensure!((0.0..=1.0).contains(&a.min_score), "--min-score {}: need a score in [0, 1]", a.min_score);
         return score_tracks(&sequences, path, a.min_score, &a.radius, a.json.as_deref(), a.export_frames.as_deref());
     };
-    let mut detections = drow_core::detections::read_jsonl(detections_path)?;
+    let mut detections = if detections_path.extension().is_some_and(|e| e == "mcap") {
+        recorded_detections(detections_path, &sequences, a.sequence_name.as_deref(), a.prefix.as_deref())?
+    } else {
+        anyhow::ensure!(a.sequence_name.is_none() && a.prefix.is_none(), "--sequence-name and --prefix apply to a recording (--detections RUN.mcap)");
+        drow_core::detections::read_jsonl(detections_path)?
+    };
     if let Some(text) = &a.region {
         let region = Region::parse(text)?;
         let (labels, dets) = region.restrict(&mut sequences, &mut detections);
@@ -112,6 +125,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         write_thresholds(&report, &sequences, a.radius[0], model)?;
     }
     Ok(())
+}
+
+/// The detection records of a `drow record` recording as detections of `sequence_name` (or of
+/// the one sequence scored).
+fn recorded_detections(path: &Path, sequences: &[Sequence], sequence_name: Option<&str>, prefix: Option<&str>) -> anyhow::Result<Vec<drow_core::detections::Detection>> {
+    let name = match (sequence_name, sequences) {
+        (Some(n), _) => n.to_string(),
+        (None, [one]) => one.name.clone(),
+        (None, _) => anyhow::bail!("{}: a recording names no sequence: with {} --data sequences, say which with --sequence-name", path.display(), sequences.len()),
+    };
+    let (prefix, records, stopped) = drow_io::recording::read_detections(path, prefix)?;
+    if let Some(why) = stopped {
+        eprintln!("drow eval: warning: {why}; scoring the frames before it");
+    }
+    let detections: Vec<_> = records.iter().flat_map(|r| r.detections.iter().map(|d| d.to_detection(&name, r.frame.seq))).collect();
+    println!("{}: {} frames of drow/{prefix} as sequence {name}: {} detections", path.display(), records.len(), detections.len());
+    Ok(detections)
 }
 
 /// `--write-thresholds`: each class's peak-F1 threshold into the model's metadata.

@@ -5,6 +5,7 @@
 //! ([`scip`]).
 
 pub mod npy;
+pub mod recording;
 pub mod onnx_props;
 pub mod rosbag;
 pub mod rosbag2;

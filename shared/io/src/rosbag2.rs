@@ -82,6 +82,12 @@ impl Bag2 {
     /// The messages of topic `name` (with or without its leading `/`), which must be of
     /// `msg_type` and CDR-encoded; an error listing the topics present otherwise.
     pub fn topic(&self, path: &Path, name: &str, msg_type: &str) -> Result<&Bag2Topic> {
+        self.topic_encoded(path, name, msg_type, "cdr")
+    }
+
+    /// The messages of topic `name`, which must be of `msg_type` in `encoding` (MCAP's message
+    /// encoding: `cdr`, `protobuf`, `json`); an error listing the topics present otherwise.
+    pub fn topic_encoded(&self, path: &Path, name: &str, msg_type: &str, encoding: &str) -> Result<&Bag2Topic> {
         let info = self.topics.iter().find(|t| same_topic(&t.name, name));
         let Some(info) = info else {
             let listed = self.topics.iter().map(|t| format!("{} ({})", t.name, t.msg_type)).collect::<Vec<_>>().join(", ");
@@ -90,8 +96,8 @@ impl Bag2 {
         if info.msg_type != msg_type {
             return Err(Error::Invalid(format!("{}: topic {name} is {}, not {msg_type}", path.display(), info.msg_type)));
         }
-        if info.encoding != "cdr" {
-            return Err(Error::Invalid(format!("{}: topic {name} is encoded as {:?}, not CDR", path.display(), info.encoding)));
+        if info.encoding != encoding {
+            return Err(Error::Invalid(format!("{}: topic {name} is encoded as {:?}, not {encoding:?}", path.display(), info.encoding)));
         }
         Ok(self.read.get(&info.name).expect("topics of the asked types are read"))
     }

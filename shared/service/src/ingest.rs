@@ -301,6 +301,53 @@ impl ScanSource for Rosbag2Source {
     }
 }
 
+/// Replays the scans of a drow MCAP recording (`drow record`, the viewer's `--record`:
+/// [`drow_io::recording`]) as they were published: ranges, geometry, seq, stamp and odometry.
+pub struct McapSource {
+    path: PathBuf,
+    prefix: String,
+    scans: Vec<drow_io::recording::RecordedScan>,
+    row: usize,
+}
+
+impl McapSource {
+    /// Reads the recording; `topic` (`/drow/PREFIX/scan`, or the prefix) picks one of several
+    /// recorded scanners. A damaged or cut file keeps the scans before the damage (and says so).
+    pub fn open(path: &Path, topic: Option<&str>) -> Result<Self> {
+        let prefix = topic.map(|t| drow_io::recording::prefix_of(t, "scan").unwrap_or(t));
+        let recorded = drow_io::recording::read_scans(path, prefix)?;
+        if let Some(stop) = &recorded.stopped {
+            tracing::warn!("recording {} is damaged, replay ends early: {stop}", path.display());
+        }
+        Ok(McapSource { path: path.to_path_buf(), prefix: recorded.prefix, scans: recorded.scans, row: 0 })
+    }
+}
+
+impl ScanSource for McapSource {
+    fn describe(&self) -> String {
+        format!("recording {} scanner {} ({} scans)", self.path.display(), self.prefix, self.scans.len())
+    }
+
+    fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>> {
+        let Some(scan) = self.scans.get(self.row) else { return Ok(None) };
+        self.row += 1;
+        let info = &scan.info;
+        Ok(Some(Ok(SourceScan {
+            seq: info.frame.seq,
+            time_s: info.frame.stamp_ns as f64 * 1e-9,
+            stamp_ns: Some(info.frame.stamp_ns),
+            ranges: scan.ranges.clone(),
+            geometry: (&info.sensor).into(),
+            odom: info.odom.map(|o| pose(o.x, o.y, o.phi)),
+        })))
+    }
+
+    fn rewind(&mut self) -> Result<()> {
+        self.row = 0;
+        Ok(())
+    }
+}
+
 /// The live scan simulator ([`drow_sim::Simulator`]) as an endless source; its scan times
 /// advance by one sensor period per scan, so the recorded pacing runs it at the sensor's rate.
 pub struct SimSource {
@@ -350,8 +397,8 @@ impl ScanSource for SimSource {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
-    /// `sequence` (a DROW-format recording), `bag` (ROS1 bag or rosbag2), `sim` (live simulator) or
-    /// `hokuyo` (a live Hokuyo scanner, SCIP 2.0).
+    /// `sequence` (a DROW-format recording), `bag` (ROS1 bag or rosbag2), `sim` (live simulator),
+    /// `hokuyo` (a live Hokuyo scanner, SCIP 2.0) or `mcap` (a `drow record` recording).
     #[arg(long, value_enum, default_value = "sequence")]
     pub kind: SourceKind,
     /// Sequence prefix (or its `.csv`) or bag file; relative to the working directory.
@@ -371,7 +418,8 @@ pub struct SourceConfig {
     #[serde(default)]
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Bag: the `sensor_msgs/LaserScan` topic.
+    /// Bag: the `sensor_msgs/LaserScan` topic. Mcap: the scanner's `/drow/PREFIX/scan` (default:
+    /// the recording's only one).
     #[serde(default)]
     #[arg(long)]
     pub topic: Option<String>,
@@ -417,6 +465,8 @@ pub enum SourceKind {
     Sim,
     /// A live Hokuyo scanner (SCIP 2.0 over TCP or a serial port).
     Hokuyo,
+    /// A drow MCAP recording (`drow record`).
+    Mcap,
 }
 
 impl SourceConfig {
@@ -427,6 +477,9 @@ impl SourceConfig {
         }
         if self.kind == SourceKind::Sequence && (self.topic.is_some() || self.odom_topic.is_some()) {
             return Err(Error::config(what, "source: topic/odom_topic apply to kind = \"bag\" only"));
+        }
+        if self.kind == SourceKind::Mcap && self.odom_topic.is_some() {
+            return Err(Error::config(what, "source: a drow recording has its odometry in its scan_info records: no odom_topic"));
         }
         let sim_only = self.world.is_some() || self.profile.is_some() || self.seed.is_some();
         if self.kind != SourceKind::Sim && sim_only {
@@ -516,6 +569,7 @@ impl SourceConfig {
                 self.odom_topic.as_deref(),
                 sensor.rate_hz,
             )?),
+            SourceKind::Mcap => Box::new(McapSource::open(path()?, self.topic.as_deref())?),
             SourceKind::Sim => {
                 let world = drow_sim::WorldConfig::load(self.world.as_deref().unwrap_or("care-home-aisle"))?;
                 let profile = match &self.profile {

@@ -30,6 +30,8 @@ pub struct Observation {
     pub detections: Vec<DetectionRecord>,
     /// The tracks, for the `tracks` topic (empty otherwise).
     pub tracks: Vec<TrackedObject>,
+    /// The ranges, for the `scans` topic (empty otherwise).
+    pub ranges: Vec<f32>,
 }
 
 /// Collector threads of one prefix; dropping it (or [`Collectors::stop`]) ends them.
@@ -71,13 +73,13 @@ pub fn spawn_collectors(prefix: &str, mode: Mode, topics: &[Stage]) -> Result<(C
     for &stage in topics {
         let (tx, stop, ready, prefix) = (tx.clone(), stop.clone(), ready_tx.clone(), prefix.to_string());
         let thread = move || match stage {
-            Stage::ScanIngest => collect::<Scans>(&prefix, mode, tx, stop, ready, Payload::none),
+            Stage::ScanIngest => collect::<Scans>(&prefix, mode, tx, stop, ready, |r| Payload { ranges: r.to_vec(), ..Payload::none(r) }),
             Stage::CutoutBuilder => collect::<Cutouts>(&prefix, mode, tx, stop, ready, Payload::none),
             Stage::InferenceWorker => collect::<Predictions>(&prefix, mode, tx, stop, ready, Payload::none),
             Stage::VotingPublisher | Stage::External => {
-                collect::<Detections>(&prefix, mode, tx, stop, ready, |d| Payload { detections: d.to_vec(), tracks: Vec::new() })
+                collect::<Detections>(&prefix, mode, tx, stop, ready, |d| Payload { detections: d.to_vec(), ..Payload::none(d) })
             }
-            Stage::Tracker => collect::<Tracks>(&prefix, mode, tx, stop, ready, |t| Payload { detections: Vec::new(), tracks: t.to_vec() }),
+            Stage::Tracker => collect::<Tracks>(&prefix, mode, tx, stop, ready, |t| Payload { tracks: t.to_vec(), ..Payload::none(t) }),
         };
         threads.push(
             std::thread::Builder::new()
@@ -102,11 +104,12 @@ pub fn spawn_collectors(prefix: &str, mode: Mode, topics: &[Stage]) -> Result<(C
 struct Payload {
     detections: Vec<DetectionRecord>,
     tracks: Vec<TrackedObject>,
+    ranges: Vec<f32>,
 }
 
 impl Payload {
     fn none<I>(_: &[I]) -> Self {
-        Payload { detections: Vec::new(), tracks: Vec::new() }
+        Payload { detections: Vec::new(), tracks: Vec::new(), ranges: Vec::new() }
     }
 }
 
@@ -134,11 +137,11 @@ fn collect<T: Topic>(
     while !stop.load(Ordering::Relaxed) {
         let obs = match input.next(Duration::from_millis(50))? {
             Next::Frame(f) => {
-                let Payload { detections, tracks } = keep(f.payload());
-                Observation { stage: T::PUBLISHER, header: *f.header(), received_ns: f.received_ns(), detections, tracks }
+                let Payload { detections, tracks, ranges } = keep(f.payload());
+                Observation { stage: T::PUBLISHER, header: *f.header(), received_ns: f.received_ns(), detections, tracks, ranges }
             }
             Next::EndOfStream(h) => {
-                Observation { stage: T::PUBLISHER, header: h, received_ns: monotonic_ns(), detections: Vec::new(), tracks: Vec::new() }
+                Observation { stage: T::PUBLISHER, header: h, received_ns: monotonic_ns(), detections: Vec::new(), tracks: Vec::new(), ranges: Vec::new() }
             }
             Next::Timeout => continue,
             Next::Shutdown => break,
@@ -426,7 +429,7 @@ mod tests {
         let mut p = Profiler::new(true);
         for f in 0..10u64 {
             let h = header(f, 1_000_000_000 + f * 100_000_000);
-            let seen = |stage: Stage, after_ns: u64| Observation { stage, header: h, received_ns: after_ns, detections: vec![], tracks: vec![] };
+            let seen = |stage: Stage, after_ns: u64| Observation { stage, header: h, received_ns: after_ns, detections: vec![], tracks: vec![], ranges: vec![] };
             p.observe(&seen(Stage::ScanIngest, h.stages[0].published_ns + 2000));
             p.observe(&seen(Stage::VotingPublisher, h.stages[3].published_ns + 3000));
             p.observe(&seen(Stage::Tracker, h.stages[4].published_ns + 4000));

@@ -38,6 +38,18 @@ pub struct ScannerInput {
     pub mount: Pose,
 }
 
+/// A mounting pose `X,Y,YAW` (metres, radians; ROS convention: x forward, y left, yaw CCW).
+pub fn parse_mount(numbers: &str) -> std::result::Result<Pose, String> {
+    let values: Vec<f64> = numbers
+        .split(',')
+        .map(|v| v.trim().parse::<f64>().map_err(|_| format!("'{v}' is not a number")))
+        .collect::<std::result::Result<_, _>>()?;
+    match values[..] {
+        [x, y, yaw] if values.iter().all(|v| v.is_finite()) => Ok(pose(x, y, yaw)),
+        _ => Err("the mounting pose is X,Y,YAW (metres, radians), three finite numbers".into()),
+    }
+}
+
 impl std::str::FromStr for ScannerInput {
     type Err = String;
 
@@ -45,16 +57,7 @@ impl std::str::FromStr for ScannerInput {
     fn from_str(s: &str) -> std::result::Result<Self, String> {
         let (prefix, mount) = match s.split_once('@') {
             None => (s, Pose::identity()),
-            Some((prefix, numbers)) => {
-                let values: Vec<f64> = numbers
-                    .split(',')
-                    .map(|v| v.trim().parse::<f64>().map_err(|_| format!("'{s}': '{v}' is not a number")))
-                    .collect::<std::result::Result<_, _>>()?;
-                match values[..] {
-                    [x, y, yaw] if values.iter().all(|v| v.is_finite()) => (prefix, pose(x, y, yaw)),
-                    _ => return Err(format!("'{s}': the mounting pose is X,Y,YAW (metres, radians), three finite numbers")),
-                }
-            }
+            Some((prefix, numbers)) => (prefix, parse_mount(numbers).map_err(|e| format!("'{s}': {e}"))?),
         };
         drow_ipc::contract::validate_prefix(prefix).map_err(|e| e.to_string())?;
         Ok(ScannerInput { prefix: prefix.to_string(), mount })
