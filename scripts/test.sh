@@ -4,7 +4,7 @@
 # in test mode) and the trainer's Python tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/setup.sh --train
+scripts/setup.sh --train --test
 export ORT_DYLIB_PATH="$PWD/.venv/libonnxruntime.so"
 cargo build --all-targets --locked
 cargo test --all-targets --locked

@@ -322,7 +322,7 @@ fn the_viewer_service_serves_a_running_scanner_and_stops_cleanly_on_sigterm() {
     let lines = stderr_lines(&mut viewer);
     let line = wait_for_line(&lines, "viewer: ws://", Duration::from_secs(20)).expect("the viewer says where it listens");
     let ws = line.split_whitespace().nth(1).unwrap().to_string();
-    let mut ingest = KillOnDrop(spawn_ingest(&["--prefix", &prefix, "--kind", "sim", "--sensor", "sick-s300"]));
+    let ingest = KillOnDrop(spawn_ingest(&["--prefix", &prefix, "--kind", "sim", "--sensor", "sick-s300"]));
     let summary = node_json(&clients, &["foxglove_client.mjs", &ws, "2"]);
     let scans = summary["counts"][format!("/drow/{prefix}/scan")].as_u64().unwrap_or(0);
     assert!(scans >= 5, "scans of a 12.5 Hz simulator in 2 s: {summary}");

@@ -26,8 +26,8 @@ impl PageServer {
     /// Serves the page on `listen` (`HOST:PORT`; port 0 picks a free one) for the viewer on
     /// `ws_port`.
     pub fn start(listen: &str, ws_port: u16) -> Result<Self> {
-        let server = tiny_http::Server::http(listen).map_err(|e| Error::Invalid(format!("drow view: cannot listen on {listen}: {e}")))?;
-        let addr = server.server_addr().to_ip().ok_or_else(|| Error::Invalid(format!("drow view: {listen} is not an IP address")))?;
+        let server = tiny_http::Server::http(listen).map_err(|e| Error::Invalid(format!("cannot serve the page on {listen}: {e}")))?;
+        let addr = server.server_addr().to_ip().ok_or_else(|| Error::Invalid(format!("the page address {listen} is not an IP address")))?;
         let host = if addr.ip().is_unspecified() { "127.0.0.1".to_string() } else { addr.ip().to_string() };
         let url = format!("http://{host}:{}/", addr.port());
         let server = Arc::new(server);
@@ -47,7 +47,7 @@ impl PageServer {
                     }
                 }
             })
-            .map_err(|e| Error::Invalid(format!("drow view: cannot start the page's thread: {e}")))?;
+            .map_err(|e| Error::Invalid(format!("cannot start the page server's thread: {e}")))?;
         Ok(PageServer { server, thread: Some(thread), url })
     }
 }

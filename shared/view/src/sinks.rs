@@ -13,7 +13,7 @@ pub const DEFAULT_WS: &str = "127.0.0.1:8765";
 /// Starts Foxglove's WebSocket server on `listen` (`HOST:PORT`; port 0 picks a free one) for
 /// `ctx`'s channels.
 pub fn websocket(ctx: &Arc<Context>, listen: &str) -> Result<WebSocketServerHandle> {
-    let bad = || Error::Invalid(format!("viewer: --ws {listen:?} is not HOST:PORT (e.g. {DEFAULT_WS}, or 0.0.0.0:8765 for other machines)"));
+    let bad = || Error::Invalid(format!("--ws {listen:?} is not HOST:PORT (e.g. {DEFAULT_WS}, or 0.0.0.0:8765 for other machines)"));
     let (host, port) = listen.rsplit_once(':').ok_or_else(bad)?;
     let port: u16 = port.parse().map_err(|_| bad())?;
     let host = host.trim_start_matches('[').trim_end_matches(']');
@@ -24,7 +24,7 @@ pub fn websocket(ctx: &Arc<Context>, listen: &str) -> Result<WebSocketServerHand
         .name("drow")
         .bind(host, port)
         .start_blocking()
-        .map_err(|e| Error::Invalid(format!("viewer: cannot start the WebSocket server on {listen}: {e}")))
+        .map_err(|e| Error::Invalid(format!("cannot start the WebSocket server on {listen}: {e}")))
 }
 
 /// The URL a client on this machine connects to.
