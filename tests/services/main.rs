@@ -13,6 +13,7 @@ mod launch;
 mod malformed;
 mod pipeline;
 mod rejoin;
+mod ros2;
 mod rosbag2;
 mod replay;
 mod sinks;

@@ -8,6 +8,7 @@ pub mod npy;
 pub mod recording;
 pub mod onnx_props;
 pub mod rosbag;
+pub mod ros2_msgs;
 pub mod rosbag2;
 pub mod scip;
 pub mod shards;

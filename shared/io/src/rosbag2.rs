@@ -9,7 +9,8 @@
 //! reader does for a truncated bag; a bag damaged before any message is an error naming the
 //! file and the message.
 
-use crate::rosbag::{LaserScan, Odometry, Pose, RosHeader};
+use crate::ros2_msgs;
+use crate::rosbag::{LaserScan, Odometry};
 use drow_core::error::{Error, Result};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -385,77 +386,6 @@ fn inflate(compression: &[u8], records: &[u8], size: u64) -> std::result::Result
     Ok(out)
 }
 
-// The ROS 2 message layouts, as CDR lays them out (serde field order is wire order).
-
-#[derive(Deserialize)]
-struct Time {
-    sec: i32,
-    nanosec: u32,
-}
-
-#[derive(Deserialize)]
-struct Header {
-    stamp: Time,
-    frame_id: String,
-}
-
-impl Header {
-    fn to_ros(&self, seq: u32) -> RosHeader {
-        let ns = self.stamp.sec.max(0) as u64 * 1_000_000_000 + self.stamp.nanosec as u64;
-        RosHeader { seq, stamp_ns: ns, frame_id: self.frame_id.clone() }
-    }
-}
-
-#[derive(Deserialize)]
-struct LaserScan2 {
-    header: Header,
-    angle_min: f32,
-    angle_max: f32,
-    angle_increment: f32,
-    time_increment: f32,
-    scan_time: f32,
-    range_min: f32,
-    range_max: f32,
-    ranges: Vec<f32>,
-    intensities: Vec<f32>,
-}
-
-#[derive(Deserialize)]
-struct Vector3 {
-    x: f64,
-    y: f64,
-    z: f64,
-}
-
-#[derive(Deserialize)]
-struct Quaternion {
-    x: f64,
-    y: f64,
-    z: f64,
-    w: f64,
-}
-
-#[derive(Deserialize)]
-struct Pose2 {
-    position: Vector3,
-    orientation: Quaternion,
-}
-
-/// A 6x6 covariance: serde derives fixed arrays up to 32 elements, so 32 + 4 (CDR lays out a
-/// tuple's fields one after the other, like the 36 doubles).
-type Covariance = ([f64; 32], [f64; 4]);
-
-#[derive(Deserialize)]
-struct Odometry2 {
-    header: Header,
-    child_frame_id: String,
-    pose: Pose2,
-    pose_covariance: Covariance,
-    linear: Vector3,
-    angular: Vector3,
-    twist_covariance: Covariance,
-}
-
 /// Decodes a CDR message: the 4-byte encapsulation header says the byte order; alignment counts
 /// from after it.
 fn decode_cdr<T: for<'de> Deserialize<'de>>(data: &[u8], what: &str) -> std::result::Result<T, String> {
@@ -470,40 +400,12 @@ fn decode_cdr<T: for<'de> Deserialize<'de>>(data: &[u8], what: &str) -> std::res
 
 /// A `sensor_msgs/msg/LaserScan` (ROS 2 has no header sequence number: `seq` is the index).
 pub fn decode_laser_scan(data: &[u8], seq: u32) -> std::result::Result<LaserScan, String> {
-    let m: LaserScan2 = decode_cdr(data, LASER_SCAN)?;
-    Ok(LaserScan {
-        header: m.header.to_ros(seq),
-        angle_min: m.angle_min,
-        angle_max: m.angle_max,
-        angle_increment: m.angle_increment,
-        time_increment: m.time_increment,
-        scan_time: m.scan_time,
-        range_min: m.range_min,
-        range_max: m.range_max,
-        ranges: m.ranges,
-        intensities: m.intensities,
-    })
+    decode_cdr::<ros2_msgs::LaserScan>(data, LASER_SCAN).map(|m| m.to_ros1(seq))
 }
 
 /// A `nav_msgs/msg/Odometry`.
 pub fn decode_odometry(data: &[u8], seq: u32) -> std::result::Result<Odometry, String> {
-    let m: Odometry2 = decode_cdr(data, ODOMETRY)?;
-    let full = |(a, b): &Covariance| {
-        let mut c = [0.0; 36];
-        c[..32].copy_from_slice(a);
-        c[32..].copy_from_slice(b);
-        c
-    };
-    let (p, q) = (&m.pose.position, &m.pose.orientation);
-    Ok(Odometry {
-        header: m.header.to_ros(seq),
-        child_frame_id: m.child_frame_id,
-        pose: Pose { position: [p.x, p.y, p.z], orientation: [q.x, q.y, q.z, q.w] },
-        pose_covariance: full(&m.pose_covariance),
-        linear: [m.linear.x, m.linear.y, m.linear.z],
-        angular: [m.angular.x, m.angular.y, m.angular.z],
-        twist_covariance: full(&m.twist_covariance),
-    })
+    decode_cdr::<ros2_msgs::Odometry>(data, ODOMETRY).map(|m| m.to_ros1(seq))
 }
 
 #[cfg(test)]

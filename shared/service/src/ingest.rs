@@ -184,7 +184,7 @@ fn odom_from_ros(o: &RosOdometry, seq: u64, record_ns: u64) -> Odom {
 
 /// A `LaserScan` (ROS1 or ROS 2) as a source scan: DROW ranges and geometry, its stamp, and the
 /// odometry interpolated there.
-fn scan_from_ros(scan: &LaserScan, seq: u64, record_ns: u64, rate_hz: f64, odom: Option<&[Odom]>) -> SourceScan {
+pub(crate) fn scan_from_ros(scan: &LaserScan, seq: u64, record_ns: u64, rate_hz: f64, odom: Option<&[Odom]>) -> SourceScan {
     let stamp_ns = stamp_or(&scan.header, record_ns);
     let time_s = stamp_ns as f64 * 1e-9;
     SourceScan {
@@ -398,7 +398,8 @@ impl ScanSource for SimSource {
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
     /// `sequence` (a DROW-format recording), `bag` (ROS1 bag or rosbag2), `sim` (live simulator),
-    /// `hokuyo` (a live Hokuyo scanner, SCIP 2.0) or `mcap` (a `drow record` recording).
+    /// `hokuyo` (a live Hokuyo scanner, SCIP 2.0), `mcap` (a `drow record` recording) or `ros2` (a
+    /// live ROS 2 topic).
     #[arg(long, value_enum, default_value = "sequence")]
     pub kind: SourceKind,
     /// Sequence prefix (or its `.csv`) or bag file; relative to the working directory.
@@ -418,12 +419,13 @@ pub struct SourceConfig {
     #[serde(default)]
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Bag: the `sensor_msgs/LaserScan` topic. Mcap: the scanner's `/drow/PREFIX/scan` (default:
-    /// the recording's only one).
+    /// Bag and ros2: the `sensor_msgs/LaserScan` topic (ros2 default `/scan`). Mcap: the
+    /// scanner's `/drow/PREFIX/scan` (default: the recording's only one).
     #[serde(default)]
     #[arg(long)]
     pub topic: Option<String>,
-    /// Bag: the `nav_msgs/Odometry` topic (default: the bag's first, if any).
+    /// Bag: the `nav_msgs/Odometry` topic (default: the bag's first, if any). Ros2: the
+    /// `nav_msgs/Odometry` topic (default: none, no odometry).
     #[serde(default)]
     #[arg(long)]
     pub odom_topic: Option<String>,
@@ -467,6 +469,8 @@ pub enum SourceKind {
     Hokuyo,
     /// A drow MCAP recording (`drow record`).
     Mcap,
+    /// A live ROS 2 `sensor_msgs/LaserScan` topic over DDS (no ROS installation needed).
+    Ros2,
 }
 
 impl SourceConfig {
@@ -511,6 +515,12 @@ impl SourceConfig {
             }
             return Ok(());
         }
+        if self.kind == SourceKind::Ros2 {
+            if self.path.is_some() || self.looping || self.speed.is_some() || self.fast {
+                return Err(Error::config(what, "source: a live ros2 topic takes no path, loop, speed or fast"));
+            }
+            return Ok(());
+        }
         if self.kind != SourceKind::Sim && self.path.as_deref().is_none_or(|p| p.as_os_str().is_empty()) {
             return Err(Error::config(what, "source: path = \"...\" is missing"));
         }
@@ -525,7 +535,7 @@ impl SourceConfig {
     /// The pacing it asks for.
     pub fn pacing(&self) -> Pacing {
         // A live scanner paces itself: each scan goes out as it arrives.
-        if self.fast || self.kind == SourceKind::Hokuyo {
+        if self.fast || matches!(self.kind, SourceKind::Hokuyo | SourceKind::Ros2) {
             Pacing::Fast
         } else {
             Pacing::Recorded { speed: self.speed.unwrap_or(1.0) }
@@ -570,6 +580,7 @@ impl SourceConfig {
                 sensor.rate_hz,
             )?),
             SourceKind::Mcap => Box::new(McapSource::open(path()?, self.topic.as_deref())?),
+            SourceKind::Ros2 => Box::new(crate::ros2::Ros2Source::open(self.topic.as_deref().unwrap_or("/scan"), self.odom_topic.as_deref(), sensor.rate_hz)?),
             SourceKind::Sim => {
                 let world = drow_sim::WorldConfig::load(self.world.as_deref().unwrap_or("care-home-aisle"))?;
                 let profile = match &self.profile {

@@ -1,0 +1,268 @@
+//! ROS 2 without a ROS installation, over RustDDS (`ros2-client`): the `ros2` source of
+//! `scan-ingest` (`sensor_msgs/LaserScan`, odometry from `nav_msgs/Odometry`) and the messages of
+//! the `ros2-bridge` service (detections and tracks as `geometry_msgs/PoseArray` and
+//! `vision_msgs/Detection3DArray`: class scores in the hypotheses, track ids in `id`). Frames and
+//! conventions per REP 103 / REP 105: positions in metres, x forward, y left; detections in the
+//! scan's frame, tracks in the odometry frame. The DDS domain is `$ROS_DOMAIN_ID` (0 unset), as
+//! for every ROS 2 node.
+
+use crate::ingest::{scan_from_ros, ScanSource, Skipped, SourceScan};
+use drow_core::dataset::Odom;
+use drow_core::error::{Error, Result};
+use drow_core::pose::pose;
+use drow_io::ros2_msgs::{
+    BoundingBox3D, Detection3D, Detection3DArray, Header, LaserScan, ObjectHypothesis, ObjectHypothesisWithPose, Odometry, Pose, PoseArray,
+    PoseWithCovariance, Time, Vector3,
+};
+use drow_ipc::contract::{DetectionRecord, FrameHeader, TrackedObject};
+use drow_ipc::transport::shutdown_requested;
+use ros2_client::dds::{Context, ContextOptions, Node, Publisher, Subscription};
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// The DDS domain: `$ROS_DOMAIN_ID`, 0 when unset.
+pub fn domain_id() -> Result<u16> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Ok(v) if !v.trim().is_empty() => v
+            .trim()
+            .parse::<u16>()
+            .ok()
+            .filter(|d| *d <= 232)
+            .ok_or_else(|| Error::Invalid(format!("ROS_DOMAIN_ID={v:?}: need a domain 0 to 232"))),
+        _ => Ok(0),
+    }
+}
+
+/// A ROS 2 node named `name` on `$ROS_DOMAIN_ID`.
+pub fn node(name: &str) -> Result<Node> {
+    let domain = domain_id()?;
+    let ctx = Context::with_options(ContextOptions::new().domain_id(domain)).map_err(|e| Error::Invalid(format!("ROS 2 (DDS domain {domain}): {e}")))?;
+    let name = NodeName::new("/", name).map_err(|e| Error::Invalid(format!("ROS 2 node name {name:?}: {e:?}")))?;
+    ctx.new_node(name, NodeOptions::new()).map_err(|e| Error::Invalid(format!("ROS 2 node (DDS domain {domain}): {e:?}")))
+}
+
+/// A topic name as ROS 2 takes it (`/scan`, `/robot/front/scan`; a relative name is in `/`).
+pub fn topic_name(topic: &str) -> Result<Name> {
+    Name::parse(topic).map_err(|e| Error::Invalid(format!("ROS 2 topic {topic:?}: {e:?}")))
+}
+
+/// The sensor-data profile of ROS 2 drivers (best effort, the last 5): a subscriber of it matches
+/// reliable and best-effort publishers alike.
+pub fn sensor_qos() -> QosProfile {
+    QosProfile::subscription_default().reliability_best_effort().history(History::KeepLast { depth: 5 }).durability(Durability::Volatile)
+}
+
+/// Reliable, the last 10: what the bridge publishes with (RViz's and `ros2 topic echo`'s
+/// defaults match it).
+pub fn reliable_qos() -> QosProfile {
+    QosProfile::publisher_default().reliability_reliable(WhenFull::DEFAULT).history(History::KeepLast { depth: 10 }).durability(Durability::Volatile)
+}
+
+fn subscription<M: 'static + for<'de> serde::Deserialize<'de>>(node: &mut Node, topic: &str, package: &str, kind: &str) -> Result<Subscription<M>> {
+    let t = node
+        .create_topic(&topic_name(topic)?, MessageTypeName::new(package, kind), &sensor_qos())
+        .map_err(|e| Error::Invalid(format!("ROS 2 topic {topic} ({package}/{kind}): {e:?}")))?;
+    node.create_subscription::<M>(&t, None).map_err(|e| Error::Invalid(format!("ROS 2 subscription to {topic}: {e:?}")))
+}
+
+/// A publisher of `package/kind` on `topic`.
+pub fn publisher<M: serde::Serialize>(node: &mut Node, topic: &str, package: &str, kind: &str) -> Result<Publisher<M>> {
+    let t = node
+        .create_topic(&topic_name(topic)?, MessageTypeName::new(package, kind), &reliable_qos())
+        .map_err(|e| Error::Invalid(format!("ROS 2 topic {topic} ({package}/{kind}): {e:?}")))?;
+    node.create_publisher::<M>(&t, None).map_err(|e| Error::Invalid(format!("ROS 2 publisher on {topic}: {e:?}")))
+}
+
+/// How long odometry is kept to interpolate scans at.
+const ODOM_WINDOW_S: f64 = 2.0;
+/// Silence after which the source says so (once, until scans come again).
+const SILENCE: Duration = Duration::from_secs(5);
+/// How often an idle source looks for new samples: a scan waits at most this long.
+const POLL: Duration = Duration::from_millis(1);
+
+/// Live `sensor_msgs/LaserScan`s of a ROS 2 topic, each with the robot's pose interpolated from
+/// a `nav_msgs/Odometry` topic when one is named (the last 2 s are kept). ROS 2 headers have no
+/// sequence number: scans are numbered as they arrive.
+pub struct Ros2Source {
+    _node: Node,
+    topic: String,
+    scans: Subscription<LaserScan>,
+    odom_topic: Option<String>,
+    odom: Option<Subscription<Odometry>>,
+    poses: VecDeque<Odom>,
+    rate_hz: f64,
+    seq: u64,
+    last: Instant,
+    said_silent: bool,
+}
+
+impl Ros2Source {
+    /// Subscribes to `topic` (and `odom_topic`) with the sensor-data QoS; `rate_hz` is assumed
+    /// for scans without `scan_time`.
+    pub fn open(topic: &str, odom_topic: Option<&str>, rate_hz: f64) -> Result<Self> {
+        let mut node = node("drow_scan_ingest")?;
+        let scans = subscription::<LaserScan>(&mut node, topic, "sensor_msgs", "LaserScan")?;
+        let odom = odom_topic.map(|t| subscription::<Odometry>(&mut node, t, "nav_msgs", "Odometry")).transpose()?;
+        Ok(Ros2Source {
+            _node: node,
+            topic: topic.to_string(),
+            scans,
+            odom_topic: odom_topic.map(str::to_owned),
+            odom,
+            poses: VecDeque::new(),
+            rate_hz,
+            seq: 0,
+            last: Instant::now(),
+            said_silent: false,
+        })
+    }
+
+    fn take_odometry(&mut self) {
+        let Some(sub) = &self.odom else { return };
+        while let Ok(Some((o, _))) = sub.take() {
+            let o = o.to_ros1(0);
+            let time = o.header.stamp_ns as f64 * 1e-9;
+            self.poses.push_back(Odom { seq: 0, time, pose: pose(o.pose.position[0], o.pose.position[1], o.pose.yaw()) });
+        }
+        let newest = self.poses.back().map_or(0.0, |p| p.time);
+        while self.poses.front().is_some_and(|p| p.time < newest - ODOM_WINDOW_S) {
+            self.poses.pop_front();
+        }
+    }
+}
+
+impl ScanSource for Ros2Source {
+    fn describe(&self) -> String {
+        let odom = self.odom_topic.as_deref().map(|t| format!(", odometry from {t}")).unwrap_or_default();
+        format!("ROS 2 topic {} (DDS domain {}){odom}", self.topic, domain_id().unwrap_or(0))
+    }
+
+    fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>> {
+        loop {
+            if shutdown_requested() {
+                return Ok(None);
+            }
+            self.take_odometry();
+            match self.scans.take() {
+                Ok(Some((scan, _))) => {
+                    let seq = self.seq;
+                    self.seq += 1;
+                    self.last = Instant::now();
+                    if self.said_silent {
+                        tracing::info!("{}: scans again", self.topic);
+                        self.said_silent = false;
+                    }
+                    let poses = self.odom.is_some().then(|| self.poses.make_contiguous() as &[Odom]).filter(|p| !p.is_empty());
+                    if self.odom.is_some() && poses.is_none() {
+                        return Ok(Some(Err(Skipped { reason: format!("{}: scan {seq} before any odometry on {}", self.topic, self.odom_topic.as_deref().unwrap_or("")) })));
+                    }
+                    let stamp = scan.header.stamp.to_ns();
+                    return Ok(Some(Ok(scan_from_ros(&scan.to_ros1(seq as u32), seq, stamp, self.rate_hz, poses))));
+                }
+                Ok(None) => {}
+                Err(e) => return Ok(Some(Err(Skipped { reason: format!("{}: a LaserScan that does not decode: {e:?}", self.topic) }))),
+            }
+            if !self.said_silent && self.last.elapsed() > SILENCE {
+                tracing::warn!(
+                    "{}: no LaserScan for {} s (is the driver running, on DDS domain {} (ROS_DOMAIN_ID)?)",
+                    self.topic,
+                    SILENCE.as_secs(),
+                    domain_id().unwrap_or(0)
+                );
+                self.said_silent = true;
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    fn rewind(&mut self) -> Result<()> {
+        Err(Error::Invalid("a live ROS 2 topic cannot be replayed from the start".into()))
+    }
+}
+
+/// The ROS 2 header of a frame: its sensor stamp, in `frame_id`.
+fn header(h: &FrameHeader, frame_id: &str) -> Header {
+    Header { stamp: Time::from_ns(h.stamp_ns), frame_id: frame_id.to_string() }
+}
+
+/// The class ids of the hypotheses (`vision_msgs` leaves them to the detector).
+pub const CLASS_IDS: [&str; 4] = ["background", "wheelchair", "walker", "person"];
+
+fn hypotheses(probs: &[f32; 4], pose: Pose) -> Vec<ObjectHypothesisWithPose> {
+    // Foreground classes, most likely first (background is `1 - sum` where voting did not
+    // rescale it, and says nothing a consumer needs).
+    let mut order: Vec<usize> = (1..4).collect();
+    order.sort_by(|a, b| probs[*b].total_cmp(&probs[*a]));
+    order
+        .into_iter()
+        .map(|c| ObjectHypothesisWithPose {
+            hypothesis: ObjectHypothesis { class_id: CLASS_IDS[c].to_string(), score: probs[c] as f64 },
+            pose: PoseWithCovariance { pose, ..Default::default() },
+        })
+        .collect()
+}
+
+/// A frame's detections: their positions (PoseArray) and their class scores (Detection3DArray,
+/// a 0.5 m box each, `id` empty), in the scan's frame.
+pub fn detection_messages(h: &FrameHeader, detections: &[DetectionRecord]) -> (PoseArray, Detection3DArray) {
+    let head = header(h, h.frame_id.as_str());
+    let poses: Vec<Pose> = detections.iter().map(|d| Pose::planar(d.x_ros as f64, d.y_ros as f64, 0.0)).collect();
+    let array = Detection3DArray {
+        header: head.clone(),
+        detections: detections
+            .iter()
+            .zip(&poses)
+            .map(|(d, p)| Detection3D {
+                header: head.clone(),
+                results: hypotheses(&d.probs, *p),
+                bbox: BoundingBox3D { center: *p, size: Vector3 { x: 0.5, y: 0.5, z: 1.0 } },
+                id: String::new(),
+            })
+            .collect(),
+    };
+    (PoseArray { header: head, poses }, array)
+}
+
+/// A tracker update's tracks: positions with the heading of their velocity (PoseArray) and
+/// their class scores with the track id in `id` (Detection3DArray), in `odom_frame`.
+pub fn track_messages(h: &FrameHeader, tracks: &[TrackedObject], odom_frame: &str) -> (PoseArray, Detection3DArray) {
+    let head = header(h, odom_frame);
+    let poses: Vec<Pose> = tracks.iter().map(|t| Pose::planar(t.x_odom, t.y_odom, (t.vy_odom as f64).atan2(t.vx_odom as f64))).collect();
+    let array = Detection3DArray {
+        header: head.clone(),
+        detections: tracks
+            .iter()
+            .zip(&poses)
+            .map(|(t, p)| Detection3D {
+                header: head.clone(),
+                results: hypotheses(&t.probs, *p),
+                bbox: BoundingBox3D { center: *p, size: Vector3 { x: 0.6, y: 0.6, z: 1.0 } },
+                id: t.id.to_string(),
+            })
+            .collect(),
+    };
+    (PoseArray { header: head, poses }, array)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topic_names_parse_and_bad_ones_are_refused() {
+        for topic in ["/scan", "/robot/front/scan"] {
+            assert_eq!(topic_name(topic).unwrap().to_string(), topic);
+        }
+        assert!(topic_name("").is_err() && topic_name("/bad name").is_err());
+    }
+
+    #[test]
+    fn hypotheses_are_the_foreground_classes_most_likely_first() {
+        let h = hypotheses(&[0.5, 0.1, 0.3, 0.2], Pose::default());
+        let ids: Vec<&str> = h.iter().map(|o| o.hypothesis.class_id.as_str()).collect();
+        assert_eq!(ids, ["walker", "person", "wheelchair"]);
+        assert!((h[0].hypothesis.score - 0.3).abs() < 1e-6);
+    }
+}
