@@ -11,7 +11,7 @@
 
 use clap::Parser;
 use drow_ipc::transport::{install_signal_handler, shutdown_requested};
-use drow_view::listen::{ListenArgs, Listener};
+use drow_service::listen::{ListenArgs, Listener};
 use drow_view::page::PageServer;
 use drow_view::sinks;
 use std::path::PathBuf;
@@ -36,7 +36,7 @@ struct Args {
 fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     install_signal_handler();
     let ctx = foxglove::Context::new();
-    let mut bridge = args.listen.bridge(&ctx);
+    let mut bridge = drow_view::bridge::Bridge::for_args(&ctx, &args.listen);
     let recording = args.record.as_deref().map(|p| sinks::mcap(&ctx, p)).transpose()?;
     let server = sinks::websocket(&ctx, &args.ws)?;
     let url = sinks::ws_url(&server, &args.ws);
@@ -50,7 +50,7 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     Ok(move || {
         // The channels' context: dropped, it would disconnect them from the sinks.
         let _ctx = ctx;
-        listener.pump(&mut bridge, shutdown_requested);
+        listener.pump(|obs| bridge.log(obs), shutdown_requested);
         listener.stop()?;
         drop(page);
         server.stop().wait_blocking();

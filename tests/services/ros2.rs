@@ -76,3 +76,73 @@ fn laser_scans_from_an_independent_dds_participant_are_published_with_their_odom
         assert!((odom.translation.x - 0.1 * i as f64).abs() < 1e-9 && (h.odom.phi - 0.01 * i as f64).abs() < 1e-9, "scan {i}: {:?}", h.odom);
     }
 }
+
+#[test]
+fn the_bridge_publishes_detections_and_tracks_that_an_independent_participant_reads() {
+    use drow_core::geometry::ros_to_drow;
+    use drow_ipc::contract::{monotonic_ns, DetectionRecord, Detections, FrameHeader, Odometry, SensorGeometry, Stage, TensorShape, TrackedObject, Tracks, TRACK_CONFIRMED};
+    use drow_ipc::transport::{StageNode, TransportOptions};
+    let Some(python) = python() else { return };
+    let prefix = unique_prefix("ros2-out");
+    let domain = domain(&prefix);
+    let topics: Vec<String> = ["dets", "det_array", "tracks", "track_array"].iter().map(|n| ros_topic(&prefix, n)).collect();
+    let mut bridge = Command::new(bin("ros2-bridge"))
+        .args(["--prefix", &prefix, "--detections-topic", &topics[0], "--detection-array-topic", &topics[1], "--tracks-topic", &topics[2], "--track-array-topic", &topics[3]])
+        .env("ROS_DOMAIN_ID", &domain)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let lines = stderr_lines(&mut bridge);
+    let mut listener = peer(&python, &domain, &["listen", "--seconds", "6", "--pose-array", &topics[0], "--detections", &topics[1], "--pose-array", &topics[2], "--detections", &topics[3]]);
+
+    // The set's side: a voting publisher's detections and a tracker's tracks, 40 frames at 20 Hz.
+    let det_node = StageNode::new(Stage::VotingPublisher, &prefix, TransportOptions::default()).unwrap();
+    let track_node = StageNode::new(Stage::Tracker, &prefix, TransportOptions::default()).unwrap();
+    let mut det_out = det_node.output::<Detections>(8).unwrap();
+    let mut track_out = track_node.output::<Tracks>(8).unwrap();
+    let (x, y) = ros_to_drow(2.0, 0.5);
+    let shown = DetectionRecord { flags: drow_ipc::contract::DETECTION_ABOVE_THRESHOLD, ..DetectionRecord::new(x, y, [0.1, 0.05, 0.15, 0.7], 9) };
+    let hidden = DetectionRecord::new(-1.0, 3.0, [0.8, 0.05, 0.05, 0.1], 2);
+    let track = TrackedObject { id: 42, state: TRACK_CONFIRMED, class: 3, x_odom: 5.0, y_odom: -1.0, vx_odom: 0.0, vy_odom: 1.0, probs: [0.1, 0.0, 0.1, 0.8], ..Default::default() };
+    let tentative = TrackedObject { id: 43, x_odom: 1.0, ..Default::default() };
+    std::thread::sleep(Duration::from_millis(1500)); // DDS discovery
+    for frame in 0..40u64 {
+        let mut h = FrameHeader::new(1, frame, frame, 200_000_000_000 + frame * 50_000_000, SensorGeometry::centred(360, 3.2, 20.0, 20.0));
+        h.frame_id = drow_ipc::contract::FrameId::new("front_laser").unwrap();
+        h.odom = Odometry::new(0.0, 0.0, 0.0);
+        h.stages[0].received_ns = monotonic_ns();
+        h.shape = TensorShape::detections(2);
+        det_out.publish_slice(&h, &[shown, hidden]).unwrap();
+        h.shape = TensorShape::detections(2);
+        track_out.publish_slice(&h, &[track, tentative]).unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let status = wait_with_timeout(&mut listener, Duration::from_secs(15)).expect("the listener ends");
+    let out = std::io::read_to_string(listener.stdout.take().unwrap()).unwrap();
+    assert!(status.success(), "ros2_peer.py listen: {}", std::io::read_to_string(listener.stderr.take().unwrap()).unwrap_or_default());
+    signal(bridge.id(), libc::SIGTERM);
+    assert!(wait_with_timeout(&mut bridge, Duration::from_secs(10)).expect("the bridge stops on SIGTERM").success());
+    assert!(wait_for_line(&lines, "ros2-bridge: published", Duration::from_secs(2)).is_some());
+
+    let messages: Vec<serde_json::Value> = out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let of = |topic: &str| messages.iter().filter(|m| m["topic"] == topic).collect::<Vec<_>>();
+    for topic in &topics {
+        assert!(of(topic).len() >= 20, "{topic}: {} of 40 messages", of(topic).len());
+    }
+    // Detections: only the one above the model's threshold, in the scan's frame, at its ROS position.
+    let d = of(&topics[0])[0];
+    assert_eq!(d["frame"], "front_laser");
+    let stamp = d["stamp_ns"].as_u64().unwrap();
+    assert!(stamp >= 200_000_000_000 && (stamp - 200_000_000_000) % 50_000_000 == 0, "the scan's stamp: {stamp}");
+    assert_eq!(d["poses"].as_array().unwrap().len(), 1, "{d}");
+    assert!((d["poses"][0]["x"].as_f64().unwrap() - 2.0).abs() < 1e-6 && (d["poses"][0]["y"].as_f64().unwrap() - 0.5).abs() < 1e-6, "{d}");
+    let a = &of(&topics[1])[0]["detections"][0];
+    assert!((a["scores"]["person"].as_f64().unwrap() - 0.7).abs() < 1e-6 && (a["scores"]["walker"].as_f64().unwrap() - 0.15).abs() < 1e-6, "{a}");
+    // Tracks: the confirmed one, in the odometry frame, heading along its velocity, its id kept.
+    let t = of(&topics[2])[0];
+    assert_eq!((t["frame"].as_str(), t["poses"].as_array().map(Vec::len)), (Some("odom"), Some(1)), "{t}");
+    assert!((t["poses"][0]["x"].as_f64().unwrap() - 5.0).abs() < 1e-9 && (t["poses"][0]["yaw"].as_f64().unwrap() - std::f64::consts::FRAC_PI_2).abs() < 1e-6, "{t}");
+    let ta = &of(&topics[3])[0]["detections"][0];
+    assert_eq!(ta["id"], "42");
+    assert!((ta["scores"]["person"].as_f64().unwrap() - 0.8).abs() < 1e-6, "{ta}");
+}

@@ -76,7 +76,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (collectors, rx) = spawn_collectors(&config.prefix, Mode::Realtime, topics)?;
     let mut viewer = match args.view {
         true => {
-            let listen = drow_view::listen::ListenArgs { prefix: config.prefix.clone(), tracks_prefix: None, mode: Mode::Realtime, mount: None };
+            let listen = drow_service::listen::ListenArgs { prefix: config.prefix.clone(), tracks_prefix: None, mode: Mode::Realtime, mount: None };
             Some(super::view::Viewer::start(&listen, &args.ws, &args.page)?)
         }
         false => None,

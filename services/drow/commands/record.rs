@@ -3,7 +3,7 @@
 //! Python package, by `scan-ingest --kind mcap` (replay) and `drow eval --detections RUN.mcap`.
 
 use drow_ipc::transport::{install_signal_handler, shutdown_requested};
-use drow_view::listen::{ListenArgs, Listener};
+use drow_service::listen::{ListenArgs, Listener};
 use drow_view::sinks;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -32,7 +32,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     install_signal_handler();
     let ctx = foxglove::Context::new();
-    let mut bridge = args.listen.bridge(&ctx);
+    let mut bridge = drow_view::bridge::Bridge::for_args(&ctx, &args.listen);
     let listener = Listener::start(&args.listen.sources())?;
     let recording = sinks::mcap(&ctx, &args.out)?;
     eprintln!("drow record: drow/{}/* -> {}{}", args.listen.prefix, args.out.display(), match (args.until_end, duration) {
@@ -40,7 +40,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (false, None) => " until Ctrl-C",
         (false, Some(_)) => "",
     });
-    let ended = listener.pump_for(&mut bridge, duration, args.until_end, shutdown_requested);
+    let ended = listener.pump_for(|obs| bridge.log(obs), duration, args.until_end, shutdown_requested);
     listener.stop()?;
     sinks::close_mcap(recording, &args.out)?;
     let logged = bridge.logged();

@@ -4,7 +4,7 @@
 //! points it at a viewer that already runs.
 
 use drow_ipc::transport::{install_signal_handler, shutdown_requested, sleep_unless_shutdown};
-use drow_view::listen::{ListenArgs, Listener};
+use drow_service::listen::{ListenArgs, Listener};
 use drow_view::page::PageServer;
 use drow_view::sinks;
 use std::time::Duration;
@@ -55,7 +55,7 @@ impl Viewer {
     /// Starts the WebSocket server on `ws` and the page on `page`.
     pub fn start(listen: &ListenArgs, ws: &str, page: &str) -> anyhow::Result<Self> {
         let ctx = foxglove::Context::new();
-        let bridge = listen.bridge(&ctx);
+        let bridge = drow_view::bridge::Bridge::for_args(&ctx, listen);
         let server = sinks::websocket(&ctx, ws)?;
         let ws_url = sinks::ws_url(&server, ws);
         let page = PageServer::start(page, server.port())?;
@@ -65,7 +65,8 @@ impl Viewer {
     /// Listens to the set and serves until `stop`.
     pub fn run(mut self, stop: impl Fn() -> bool) -> anyhow::Result<()> {
         let listener = Listener::start(&self.listen.sources())?;
-        listener.pump(&mut self.bridge, stop);
+        let bridge = &mut self.bridge;
+        listener.pump(|obs| bridge.log(obs), stop);
         listener.stop()?;
         self.stop();
         Ok(())

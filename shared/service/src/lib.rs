@@ -6,6 +6,7 @@
 pub mod hokuyo;
 pub mod ingest;
 pub mod launch;
+pub mod listen;
 pub mod profile;
 pub mod ros2;
 pub mod stages;

@@ -246,6 +246,88 @@ pub fn track_messages(h: &FrameHeader, tracks: &[TrackedObject], odom_frame: &st
     (PoseArray { header: head, poses }, array)
 }
 
+/// Where the bridge publishes, and what.
+#[derive(Clone, Debug, clap::Args)]
+pub struct BridgeTopics {
+    /// The detections' positions (`geometry_msgs/PoseArray`, in the scan's frame).
+    #[arg(long, default_value = "/drow/detections")]
+    pub detections_topic: String,
+    /// The detections with their class scores (`vision_msgs/Detection3DArray`).
+    #[arg(long, default_value = "/drow/detection_array")]
+    pub detection_array_topic: String,
+    /// The tracks' positions, heading along their velocity (`geometry_msgs/PoseArray`, in the
+    /// fixed frame).
+    #[arg(long, default_value = "/drow/tracks")]
+    pub tracks_topic: String,
+    /// The tracks with their class scores and ids (`vision_msgs/Detection3DArray`, `id` = track id).
+    #[arg(long, default_value = "/drow/track_array")]
+    pub track_array_topic: String,
+    /// The odometry frame of the tracks (REP 105), as the peers' `fixed_frame`; a source without
+    /// odometry puts the tracks in the scan's frame instead.
+    #[arg(long, default_value = "odom")]
+    pub fixed_frame: String,
+    /// Publish every detection and tentative track, not only those that reach the model's
+    /// operating thresholds and the confirmed tracks.
+    #[arg(long)]
+    pub all: bool,
+}
+
+/// The ROS 2 publishers of a set's detections and tracks.
+pub struct Bridge {
+    _node: Node,
+    detections: Publisher<PoseArray>,
+    detection_array: Publisher<Detection3DArray>,
+    tracks: Publisher<PoseArray>,
+    track_array: Publisher<Detection3DArray>,
+    topics: BridgeTopics,
+    /// Frames published: detections, tracks.
+    pub published: (u64, u64),
+}
+
+impl Bridge {
+    /// A node with the four publishers.
+    pub fn open(topics: BridgeTopics) -> Result<Self> {
+        let mut node = node("drow_bridge")?;
+        Ok(Bridge {
+            detections: publisher(&mut node, &topics.detections_topic, "geometry_msgs", "PoseArray")?,
+            detection_array: publisher(&mut node, &topics.detection_array_topic, "vision_msgs", "Detection3DArray")?,
+            tracks: publisher(&mut node, &topics.tracks_topic, "geometry_msgs", "PoseArray")?,
+            track_array: publisher(&mut node, &topics.track_array_topic, "vision_msgs", "Detection3DArray")?,
+            _node: node,
+            topics,
+            published: (0, 0),
+        })
+    }
+
+    /// Publishes what a listener saw (detections and tracks; end-of-stream samples are not sent).
+    pub fn publish(&mut self, obs: &crate::profile::Observation) -> Result<()> {
+        let h = &obs.header;
+        if h.is_end_of_stream() {
+            return Ok(());
+        }
+        let failed = |topic: &str, e: String| Error::Invalid(format!("ROS 2 publish on {topic}: {e}"));
+        match obs.stage {
+            drow_ipc::contract::Stage::VotingPublisher => {
+                let shown: Vec<DetectionRecord> = obs.detections.iter().filter(|d| self.topics.all || d.above_threshold()).copied().collect();
+                let (poses, array) = detection_messages(h, &shown);
+                self.detections.publish(poses).map_err(|e| failed(&self.topics.detections_topic, format!("{e:?}")))?;
+                self.detection_array.publish(array).map_err(|e| failed(&self.topics.detection_array_topic, format!("{e:?}")))?;
+                self.published.0 += 1;
+            }
+            drow_ipc::contract::Stage::Tracker => {
+                let shown: Vec<TrackedObject> = obs.tracks.iter().filter(|t| self.topics.all || t.is_confirmed()).copied().collect();
+                let frame = if h.odom.valid != 0 { self.topics.fixed_frame.as_str() } else { h.frame_id.as_str() };
+                let (poses, array) = track_messages(h, &shown, frame);
+                self.tracks.publish(poses).map_err(|e| failed(&self.topics.tracks_topic, format!("{e:?}")))?;
+                self.track_array.publish(array).map_err(|e| failed(&self.topics.track_array_topic, format!("{e:?}")))?;
+                self.published.1 += 1;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

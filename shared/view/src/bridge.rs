@@ -113,6 +113,12 @@ impl Bridge {
         }
     }
 
+    /// The bridge of what `args` listens to, on `ctx`.
+    pub fn for_args(ctx: &Arc<Context>, args: &drow_service::listen::ListenArgs) -> Self {
+        let s = args.sources();
+        Bridge::new(ctx, &s.prefix, &s.tracks_prefix, args.mount.unwrap_or_else(Pose::identity))
+    }
+
     /// What went out so far.
     pub fn logged(&self) -> Logged {
         self.logged

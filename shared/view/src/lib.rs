@@ -3,9 +3,9 @@
 //! built-in page for machines without Foxglove.
 //!
 //! The `viewer` service, `drow record`, `drow view` and `drow demo --view` are thin shells around
-//! [`listen::Listener`] (the set's topics, as an outside consumer) feeding a [`bridge::Bridge`].
+//! [`drow_service::listen::Listener`] (the set's topics, as an outside consumer) feeding a
+//! [`bridge::Bridge`].
 
 pub mod bridge;
-pub mod listen;
 pub mod page;
 pub mod sinks;

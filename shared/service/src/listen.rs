@@ -1,12 +1,11 @@
-//! Subscribing to what the viewer shows: the scans and detections of a scanner prefix and the
-//! tracks of its tracker's prefix, as an outside consumer of the set (the profiler's collectors:
-//! one thread per topic, so a slow topic holds back no other).
+//! Subscribing to a set's results from outside it: the scans and detections of a scanner prefix
+//! and the tracks of its tracker's prefix (the profiler's collectors: one thread per topic, so a
+//! slow topic holds back no other). The viewer, `drow record` and the ROS 2 bridge listen so.
 
-use crate::bridge::Bridge;
+use crate::profile::{spawn_collectors, Collectors, Observation};
 use crossbeam::channel::{Receiver, Select};
 use drow_core::error::Result;
 use drow_ipc::contract::{Mode, Stage};
-use drow_service::profile::{spawn_collectors, Collectors, Observation};
 use std::time::{Duration, Instant};
 
 /// What to listen to.
@@ -30,7 +29,13 @@ pub struct Listener {
 impl Listener {
     /// Subscribes to the scans, detections and tracks of `sources`.
     pub fn start(sources: &Sources) -> Result<Self> {
-        let mut groups = vec![(sources.prefix.as_str(), vec![Stage::ScanIngest, Stage::VotingPublisher])];
+        Self::start_with(sources, &[Stage::ScanIngest, Stage::VotingPublisher])
+    }
+
+    /// Subscribes to `scanner_topics` of the scanner's prefix (published by those stages) and to
+    /// the tracks of `sources`.
+    pub fn start_with(sources: &Sources, scanner_topics: &[Stage]) -> Result<Self> {
+        let mut groups = vec![(sources.prefix.as_str(), scanner_topics.to_vec())];
         if sources.tracks_prefix == sources.prefix {
             groups[0].1.push(Stage::Tracker);
         } else {
@@ -57,14 +62,15 @@ impl Listener {
         op.recv(&self.receivers[index]).ok()
     }
 
-    /// Feeds `bridge` until `stop` says so (checked at least every 50 ms).
-    pub fn pump(&self, bridge: &mut Bridge, stop: impl Fn() -> bool) {
-        self.pump_for(bridge, None, false, stop);
+    /// Hands every observation to `sink` until `stop` says so (checked at least every 50 ms).
+    pub fn pump(&self, sink: impl FnMut(&Observation), stop: impl Fn() -> bool) {
+        self.pump_for(sink, None, false, stop);
     }
 
-    /// Feeds `bridge` for `duration` (or until `stop`); with `until_end`, only until every topic
-    /// listened to has ended its stream (a lossless replay's end). True if that end came.
-    pub fn pump_for(&self, bridge: &mut Bridge, duration: Option<Duration>, until_end: bool, stop: impl Fn() -> bool) -> bool {
+    /// Hands every observation to `sink` for `duration` (or until `stop`); with `until_end`, only
+    /// until every topic listened to has ended its stream (a lossless replay's end). True if
+    /// that end came.
+    pub fn pump_for(&self, mut sink: impl FnMut(&Observation), duration: Option<Duration>, until_end: bool, stop: impl Fn() -> bool) -> bool {
         let end = duration.map(|d| Instant::now() + d);
         let mut ended = std::collections::HashSet::new();
         while !stop() && end.is_none_or(|e| Instant::now() < e) {
@@ -75,7 +81,7 @@ impl Listener {
                     return true;
                 }
             }
-            bridge.log(&obs);
+            sink(&obs);
         }
         false
     }
@@ -93,7 +99,7 @@ impl Listener {
     }
 }
 
-/// The options every viewer command shares: what to listen to and where the scanner sits.
+/// The options every outside listener shares: what to listen to and where the scanner sits.
 #[derive(Clone, Debug, clap::Args)]
 pub struct ListenArgs {
     /// The scanner's service prefix (drow/<prefix>/scans, .../detections).
@@ -107,7 +113,7 @@ pub struct ListenArgs {
     pub mode: Mode,
     /// Where the scanner sits on the robot (base_link), X,Y,YAW in metres and radians, for the
     /// transforms [default: 0,0,0].
-    #[arg(long, value_name = "X,Y,YAW", value_parser = drow_service::stages::tracking::parse_mount)]
+    #[arg(long, value_name = "X,Y,YAW", value_parser = crate::stages::tracking::parse_mount)]
     pub mount: Option<drow_core::pose::Pose>,
 }
 
@@ -117,9 +123,4 @@ impl ListenArgs {
         Sources { prefix: self.prefix.clone(), tracks_prefix: self.tracks_prefix.clone().unwrap_or_else(|| self.prefix.clone()), mode: self.mode }
     }
 
-    /// A bridge of these topics on `ctx`.
-    pub fn bridge(&self, ctx: &std::sync::Arc<foxglove::Context>) -> Bridge {
-        let s = self.sources();
-        Bridge::new(ctx, &s.prefix, &s.tracks_prefix, self.mount.unwrap_or_else(drow_core::pose::Pose::identity))
-    }
 }
