@@ -100,14 +100,18 @@ fn a_stage_that_is_not_built_is_named_before_anything_starts() {
 
 #[test]
 fn shipped_configs_parse_and_name_their_stages() {
-    for name in ["drow-s300", "hokuyo-leigh", "hokuyo-ethernet", "rosbag2"] {
+    for name in ["drow-s300", "hokuyo-leigh", "hokuyo-ethernet", "rosbag2", "ros2"] {
         let path = std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/config/launch")).join(format!("{name}.toml"));
         let c = drow_service::launch::LaunchConfig::load(&path).unwrap();
         let bins: Vec<&str> = c.stages.iter().map(|s| s.binary.as_str()).collect();
         assert_eq!(bins[..5], ["scan-ingest", "cutout-builder", "inference-worker", "voting-publisher", "tracker"], "{name}");
-        // The robot's live config also runs the viewer; the others have it commented out.
-        let viewer: &[&str] = if name == "hokuyo-ethernet" { &["viewer"] } else { &[] };
-        assert_eq!(bins[5..], *viewer, "{name}");
+        // The robot's live configs also run the viewer or the ROS 2 bridge.
+        let extra: &[&str] = match name {
+            "hokuyo-ethernet" => &["viewer"],
+            "ros2" => &["ros2-bridge"],
+            _ => &[],
+        };
+        assert_eq!(bins[5..], *extra, "{name}");
         let out = Command::new(bin("drow"))
             .args(["launch", "--dry-run", "--config", path.to_str().unwrap()])
             .output()

@@ -146,3 +146,38 @@ fn the_bridge_publishes_detections_and_tracks_that_an_independent_participant_re
     assert_eq!(ta["id"], "42");
     assert!((ta["scores"]["person"].as_f64().unwrap() - 0.8).abs() < 1e-6, "{ta}");
 }
+
+#[test]
+fn the_shipped_ros2_set_turns_a_participants_scans_into_detections_it_reads_back() {
+    let Some(python) = python() else { return };
+    if model_path().is_none() {
+        return;
+    }
+    let domain = domain("ros2-round-trip");
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/config/launch/ros2.toml");
+    // The shipped config as it is (prefix ros2, /scan, /odom, the bridge's /drow/* topics), on a
+    // domain of its own.
+    let set = Command::new(bin("drow")).args(["launch", "--config", config]).env("ROS_DOMAIN_ID", &domain).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let mut set = KillOnDrop(set);
+    let mut listener = peer(&python, &domain, &["listen", "--seconds", "12", "--pose-array", "/drow/detections", "--detections", "/drow/detection_array"]);
+    std::thread::sleep(Duration::from_secs(2)); // the set starts and discovers
+    let mut sender = peer(&python, &domain, &["scans", "--topic", "/scan", "--odom-topic", "/odom", "--count", "100", "--rate", "12.5", "--beams", "450"]);
+    assert!(wait_with_timeout(&mut sender, Duration::from_secs(20)).expect("the peer finishes").success());
+    let status = wait_with_timeout(&mut listener, Duration::from_secs(20)).expect("the listener ends");
+    let out = std::io::read_to_string(listener.stdout.take().unwrap()).unwrap();
+    assert!(status.success());
+    signal(set.0.id(), libc::SIGTERM);
+    assert!(wait_with_timeout(&mut set.0, Duration::from_secs(15)).expect("the set stops on SIGTERM").success());
+
+    // One detections message per scan the set kept up with (a real-time set drops what it cannot
+    // keep up with), each at the stamp of a scan the peer sent, in the scan's frame.
+    let messages: Vec<serde_json::Value> = out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let poses: Vec<&serde_json::Value> = messages.iter().filter(|m| m["topic"] == "/drow/detections").collect();
+    assert!(poses.len() >= 10, "{} detection frames for 100 scans", poses.len());
+    for m in &poses {
+        let stamp = m["stamp_ns"].as_u64().unwrap();
+        assert!(stamp >= 100_000_000_000 && (stamp - 100_000_000_000) % 80_000_000 == 0, "a sent scan's stamp: {stamp}");
+        assert_eq!(m["frame"], "laser");
+    }
+    assert!(messages.iter().any(|m| m["topic"] == "/drow/detection_array"));
+}
