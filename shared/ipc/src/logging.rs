@@ -1,9 +1,10 @@
 //! The one logging setup of every DROW binary: `tracing` to stderr, filtered by `DROW_LOG`
 //! (same syntax as `RUST_LOG`, e.g. `DROW_LOG=debug` or `DROW_LOG=info,drow_service::stages=debug`),
-//! default `info,ort=warn` (ONNX Runtime's session chatter stays quiet).
+//! default `info,ort=warn,rustdds=warn,ros2_client=warn` (ONNX Runtime's session and DDS's
+//! discovery chatter stay quiet).
 
 /// Default filter when `DROW_LOG` is unset or invalid.
-pub const DEFAULT_FILTER: &str = "info,ort=warn";
+pub const DEFAULT_FILTER: &str = "info,ort=warn,rustdds=warn,ros2_client=warn";
 
 /// Installs the stderr subscriber. Calling it twice (e.g. from tests) is harmless.
 pub fn init() {

@@ -86,7 +86,6 @@ const POLL: Duration = Duration::from_millis(1);
 /// a `nav_msgs/Odometry` topic when one is named (the last 2 s are kept). ROS 2 headers have no
 /// sequence number: scans are numbered as they arrive.
 pub struct Ros2Source {
-    _node: Node,
     topic: String,
     scans: Subscription<LaserScan>,
     odom_topic: Option<String>,
@@ -96,6 +95,8 @@ pub struct Ros2Source {
     seq: u64,
     last: Instant,
     said_silent: bool,
+    /// Dropped last: its entities leave the node first.
+    _node: Node,
 }
 
 impl Ros2Source {
@@ -106,7 +107,6 @@ impl Ros2Source {
         let scans = subscription::<LaserScan>(&mut node, topic, "sensor_msgs", "LaserScan")?;
         let odom = odom_topic.map(|t| subscription::<Odometry>(&mut node, t, "nav_msgs", "Odometry")).transpose()?;
         Ok(Ros2Source {
-            _node: node,
             topic: topic.to_string(),
             scans,
             odom_topic: odom_topic.map(str::to_owned),
@@ -116,6 +116,7 @@ impl Ros2Source {
             seq: 0,
             last: Instant::now(),
             said_silent: false,
+            _node: node,
         })
     }
 
@@ -274,7 +275,6 @@ pub struct BridgeTopics {
 
 /// The ROS 2 publishers of a set's detections and tracks.
 pub struct Bridge {
-    _node: Node,
     detections: Publisher<PoseArray>,
     detection_array: Publisher<Detection3DArray>,
     tracks: Publisher<PoseArray>,
@@ -282,6 +282,8 @@ pub struct Bridge {
     topics: BridgeTopics,
     /// Frames published: detections, tracks.
     pub published: (u64, u64),
+    /// Dropped last: its entities leave the node first.
+    _node: Node,
 }
 
 impl Bridge {
