@@ -65,6 +65,17 @@ fn ros2_bags_in_mcap_and_sqlite3_replay_exactly_what_was_written() {
             let o = h.odom;
             assert!(o.valid == 1 && (o.x - pose[0]).abs() < 1e-9 && (o.y - pose[1]).abs() < 1e-9 && (o.phi - pose[2]).abs() < 1e-9, "{storage}: odometry {o:?} vs {pose:?}");
         }
+        // `drow detect` reads the same bag as a sequence, every scan with its odometry.
+        let Some(model) = model_path() else { continue };
+        let out = dir.path().join(format!("{storage}.jsonl"));
+        let run = Command::new(bin("drow"))
+            .args(["detect", "--model", model.to_str().unwrap(), "--data", bag.to_str().unwrap(), "--topic", "/scan", "--out", out.to_str().unwrap(), "--threads", "1"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert!(run.status.success(), "drow detect on a rosbag2: {err}");
+        assert!(err.contains(&format!("{} scans of", scans.len())) && err.contains("with odometry"), "{err}");
+        assert!(err.contains(&format!("on {} frames", scans.len())), "every frame of a recording: {err}");
     }
 }
 

@@ -2,7 +2,8 @@
 //! `@foxglove/ws-protocol`, in Node) subscribes to `drow demo --view` and decodes every channel
 //! with the schemas the server advertised; `drow view`'s page loads in headless Chromium and
 //! draws the scan (the screenshot's pixels say so); `drow record` of a lossless replay holds
-//! every frame, reads back in the `mcap` Python package and in `drow` (replay, `drow eval`)
+//! every frame, reads back in the `mcap` Python package and in `drow` (replay, `drow eval`,
+//! `drow detect`)
 //! exactly as the set published it.
 
 use crate::common::*;
@@ -274,6 +275,18 @@ fn a_recording_of_a_lossless_replay_reads_back_in_python_and_in_drow_as_the_set_
     let (_, records, _) = drow_io::recording::read_detections(&mcap, None).unwrap();
     let jsonl = drow_core::detections::read_jsonl(&dets).unwrap();
     assert_eq!(records.iter().map(|r| r.detections.len()).sum::<usize>(), jsonl.len());
+
+    // `drow detect` reads the recording as a sequence and finds what the set found.
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/drow3-t1-int8.onnx");
+    let offline = dir.path().join("offline.jsonl");
+    let run = Command::new(bin("drow"))
+        .args(["detect", "--model", model.to_str().unwrap(), "--data", mcap.to_str().unwrap(), "--out", offline.to_str().unwrap(), "--threads", "1"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "drow detect on a recording: {}", String::from_utf8_lossy(&run.stderr));
+    let key = |d: &drow_core::detections::Detection| (d.seq, d.x.to_bits(), d.y.to_bits(), d.probs.map(f64::to_bits));
+    let offline = drow_core::detections::read_jsonl(&offline).unwrap();
+    assert_eq!(offline.iter().map(key).collect::<Vec<_>>(), jsonl.iter().map(key).collect::<Vec<_>>(), "the set's detections, bit for bit");
 
     // An independent reader: the `mcap` Python package.
     let Some(python) = venv_python().filter(|p| Command::new(p).args(["-c", "import mcap"]).output().is_ok_and(|o| o.status.success())) else {

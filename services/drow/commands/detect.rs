@@ -18,9 +18,17 @@ pub struct Args {
     /// Model file (.onnx) or the name of a shipped model (e.g. drow3-t1).
     #[arg(long, value_name = "M.onnx")]
     model: String,
-    /// Sequence prefixes or dataset directories.
+    /// Sequence prefixes or dataset directories; or recordings: ROS1 bags, rosbag2 (directory,
+    /// `.mcap`, `.db3`) with --topic, `drow record` MCAP files (every frame of a recording is
+    /// detected: it has no labels).
     #[arg(long, value_name = "PREFIX_OR_DIR", num_args = 1.., required = true)]
     data: Vec<PathBuf>,
+    /// A bag's `sensor_msgs/LaserScan` topic.
+    #[arg(long)]
+    topic: Option<String>,
+    /// A bag's `nav_msgs/Odometry` topic [default: its first].
+    #[arg(long)]
+    odom_topic: Option<String>,
     /// Output JSON-lines file (`-` for stdout).
     #[arg(long, value_name = "DETS.jsonl")]
     out: PathBuf,
@@ -47,7 +55,14 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
-    let sequences = load_sequences(&args.data, sensor.as_ref())?;
+    let (recordings, datasets): (Vec<PathBuf>, Vec<PathBuf>) = args.data.iter().cloned().partition(|p| drow_service::ingest::is_recording(p));
+    let mut sequences = if datasets.is_empty() { Vec::new() } else { load_sequences(&datasets, sensor.as_ref())? };
+    let assumed = sensor.clone().unwrap_or_else(SensorProfile::drow_s300);
+    for path in &recordings {
+        let seq = drow_service::ingest::sequence_of_recording(path, args.topic.as_deref(), args.odom_topic.as_deref(), &assumed)?;
+        eprintln!("drow detect: {}: {} scans of {} beams{}", path.display(), seq.scans.len(), seq.sensor.n_beams, if seq.odom.is_some() { ", with odometry" } else { "" });
+        sequences.push(seq);
+    }
     let opts = RuntimeOptions { threads: args.threads, device: args.device, ..Default::default() };
     let model = DrowModel::load(&resolve_model_path(&args.model), &opts)?;
     let voting = args.voting.as_deref().map(VotingParams::load).transpose()?;
@@ -65,7 +80,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (mut frames, mut total) = (0usize, 0usize);
     let start = Instant::now();
     for seq in &sequences {
-        let mut rows: Vec<usize> = if args.all_frames { (0..seq.scans.len()).collect() } else { seq.labelled_rows() };
+        let every = args.all_frames || seq.labels.is_empty() && recordings.iter().any(|r| *r == seq.prefix);
+        let mut rows: Vec<usize> = if every { (0..seq.scans.len()).collect() } else { seq.labelled_rows() };
         if let Some(range) = &args.rows {
             rows.retain(|r| range.contains(r));
         }

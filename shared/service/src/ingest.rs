@@ -601,6 +601,60 @@ impl SourceConfig {
     }
 }
 
+/// True for what `drow detect` reads as a recording rather than a DROW sequence: a ROS1 bag, a
+/// rosbag2 (directory, `.mcap`, `.db3`) or a `drow record` MCAP file.
+pub fn is_recording(path: &Path) -> bool {
+    matches!(path.extension().and_then(|e| e.to_str()), Some("bag" | "mcap" | "db3")) || (path.is_dir() && drow_io::rosbag2::is_rosbag2(path))
+}
+
+/// A whole recording read into a sequence without labels, for the offline tools: a bag's
+/// `topic` (ROS1 or rosbag2, odometry from `odom_topic` or the bag's first), or, with no topic,
+/// a `drow record` MCAP file. Scans a source skips are left out (with a warning); the sequence
+/// has odometry when every scan had it.
+pub fn sequence_of_recording(path: &Path, topic: Option<&str>, odom_topic: Option<&str>, sensor: &SensorProfile) -> Result<Sequence> {
+    let is_mcap = path.extension().is_some_and(|e| e == "mcap");
+    let kind = if topic.is_none() && is_mcap { SourceKind::Mcap } else { SourceKind::Bag };
+    if kind == SourceKind::Bag && topic.is_none() {
+        return Err(Error::Invalid(format!("{}: a bag needs --topic (its sensor_msgs/LaserScan topic)", path.display())));
+    }
+    let config = SourceConfig {
+        kind,
+        path: Some(path.to_path_buf()),
+        world: None,
+        profile: None,
+        seed: None,
+        topic: topic.map(str::to_owned),
+        odom_topic: odom_topic.map(str::to_owned),
+        speed: None,
+        fast: true,
+        looping: false,
+        address: None,
+        serial: None,
+        baud: None,
+    };
+    config.validate(path)?;
+    let mut source = config.open(sensor)?;
+    let (mut scans, mut odom, mut geometry) = (Vec::new(), Vec::new(), None);
+    while let Some(next) = source.next_scan()? {
+        let scan = match next {
+            Ok(s) => s,
+            Err(skipped) => {
+                tracing::warn!("{}: skipped: {}", path.display(), skipped.reason);
+                continue;
+            }
+        };
+        if let Some(pose) = scan.odom {
+            odom.push(Odom { seq: scan.seq, time: scan.time_s, pose });
+        }
+        geometry.get_or_insert(scan.geometry);
+        scans.push(drow_core::dataset::Scan { seq: scan.seq, time: scan.time_s, ranges: scan.ranges });
+    }
+    let geometry = geometry.ok_or_else(|| Error::Invalid(format!("{}: no scan in {}", path.display(), source.describe())))?;
+    let name = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let odom = (odom.len() == scans.len()).then_some(odom);
+    Ok(Sequence { sensor: geometry.to_profile(&name), name, prefix: path.to_path_buf(), scans, labels: Default::default(), odom })
+}
+
 /// How fast a recording is replayed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Pacing {

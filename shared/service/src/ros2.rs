@@ -205,46 +205,29 @@ fn hypotheses(probs: &[f32; 4], pose: Pose) -> Vec<ObjectHypothesisWithPose> {
         .collect()
 }
 
+/// The PoseArray and the Detection3DArray of `items` (pose, class distribution, id), each in a
+/// box of `size`.
+fn messages(head: Header, items: impl Iterator<Item = (Pose, [f32; 4], String)>, size: Vector3) -> (PoseArray, Detection3DArray) {
+    let (mut poses, mut detections) = (Vec::new(), Vec::new());
+    for (pose, probs, id) in items {
+        poses.push(pose);
+        detections.push(Detection3D { header: head.clone(), results: hypotheses(&probs, pose), bbox: BoundingBox3D { center: pose, size }, id });
+    }
+    (PoseArray { header: head.clone(), poses }, Detection3DArray { header: head, detections })
+}
+
 /// A frame's detections: their positions (PoseArray) and their class scores (Detection3DArray,
 /// a 0.5 m box each, `id` empty), in the scan's frame.
 pub fn detection_messages(h: &FrameHeader, detections: &[DetectionRecord]) -> (PoseArray, Detection3DArray) {
-    let head = header(h, h.frame_id.as_str());
-    let poses: Vec<Pose> = detections.iter().map(|d| Pose::planar(d.x_ros as f64, d.y_ros as f64, 0.0)).collect();
-    let array = Detection3DArray {
-        header: head.clone(),
-        detections: detections
-            .iter()
-            .zip(&poses)
-            .map(|(d, p)| Detection3D {
-                header: head.clone(),
-                results: hypotheses(&d.probs, *p),
-                bbox: BoundingBox3D { center: *p, size: Vector3 { x: 0.5, y: 0.5, z: 1.0 } },
-                id: String::new(),
-            })
-            .collect(),
-    };
-    (PoseArray { header: head, poses }, array)
+    let items = detections.iter().map(|d| (Pose::planar(d.x_ros as f64, d.y_ros as f64, 0.0), d.probs, String::new()));
+    messages(header(h, h.frame_id.as_str()), items, Vector3 { x: 0.5, y: 0.5, z: 1.0 })
 }
 
 /// A tracker update's tracks: positions with the heading of their velocity (PoseArray) and
 /// their class scores with the track id in `id` (Detection3DArray), in `odom_frame`.
 pub fn track_messages(h: &FrameHeader, tracks: &[TrackedObject], odom_frame: &str) -> (PoseArray, Detection3DArray) {
-    let head = header(h, odom_frame);
-    let poses: Vec<Pose> = tracks.iter().map(|t| Pose::planar(t.x_odom, t.y_odom, (t.vy_odom as f64).atan2(t.vx_odom as f64))).collect();
-    let array = Detection3DArray {
-        header: head.clone(),
-        detections: tracks
-            .iter()
-            .zip(&poses)
-            .map(|(t, p)| Detection3D {
-                header: head.clone(),
-                results: hypotheses(&t.probs, *p),
-                bbox: BoundingBox3D { center: *p, size: Vector3 { x: 0.6, y: 0.6, z: 1.0 } },
-                id: t.id.to_string(),
-            })
-            .collect(),
-    };
-    (PoseArray { header: head, poses }, array)
+    let items = tracks.iter().map(|t| (Pose::planar(t.x_odom, t.y_odom, (t.vy_odom as f64).atan2(t.vx_odom as f64)), t.probs, t.id.to_string()));
+    messages(header(h, odom_frame), items, Vector3 { x: 0.6, y: 0.6, z: 1.0 })
 }
 
 /// Where the bridge publishes, and what.
