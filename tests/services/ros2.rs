@@ -36,6 +36,12 @@ pub fn peer(python: &PathBuf, domain: &str, args: &[&str]) -> Child {
     Command::new(python).arg(PEER).args(args).env("ROS_DOMAIN_ID", domain).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
 }
 
+/// The peer's stdout, read as it comes (a full pipe would stop a listener that prints a lot).
+pub fn read_out(child: &mut Child) -> std::thread::JoinHandle<String> {
+    let out = child.stdout.take().unwrap();
+    std::thread::spawn(move || std::io::read_to_string(out).unwrap_or_default())
+}
+
 #[test]
 fn laser_scans_from_an_independent_dds_participant_are_published_with_their_odometry() {
     let Some(python) = python() else { return };
@@ -85,15 +91,21 @@ fn the_bridge_publishes_detections_and_tracks_that_an_independent_participant_re
     let Some(python) = python() else { return };
     let prefix = unique_prefix("ros2-out");
     let domain = domain(&prefix);
-    let topics: Vec<String> = ["dets", "det_array", "tracks", "track_array"].iter().map(|n| ros_topic(&prefix, n)).collect();
+    let topics: Vec<String> = ["dets", "det_array", "tracks", "track_array", "det_markers", "track_markers"].iter().map(|n| ros_topic(&prefix, n)).collect();
     let mut bridge = Command::new(bin("ros2-bridge"))
         .args(["--prefix", &prefix, "--detections-topic", &topics[0], "--detection-array-topic", &topics[1], "--tracks-topic", &topics[2], "--track-array-topic", &topics[3]])
+        .args(["--detection-markers-topic", &topics[4], "--track-markers-topic", &topics[5]])
         .env("ROS_DOMAIN_ID", &domain)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let lines = stderr_lines(&mut bridge);
-    let mut listener = peer(&python, &domain, &["listen", "--seconds", "6", "--pose-array", &topics[0], "--detections", &topics[1], "--pose-array", &topics[2], "--detections", &topics[3]]);
+    let mut listener = peer(
+        &python,
+        &domain,
+        &["listen", "--seconds", "6", "--pose-array", &topics[0], "--detections", &topics[1], "--pose-array", &topics[2], "--detections", &topics[3], "--markers", &topics[4], "--markers", &topics[5]],
+    );
+    let listened = read_out(&mut listener);
 
     // The set's side: a voting publisher's detections and a tracker's tracks, 40 frames at 20 Hz.
     let det_node = StageNode::new(Stage::VotingPublisher, &prefix, TransportOptions::default()).unwrap();
@@ -118,7 +130,7 @@ fn the_bridge_publishes_detections_and_tracks_that_an_independent_participant_re
         std::thread::sleep(Duration::from_millis(50));
     }
     let status = wait_with_timeout(&mut listener, Duration::from_secs(15)).expect("the listener ends");
-    let out = std::io::read_to_string(listener.stdout.take().unwrap()).unwrap();
+    let out = listened.join().unwrap();
     assert!(status.success(), "ros2_peer.py listen: {}", std::io::read_to_string(listener.stderr.take().unwrap()).unwrap_or_default());
     signal(bridge.id(), libc::SIGTERM);
     assert!(wait_with_timeout(&mut bridge, Duration::from_secs(10)).expect("the bridge stops on SIGTERM").success());
@@ -145,6 +157,16 @@ fn the_bridge_publishes_detections_and_tracks_that_an_independent_participant_re
     let ta = &of(&topics[3])[0]["detections"][0];
     assert_eq!(ta["id"], "42");
     assert!((ta["scores"]["person"].as_f64().unwrap() - 0.8).abs() < 1e-6, "{ta}");
+    // Markers: each frame clears the last, then a cylinder and a label per object (and an arrow
+    // for a moving track), in their frames.
+    let dm = &of(&topics[4])[0]["markers"];
+    let kinds: Vec<(i64, i64)> = dm.as_array().unwrap().iter().map(|m| (m["type"].as_i64().unwrap(), m["action"].as_i64().unwrap())).collect();
+    assert_eq!(kinds, [(0, 3), (3, 0), (9, 0)], "DELETEALL, cylinder, text: {dm}");
+    assert_eq!((dm[1]["frame"].as_str(), dm[2]["text"].as_str()), (Some("front_laser"), Some("person 0.70")), "{dm}");
+    assert!((dm[1]["position"]["x"].as_f64().unwrap() - 2.0).abs() < 1e-6);
+    let tm = &of(&topics[5])[0]["markers"];
+    assert_eq!(tm.as_array().unwrap().len(), 4, "DELETEALL, cylinder, text, arrow: {tm}");
+    assert_eq!((tm[2]["text"].as_str(), tm[3]["type"].as_i64(), tm[1]["frame"].as_str()), (Some("#42 person 1.0 m/s"), Some(0), Some("odom")), "{tm}");
 }
 
 #[test]
@@ -160,11 +182,12 @@ fn the_shipped_ros2_set_turns_a_participants_scans_into_detections_it_reads_back
     let set = Command::new(bin("drow")).args(["launch", "--config", config]).env("ROS_DOMAIN_ID", &domain).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let mut set = KillOnDrop(set);
     let mut listener = peer(&python, &domain, &["listen", "--seconds", "12", "--pose-array", "/drow/detections", "--detections", "/drow/detection_array"]);
+    let listened = read_out(&mut listener);
     std::thread::sleep(Duration::from_secs(2)); // the set starts and discovers
     let mut sender = peer(&python, &domain, &["scans", "--topic", "/scan", "--odom-topic", "/odom", "--count", "100", "--rate", "12.5", "--beams", "450"]);
     assert!(wait_with_timeout(&mut sender, Duration::from_secs(20)).expect("the peer finishes").success());
     let status = wait_with_timeout(&mut listener, Duration::from_secs(20)).expect("the listener ends");
-    let out = std::io::read_to_string(listener.stdout.take().unwrap()).unwrap();
+    let out = listened.join().unwrap();
     assert!(status.success());
     signal(set.0.id(), libc::SIGTERM);
     assert!(wait_with_timeout(&mut set.0, Duration::from_secs(15)).expect("the set stops on SIGTERM").success());

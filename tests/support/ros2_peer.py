@@ -6,9 +6,9 @@ from their .msg files. No ROS installation.
         publishes LaserScans (ranges 1 + i/100 + b/1000 for scan i, beam b; stamp 100 s + i/rate)
         and, with --odom-topic, an Odometry at each scan's stamp (x = 0.1 i, y = -0.05 i,
         yaw 0.01 i) just before it.
-    python ros2_peer.py listen --seconds 5 --pose-array /a --detections /b [--pose-array /c ...]
-        subscribes and prints one JSON line per message received: topic, frame, stamp, poses or
-        detections (position, class scores, id).
+    python ros2_peer.py listen --seconds 5 --pose-array /a --detections /b --markers /m [...]
+        subscribes and prints one JSON line per message received: topic, frame, stamp, poses,
+        detections (position, class scores, id) or markers (namespace, id, type, action, text).
 
 The domain is $ROS_DOMAIN_ID (0 unset), as for ROS 2 nodes.
 """
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint32
+from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint8, uint32
 import cyclonedds.idl.annotations as annotate
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
@@ -165,6 +165,75 @@ class Detection3DArray(IdlStruct, typename="vision_msgs::msg::dds_::Detection3DA
     detections: sequence[Detection3D]
 
 
+@dataclass
+@annotate.final
+class Duration(IdlStruct, typename="builtin_interfaces::msg::dds_::Duration_"):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+@annotate.final
+class ColorRGBA(IdlStruct, typename="std_msgs::msg::dds_::ColorRGBA_"):
+    r: float32
+    g: float32
+    b: float32
+    a: float32
+
+
+@dataclass
+@annotate.final
+class CompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedImage_"):
+    header: Header
+    format: str
+    data: sequence[uint8]
+
+
+@dataclass
+@annotate.final
+class UVCoordinate(IdlStruct, typename="visualization_msgs::msg::dds_::UVCoordinate_"):
+    u: float32
+    v: float32
+
+
+@dataclass
+@annotate.final
+class MeshFile(IdlStruct, typename="visualization_msgs::msg::dds_::MeshFile_"):
+    filename: str
+    data: sequence[uint8]
+
+
+# visualization_msgs/msg/Marker as Iron and later (Jazzy) declare it.
+@dataclass
+@annotate.final
+class Marker(IdlStruct, typename="visualization_msgs::msg::dds_::Marker_"):
+    header: Header
+    ns: str
+    id: int32
+    type: int32
+    action: int32
+    pose: Pose
+    scale: Vector3
+    color: ColorRGBA
+    lifetime: Duration
+    frame_locked: bool
+    points: sequence[Point]
+    colors: sequence[ColorRGBA]
+    texture_resource: str
+    texture: CompressedImage
+    uv_coordinates: sequence[UVCoordinate]
+    text: str
+    mesh_resource: str
+    mesh_file: MeshFile
+    mesh_use_embedded_materials: bool
+
+
+@dataclass
+@annotate.final
+class MarkerArray(IdlStruct, typename="visualization_msgs::msg::dds_::MarkerArray_"):
+    markers: sequence[Marker]
+
+
 def dds_topic(name):
     """ROS 2's DDS name of a topic: rt/ before the name without its leading slash."""
     return "rt/" + name.lstrip("/")
@@ -214,12 +283,25 @@ def listen(args):
         readers.append((name, "pose_array", DataReader(dp, Topic(dp, dds_topic(name), PoseArray))))
     for name in args.detections:
         readers.append((name, "detections", DataReader(dp, Topic(dp, dds_topic(name), Detection3DArray))))
+    for name in args.markers:
+        readers.append((name, "markers", DataReader(dp, Topic(dp, dds_topic(name), MarkerArray))))
     end = time.time() + args.seconds
     while time.time() < end:
         got = False
         for name, kind, reader in readers:
             for m in reader.take(N=50):
                 got = True
+                if kind == "markers":
+                    out = {
+                        "topic": name,
+                        "markers": [
+                            {"ns": k.ns, "id": k.id, "type": k.type, "action": k.action, "frame": k.header.frame_id,
+                             "position": pose_json(k.pose), "text": k.text, "rgba": [k.color.r, k.color.g, k.color.b, k.color.a]}
+                            for k in m.markers
+                        ],
+                    }
+                    print(json.dumps(out), flush=True)
+                    continue
                 out = {"topic": name, "frame": m.header.frame_id, "stamp_ns": m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec}
                 if kind == "pose_array":
                     out["poses"] = [pose_json(p) for p in m.poses]
@@ -250,6 +332,7 @@ def main():
     l.add_argument("--seconds", type=float, default=5.0)
     l.add_argument("--pose-array", action="append", default=[])
     l.add_argument("--detections", action="append", default=[])
+    l.add_argument("--markers", action="append", default=[])
     args = p.parse_args()
     publish_scans(args) if args.mode == "scans" else listen(args)
 

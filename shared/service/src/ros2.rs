@@ -11,8 +11,8 @@ use drow_core::dataset::Odom;
 use drow_core::error::{Error, Result};
 use drow_core::pose::pose;
 use drow_io::ros2_msgs::{
-    BoundingBox3D, Detection3D, Detection3DArray, Header, LaserScan, ObjectHypothesis, ObjectHypothesisWithPose, Odometry, Pose, PoseArray,
-    PoseWithCovariance, Time, Vector3,
+    marker_action, marker_type, BoundingBox3D, ColorRGBA, Detection3D, Detection3DArray, Header, LaserScan, Marker, MarkerArray, ObjectHypothesis,
+    ObjectHypothesisWithPose, Odometry, Pose, PoseArray, PoseWithCovariance, Time, Vector3,
 };
 use drow_ipc::contract::{DetectionRecord, FrameHeader, TrackedObject};
 use drow_ipc::transport::shutdown_requested;
@@ -230,6 +230,53 @@ pub fn track_messages(h: &FrameHeader, tracks: &[TrackedObject], odom_frame: &st
     messages(header(h, odom_frame), items, Vector3 { x: 0.6, y: 0.6, z: 1.0 })
 }
 
+/// The class colours of every drow view (wheelchair blue, walker green, person orange).
+const CLASS_RGB: [(f32, f32, f32); 4] = [(0.6, 0.6, 0.6), (0.2, 0.5, 1.0), (0.2, 0.8, 0.3), (1.0, 0.45, 0.1)];
+
+fn color(class: u32, a: f32) -> ColorRGBA {
+    let (r, g, b) = CLASS_RGB.get(class as usize).copied().unwrap_or(CLASS_RGB[0]);
+    ColorRGBA { r, g, b, a }
+}
+
+/// One frame's markers: a DELETEALL that clears the last frame, then per object a cylinder in its
+/// class colour, a label above it and, where it moves, an arrow of one second of travel.
+fn markers(head: &Header, ns: &str, items: impl Iterator<Item = (Pose, u32, f32, String, Option<(f64, f64)>)>) -> MarkerArray {
+    let base = Marker { header: head.clone(), ns: ns.to_string(), action: marker_action::ADD, ..Default::default() };
+    let mut out = vec![Marker { action: marker_action::DELETEALL, ..base.clone() }];
+    for (i, (pose, class, alpha, text, velocity)) in items.enumerate() {
+        let id = 3 * i as i32;
+        let at = |z: f64| Pose { position: Vector3 { z, ..pose.position }, ..pose };
+        out.push(Marker { id, r#type: marker_type::CYLINDER, pose: at(0.4), scale: Vector3 { x: 0.3, y: 0.3, z: 0.8 }, color: color(class, alpha), ..base.clone() });
+        out.push(Marker { id: id + 1, r#type: marker_type::TEXT_VIEW_FACING, pose: at(1.0), scale: Vector3 { x: 0.0, y: 0.0, z: 0.2 }, color: color(class, 1.0), text, ..base.clone() });
+        if let Some((vx, vy)) = velocity.filter(|(vx, vy)| vx.hypot(*vy) > 0.05) {
+            let arrow = Pose::planar(pose.position.x, pose.position.y, vy.atan2(vx));
+            let arrow = Pose { position: Vector3 { z: 0.9, ..arrow.position }, ..arrow };
+            out.push(Marker { id: id + 2, r#type: marker_type::ARROW, pose: arrow, scale: Vector3 { x: vx.hypot(vy), y: 0.05, z: 0.05 }, color: color(class, 1.0), ..base.clone() });
+        }
+    }
+    MarkerArray { markers: out }
+}
+
+/// A frame's detections as markers, in the scan's frame (faint below the operating threshold).
+pub fn detection_markers(h: &FrameHeader, detections: &[DetectionRecord]) -> MarkerArray {
+    let items = detections.iter().map(|d| {
+        let name = drow_io::recording::class_name(d.class);
+        let p = d.probs.get(d.class as usize).copied().unwrap_or(0.0);
+        (Pose::planar(d.x_ros as f64, d.y_ros as f64, 0.0), d.class, if d.above_threshold() { 0.85 } else { 0.25 }, format!("{name} {p:.2}"), None)
+    });
+    markers(&header(h, h.frame_id.as_str()), "drow_detections", items)
+}
+
+/// A tracker update's tracks as markers, in `odom_frame` (faint while tentative).
+pub fn track_markers(h: &FrameHeader, tracks: &[TrackedObject], odom_frame: &str) -> MarkerArray {
+    let items = tracks.iter().map(|t| {
+        let (vx, vy) = (t.vx_odom as f64, t.vy_odom as f64);
+        let text = format!("#{} {} {:.1} m/s", t.id, drow_io::recording::class_name(t.class), vx.hypot(vy));
+        (Pose::planar(t.x_odom, t.y_odom, 0.0), t.class, if t.is_confirmed() { 0.6 } else { 0.2 }, text, Some((vx, vy)))
+    });
+    markers(&header(h, odom_frame), "drow_tracks", items)
+}
+
 /// Where the bridge publishes, and what.
 #[derive(Clone, Debug, clap::Args)]
 pub struct BridgeTopics {
@@ -246,6 +293,12 @@ pub struct BridgeTopics {
     /// The tracks with their class scores and ids (`vision_msgs/Detection3DArray`, `id` = track id).
     #[arg(long, default_value = "/drow/track_array")]
     pub track_array_topic: String,
+    /// The detections as `visualization_msgs/MarkerArray` (for RViz; the Iron-and-later layout).
+    #[arg(long, default_value = "/drow/detection_markers")]
+    pub detection_markers_topic: String,
+    /// The tracks as `visualization_msgs/MarkerArray`, with velocity arrows and ids.
+    #[arg(long, default_value = "/drow/track_markers")]
+    pub track_markers_topic: String,
     /// The odometry frame of the tracks (REP 105), as the peers' `fixed_frame`; a source without
     /// odometry puts the tracks in the scan's frame instead.
     #[arg(long, default_value = "odom")]
@@ -262,6 +315,8 @@ pub struct Bridge {
     detection_array: Publisher<Detection3DArray>,
     tracks: Publisher<PoseArray>,
     track_array: Publisher<Detection3DArray>,
+    detection_markers: Publisher<MarkerArray>,
+    track_markers: Publisher<MarkerArray>,
     topics: BridgeTopics,
     /// Frames published: detections, tracks.
     pub published: (u64, u64),
@@ -278,6 +333,8 @@ impl Bridge {
             detection_array: publisher(&mut node, &topics.detection_array_topic, "vision_msgs", "Detection3DArray")?,
             tracks: publisher(&mut node, &topics.tracks_topic, "geometry_msgs", "PoseArray")?,
             track_array: publisher(&mut node, &topics.track_array_topic, "vision_msgs", "Detection3DArray")?,
+            detection_markers: publisher(&mut node, &topics.detection_markers_topic, "visualization_msgs", "MarkerArray")?,
+            track_markers: publisher(&mut node, &topics.track_markers_topic, "visualization_msgs", "MarkerArray")?,
             _node: node,
             topics,
             published: (0, 0),
@@ -297,6 +354,8 @@ impl Bridge {
                 let (poses, array) = detection_messages(h, &shown);
                 self.detections.publish(poses).map_err(|e| failed(&self.topics.detections_topic, format!("{e:?}")))?;
                 self.detection_array.publish(array).map_err(|e| failed(&self.topics.detection_array_topic, format!("{e:?}")))?;
+                let marks = detection_markers(h, &shown);
+                self.detection_markers.publish(marks).map_err(|e| failed(&self.topics.detection_markers_topic, format!("{e:?}")))?;
                 self.published.0 += 1;
             }
             drow_ipc::contract::Stage::Tracker => {
@@ -305,6 +364,8 @@ impl Bridge {
                 let (poses, array) = track_messages(h, &shown, frame);
                 self.tracks.publish(poses).map_err(|e| failed(&self.topics.tracks_topic, format!("{e:?}")))?;
                 self.track_array.publish(array).map_err(|e| failed(&self.topics.track_array_topic, format!("{e:?}")))?;
+                let marks = track_markers(h, &shown, frame);
+                self.track_markers.publish(marks).map_err(|e| failed(&self.topics.track_markers_topic, format!("{e:?}")))?;
                 self.published.1 += 1;
             }
             _ => {}
