@@ -31,6 +31,8 @@ enum Command {
     Track(commands::track::Args),
     /// Tune a model's voting parameters on validation data and write them into its metadata.
     TuneVoting(commands::tune_voting::Args),
+    /// Choose a model's beam gate (which beams the network evaluates) on validation data and write it into its metadata.
+    TuneGate(commands::tune_gate::Args),
     /// Simulate DROW datasets (or print a dataset's statistics with --stats).
     Sim(commands::sim::Args),
     /// Draw a frame (PNG) or frames (animated GIF): scan, labels, detections, tracks.
@@ -67,6 +69,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => commands::eval::run(a),
         Command::Track(a) => commands::track::run(a),
         Command::TuneVoting(a) => commands::tune_voting::run(a),
+        Command::TuneGate(a) => commands::tune_gate::run(a),
         Command::Sim(a) => commands::sim::run(a),
         Command::Render(a) => commands::render::run(a),
         Command::Launch(a) => commands::launch::run(a),

@@ -14,7 +14,7 @@ use clap::Parser;
 use drow_core::model::resolve_model_path;
 use drow_ipc::contract::{Cutouts, Predictions, Stage};
 use drow_ipc::transport::StageNode;
-use drow_runtime::model::DrowModel;
+use drow_runtime::model::{DrowModel, GateArgs};
 use drow_runtime::runtime::{Device, RuntimeOptions};
 use drow_service::stages::{Shard, StageArgs};
 use std::process::ExitCode;
@@ -33,6 +33,8 @@ struct Args {
     /// Execution provider: cpu, or cuda (an error if this ONNX Runtime has no CUDA).
     #[arg(long, value_enum, default_value_t = Device::Cpu)]
     device: Device,
+    #[command(flatten)]
+    gate: GateArgs,
     /// This replica, 0-based [default: $DROW_REPLICA or 0].
     #[arg(long, requires = "replicas")]
     replica: Option<usize>,
@@ -49,17 +51,19 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     };
     let path = resolve_model_path(&args.model);
     let mut model = DrowModel::load(&path, &RuntimeOptions { threads: args.threads, device: args.device, ..Default::default() })?;
+    args.gate.apply(&mut model)?;
     let node = StageNode::new(Stage::InferenceWorker, &args.stage.prefix, args.stage.transport()?)?;
     let mut input = node.input::<Cutouts>()?;
     let mut output = node.output::<Predictions>(768 * 6)?;
     tracing::info!(
-        "{} -> {} ({} mode), model {} (T={}, {:?} fusion) on {:?}, {} thread(s), replica {} of {}",
+        "{} -> {} ({} mode), model {} (T={}, {:?} fusion, beam gate {}) on {:?}, {} thread(s), replica {} of {}",
         input.name(),
         output.name(),
         args.stage.mode,
         path.display(),
         model.meta().cutout.time_steps,
         model.meta().fusion,
+        model.gate().map_or_else(|| "off".to_string(), |g| format!("{} m", g.min_step_m)),
         args.device,
         args.threads,
         shard.replica,
@@ -69,6 +73,10 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
         let _node = node;
         let summary = stage::run(&mut input, &mut output, &mut model, shard, args.stage.mode)?;
         drow_ipc::logging::print_line(&summary.to_string());
+        if model.gate().is_some() {
+            let c = model.gate_count();
+            drow_ipc::logging::print_line(&format!("inference-worker: beam gate: the network evaluated {} of {} beams ({:.1}%)", c.evaluated, c.beams, 100.0 * c.share()));
+        }
         Ok(())
     })
 }

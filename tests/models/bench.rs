@@ -21,7 +21,8 @@ fn drow_bench_times_the_named_models_and_names_the_cpu() {
     for r in rows {
         let (p50, hz) = (r["p50_ms"].as_f64().unwrap(), r["hz"].as_f64().unwrap());
         assert!(p50 > 0.0 && hz > 0.0 && r["frames"] == 2 && r["beams"] == 450, "{r}");
-        assert!(r["beams_evaluated"].as_u64().unwrap() <= 450);
+        let evaluated = r["beams_evaluated"].as_f64().unwrap();
+        assert!((0.0..=450.0).contains(&evaluated), "{r}");
     }
     assert!(!doc["machine"]["cpu"].as_str().unwrap().is_empty());
 

@@ -46,17 +46,34 @@ pub fn read_out(child: &mut Child) -> std::thread::JoinHandle<String> {
 fn laser_scans_from_an_independent_dds_participant_are_published_with_their_odometry() {
     let Some(python) = python() else { return };
     let prefix = unique_prefix("ros2-in");
-    let domain = domain(&prefix);
-    let (scan_topic, odom_topic) = (ros_topic(&prefix, "scan"), ros_topic(&prefix, "odom"));
-    let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
+    let odom_topic = ros_topic(&prefix, "odom");
+    scans_arrive_with_their_odometry(&python, &prefix, &["--odom-topic", &odom_topic], &["--odom-topic", &odom_topic]);
+}
+
+#[test]
+fn odometry_from_tf_is_the_odom_to_base_link_transform() {
+    let Some(python) = python() else { return };
+    let prefix = unique_prefix("ros2-tf");
+    scans_arrive_with_their_odometry(&python, &prefix, &["--odom-frames", "odom,base_link"], &["--tf"]);
+}
+
+/// The peer's 60 scans, with odometry sent as `peer_odom` says and read as `ingest_odom` says,
+/// arrive exact: every range, the stamp to the nanosecond, the pose at the scan.
+fn scans_arrive_with_their_odometry(python: &PathBuf, prefix: &str, ingest_odom: &[&str], peer_odom: &[&str]) {
+    let domain = domain(prefix);
+    let scan_topic = ros_topic(prefix, "scan");
+    let (_node, mut input) = subscribe(prefix, Mode::Realtime);
     let ingest = Command::new(bin("scan-ingest"))
-        .args(["--prefix", &prefix, "--kind", "ros2", "--topic", &scan_topic, "--odom-topic", &odom_topic, "--sensor", "sick-s300"])
+        .args(["--prefix", prefix, "--kind", "ros2", "--topic", &scan_topic, "--sensor", "sick-s300"])
+        .args(ingest_odom)
         .env("ROS_DOMAIN_ID", &domain)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let mut ingest = KillOnDrop(ingest);
-    let mut sender = peer(&python, &domain, &["scans", "--topic", &scan_topic, "--odom-topic", &odom_topic, "--count", "60", "--rate", "20", "--beams", "60"]);
+    let mut args = vec!["scans", "--topic", &scan_topic, "--count", "60", "--rate", "20", "--beams", "60"];
+    args.extend(peer_odom);
+    let mut sender = peer(python, &domain, &args);
     let received = collect(&mut input, Duration::from_secs(6), Duration::ZERO);
     let status = wait_with_timeout(&mut sender, Duration::from_secs(10)).expect("the peer finishes");
     assert!(status.success(), "ros2_peer.py: {}", std::io::read_to_string(sender.stderr.take().unwrap()).unwrap_or_default());

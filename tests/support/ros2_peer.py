@@ -2,10 +2,11 @@
 from PyPI, the DDS of several ROS 2 distributions), with the ROS 2 message layouts declared here
 from their .msg files. No ROS installation.
 
-    python ros2_peer.py scans --topic /scan --count 40 --rate 20 --beams 60 [--odom-topic /odom]
+    python ros2_peer.py scans --topic /scan --count 40 --rate 20 --beams 60 [--odom-topic /odom | --tf]
         publishes LaserScans (ranges 1 + i/100 + b/1000 for scan i, beam b; stamp 100 s + i/rate)
         and, with --odom-topic, an Odometry at each scan's stamp (x = 0.1 i, y = -0.05 i,
-        yaw 0.01 i) just before it.
+        yaw 0.01 i) just before it; with --tf the same pose as the transform odom -> base_link
+        on /tf (tf2_msgs/TFMessage), beside a transform of other frames that must be ignored.
     python ros2_peer.py listen --seconds 5 --pose-array /a --detections /b --markers /m [...]
         subscribes and prints one JSON line per message received: topic, frame, stamp, poses,
         detections (position, class scores, id) or markers (namespace, id, type, action, text).
@@ -119,6 +120,27 @@ class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
     child_frame_id: str
     pose: PoseWithCovariance
     twist: TwistWithCovariance
+
+
+@dataclass
+@annotate.final
+class Transform(IdlStruct, typename="geometry_msgs::msg::dds_::Transform_"):
+    translation: Vector3
+    rotation: Quaternion
+
+
+@dataclass
+@annotate.final
+class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformStamped_"):
+    header: Header
+    child_frame_id: str
+    transform: Transform
+
+
+@dataclass
+@annotate.final
+class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
+    transforms: sequence[TransformStamped]
 
 
 @dataclass
@@ -255,10 +277,15 @@ def publish_scans(args):
     dp = participant()
     scans = DataWriter(dp, Topic(dp, dds_topic(args.topic), LaserScan))
     odom = DataWriter(dp, Topic(dp, dds_topic(args.odom_topic), Odometry)) if args.odom_topic else None
+    tf = DataWriter(dp, Topic(dp, dds_topic("/tf"), TFMessage)) if args.tf else None
     period = 1.0 / args.rate
     fov = 4.0
     for i in range(args.count):
         ns = 100_000_000_000 + round(i * period * 1e9)
+        if tf:
+            wheel = TransformStamped(Header(stamp(ns), "base_link"), "wheel", Transform(Vector3(5.0, 5.0, 0.0), yaw(1.0)))
+            base = TransformStamped(Header(stamp(ns), "odom"), "base_link", Transform(Vector3(0.1 * i, -0.05 * i, 0.0), yaw(0.01 * i)))
+            tf.write(TFMessage([wheel, base]))
         if odom:
             zero = [0.0] * 36
             pose = PoseWithCovariance(Pose(Point(0.1 * i, -0.05 * i, 0.0), yaw(0.01 * i)), zero)
@@ -325,6 +352,7 @@ def main():
     s = sub.add_parser("scans")
     s.add_argument("--topic", required=True)
     s.add_argument("--odom-topic")
+    s.add_argument("--tf", action="store_true")
     s.add_argument("--count", type=int, default=40)
     s.add_argument("--rate", type=float, default=20.0)
     s.add_argument("--beams", type=int, default=60)

@@ -7,7 +7,7 @@ use drow_core::dataset::{Scan, Sequence};
 use drow_core::model::resolve_model_path;
 use drow_core::sensor::SensorProfile;
 use drow_runtime::detector::{Detector, Prediction};
-use drow_runtime::model::DrowModel;
+use drow_runtime::model::{DrowModel, GateArgs};
 use drow_runtime::runtime::{Device, RuntimeOptions};
 use drow_service::profile::percentile;
 use serde::Serialize;
@@ -39,6 +39,8 @@ pub struct Args {
     world: String,
     #[arg(long, value_enum, default_value_t = Device::Cpu)]
     device: Device,
+    #[command(flatten)]
+    gate: GateArgs,
     /// Also write the rows as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -58,7 +60,10 @@ struct Row {
     hz: f64,
     voting_ms: f64,
     beams: usize,
-    beams_evaluated: usize,
+    /// Mean beams per scan that went through the network (the beam gate's share).
+    beams_evaluated: f64,
+    /// The gate's least step, metres (`None`: every beam evaluated).
+    gate_step_m: Option<f32>,
 }
 
 /// The machine, as the speed table names it.
@@ -99,14 +104,20 @@ fn simulated(sensor: &SensorProfile, world: &str, frames: usize) -> anyhow::Resu
     Ok(Sequence { name: "bench".into(), prefix: PathBuf::from("bench"), sensor: sensor.clone(), scans, labels: Default::default(), odom })
 }
 
-fn measure(path: &std::path::Path, threads: usize, device: Device, seq: &Sequence, warmup: usize) -> anyhow::Result<Row> {
-    let model = DrowModel::load(path, &RuntimeOptions { threads, device, ..Default::default() })?;
+fn measure(path: &std::path::Path, threads: usize, device: Device, gate: &GateArgs, seq: &Sequence, warmup: usize) -> anyhow::Result<Row> {
+    let mut model = DrowModel::load(path, &RuntimeOptions { threads, device, ..Default::default() })?;
+    gate.apply(&mut model)?;
+    let gate_step_m = model.gate().map(|g| g.min_step_m);
     let meta = model.meta().clone();
     let mut detector = Detector::new(model, None)?;
     let mut builder = detector.builder_for(seq)?;
     let (mut pred, mut dets) = (Prediction::default(), Vec::new());
     let (mut totals, mut voting) = (Vec::new(), Vec::new());
+    let mut before = Default::default();
     for row in 0..seq.scans.len() {
+        if row == warmup {
+            before = detector.model().gate_count();
+        }
         let t0 = Instant::now();
         detector.predict_row(&mut builder, seq, row, &mut pred)?;
         let t1 = Instant::now();
@@ -117,6 +128,8 @@ fn measure(path: &std::path::Path, threads: usize, device: Device, seq: &Sequenc
             voting.push((t2 - t1).as_nanos() as u64);
         }
     }
+    let after = detector.model().gate_count();
+    let beams_evaluated = (after.evaluated - before.evaluated) as f64 / totals.len().max(1) as f64;
     totals.sort_unstable();
     let mean_ms = |v: &[u64]| v.iter().sum::<u64>() as f64 * 1e-6 / v.len() as f64;
     let mean = mean_ms(&totals);
@@ -132,8 +145,8 @@ fn measure(path: &std::path::Path, threads: usize, device: Device, seq: &Sequenc
         hz: 1e3 / mean,
         voting_ms: mean_ms(&voting),
         beams: seq.sensor.n_beams,
-        // Every beam's cutout goes through the network today (issue 22's gate would lower it).
-        beams_evaluated: seq.sensor.n_beams,
+        beams_evaluated,
+        gate_step_m,
     })
 }
 
@@ -154,16 +167,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     println!("machine: {}, {} cores, {}", m.cpu, m.cores, if m.isa.is_empty() { "no AVX2".to_string() } else { m.isa.join(" ") });
     println!(
-        "{:<22} {:<9} {:>2} {:>7} {:>9} {:>9} {:>7} {:>10} {:>15}",
-        "model", "precision", "T", "threads", "p50 ms", "p90 ms", "Hz", "voting ms", "beams evaluated"
+        "{:<22} {:<9} {:>2} {:>7} {:>9} {:>9} {:>7} {:>10} {:>17} {:>6}",
+        "model", "precision", "T", "threads", "p50 ms", "p90 ms", "Hz", "voting ms", "beams evaluated", "gate"
     );
     let mut rows = Vec::new();
     for path in &paths {
         for &threads in &args.threads {
-            let r = measure(path, threads, args.device, &seq, args.warmup)?;
+            let r = measure(path, threads, args.device, &args.gate, &seq, args.warmup)?;
+            let gate = r.gate_step_m.map_or_else(|| "off".to_string(), |s| format!("{s} m"));
             println!(
-                "{:<22} {:<9} {:>2} {:>7} {:>9.1} {:>9.1} {:>7.1} {:>10.2} {:>9} of {:<4}",
-                r.model, r.precision, r.time_steps, r.threads, r.p50_ms, r.p90_ms, r.hz, r.voting_ms, r.beams_evaluated, r.beams
+                "{:<22} {:<9} {:>2} {:>7} {:>9.1} {:>9.1} {:>7.1} {:>10.2} {:>9.1} of {:<4} {:>6}",
+                r.model, r.precision, r.time_steps, r.threads, r.p50_ms, r.p90_ms, r.hz, r.voting_ms, r.beams_evaluated, r.beams, gate
             );
             rows.push(r);
         }

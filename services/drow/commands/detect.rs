@@ -6,7 +6,7 @@ use drow_core::model::resolve_model_path;
 use drow_core::sensor::SensorProfile;
 use drow_core::voting::VotingParams;
 use drow_runtime::detector::Detector;
-use drow_runtime::model::DrowModel;
+use drow_runtime::model::{DrowModel, GateArgs};
 use drow_runtime::runtime::{Device, RuntimeOptions};
 use drow_service::stages::voting::StaticSceneArgs;
 use std::io::Write;
@@ -48,6 +48,8 @@ pub struct Args {
     voting: Option<PathBuf>,
     #[command(flatten)]
     static_scene: StaticSceneArgs,
+    #[command(flatten)]
+    gate: GateArgs,
     /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
     #[arg(long, value_name = "PROFILE")]
     sensor: Option<String>,
@@ -64,7 +66,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sequences.push(seq);
     }
     let opts = RuntimeOptions { threads: args.threads, device: args.device, ..Default::default() };
-    let model = DrowModel::load(&resolve_model_path(&args.model), &opts)?;
+    let mut model = DrowModel::load(&resolve_model_path(&args.model), &opts)?;
+    args.gate.apply(&mut model)?;
     let voting = args.voting.as_deref().map(VotingParams::load).transpose()?;
     let mut detector = Detector::new(model, voting)?;
     if let Some(params) = args.static_scene.params()? {
@@ -92,11 +95,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     sink.flush()?;
     let secs = start.elapsed().as_secs_f64();
+    let count = detector.model().gate_count();
     eprintln!(
-        "drow detect: {} detections on {frames} frames of {} sequences in {secs:.1} s ({:.1} ms/frame) -> {}",
+        "drow detect: {} detections on {frames} frames of {} sequences in {secs:.1} s ({:.1} ms/frame), the network evaluated {:.1}% of the beams -> {}",
         total,
         sequences.len(),
         1e3 * secs / frames.max(1) as f64,
+        100.0 * count.share(),
         args.out.display()
     );
     Ok(())

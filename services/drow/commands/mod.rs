@@ -15,5 +15,6 @@ pub mod set;
 pub mod sim;
 pub mod soak;
 pub mod track;
+pub mod tune_gate;
 pub mod tune_voting;
 pub mod view;

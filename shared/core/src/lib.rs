@@ -13,6 +13,7 @@ pub mod dataset;
 pub mod detections;
 pub mod error;
 pub mod eval;
+pub mod gate;
 pub mod geometry;
 pub mod model;
 pub mod pose;

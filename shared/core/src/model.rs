@@ -10,6 +10,7 @@
 use crate::cutout::CutoutParams;
 use crate::dataset::Class;
 use crate::error::{Error, Result};
+use crate::gate::BeamGate;
 use crate::voting::VotingParams;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -59,6 +60,10 @@ pub struct ModelMeta {
     /// absent in models that were never given any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub thresholds: Option<OperatingThresholds>,
+    /// The beam gate chosen for the model ([`crate::gate`], `drow tune-gate`); absent: the
+    /// network evaluates every beam.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gate: Option<BeamGate>,
 }
 
 /// Per-class operating thresholds on a detection's class probability (`probs[class]`, the score
@@ -131,6 +136,9 @@ impl ModelMeta {
         meta.voting.validate().map_err(|e| Error::format(path, format!("voting parameters: {e}")))?;
         if let Some(t) = &meta.thresholds {
             t.validate().map_err(|e| Error::format(path, format!("operating thresholds: {e}")))?;
+        }
+        if let Some(g) = &meta.gate {
+            g.validate(&meta.cutout).map_err(|e| Error::format(path, e))?;
         }
         if meta.fusion == Fusion::None && meta.cutout.time_steps != 1 {
             return Err(Error::format(path, format!("fusion 'none' with time_steps = {}", meta.cutout.time_steps)));

@@ -203,6 +203,56 @@ pub fn class_name(class: u32) -> &'static str {
     drow_core::dataset::Class::from_index(class as usize).map_or("unknown", |c| c.name())
 }
 
+/// The class colours of every drow view (the Foxglove scene, the ROS 2 markers, the README's
+/// pictures): wheelchair blue, walker green, person orange (index 0, background, grey). The
+/// built-in page (`shared/view/src/page.html`) repeats them in its script.
+pub const CLASS_RGB: [[f64; 3]; 4] = [[0.6, 0.6, 0.6], [0.2, 0.5, 1.0], [0.2, 0.8, 0.3], [1.0, 0.45, 0.1]];
+
+/// Slower tracks get no velocity arrow.
+pub const MIN_ARROW_SPEED: f64 = 0.05;
+
+/// How every drow view draws one detection or track, so that the Foxglove scene and the ROS 2
+/// markers show the same thing.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Look {
+    /// The class colour, red-green-blue in [0, 1].
+    pub rgb: [f64; 3],
+    /// The body's opacity: solid above the operating threshold (detections) or once confirmed
+    /// (tracks), faint otherwise.
+    pub alpha: f64,
+    /// `person 0.83` for a detection, `#12 person 1.1 m/s` for a track.
+    pub label: String,
+    /// A track's velocity where it is fast enough to draw (an arrow of one second of travel).
+    pub velocity: Option<(f64, f64)>,
+}
+
+impl Look {
+    fn rgb(class: u32) -> [f64; 3] {
+        CLASS_RGB.get(class as usize).copied().unwrap_or(CLASS_RGB[0])
+    }
+
+    pub fn of_detection(d: &DetectionRecord) -> Look {
+        let p = d.probs.get(d.class as usize).copied().unwrap_or(0.0);
+        Look {
+            rgb: Self::rgb(d.class),
+            alpha: if d.above_threshold() { 0.85 } else { 0.25 },
+            label: format!("{} {p:.2}", class_name(d.class)),
+            velocity: None,
+        }
+    }
+
+    pub fn of_track(t: &TrackedObject) -> Look {
+        let (vx, vy) = (t.vx_odom as f64, t.vy_odom as f64);
+        let speed = vx.hypot(vy);
+        Look {
+            rgb: Self::rgb(t.class),
+            alpha: if t.is_confirmed() { 0.6 } else { 0.2 },
+            label: format!("#{} {} {speed:.1} m/s", t.id, class_name(t.class)),
+            velocity: (speed > MIN_ARROW_SPEED).then_some((vx, vy)),
+        }
+    }
+}
+
 /// `drow.Detections`: one frame's detections.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct DetectionsRecord {

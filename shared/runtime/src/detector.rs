@@ -68,6 +68,15 @@ impl Detector {
         Ok(())
     }
 
+    /// The cutouts of the last [`Self::predict_row`], `[n, T, samples]`.
+    pub fn cutouts(&self) -> &[f32] {
+        &self.cutouts
+    }
+
+    pub fn model_mut(&mut self) -> &mut DrowModel {
+        &mut self.model
+    }
+
     /// Joint (or split) voting of one scan's prediction.
     pub fn vote(&mut self, seq: &Sequence, row: usize, pred: &Prediction, out: &mut Vec<VoteDetection>) -> Result<()> {
         window_votes_to_xy(&seq.scans[row].ranges, &seq.sensor, &pred.votes, &mut self.xy)?;

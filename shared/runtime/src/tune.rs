@@ -32,6 +32,7 @@ use drow_core::dataset::{Class, Sequence};
 use drow_core::detections::Detection;
 use drow_core::error::{Error, Result};
 use drow_core::eval::{evaluate, EvalReport, Scope};
+use drow_core::gate::{BeamGate, GATED_PROBS};
 use drow_core::voting::{window_votes_to_xy, Voter, VotingParams};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -52,12 +53,17 @@ pub struct CachedFrame {
     pub probs: Vec<[f32; 4]>,
     /// Per-beam global DROW x/y vote positions.
     pub xy: Vec<[f64; 2]>,
+    /// Per beam its current-scan window (`samples` values each), what the beam gate decides by.
+    pub windows: Vec<f32>,
 }
 
 /// Every labelled frame of some sequences with the network's outputs on it.
 pub struct FrameCache<'a> {
     sequences: &'a [Sequence],
     frames: Vec<CachedFrame>,
+    /// Values per window and the window's width, metres.
+    samples: usize,
+    width_m: f64,
 }
 
 impl<'a> FrameCache<'a> {
@@ -67,31 +73,82 @@ impl<'a> FrameCache<'a> {
         let mut pred = Prediction::default();
         for (si, seq) in sequences.iter().enumerate() {
             let mut builder = detector.builder_for(seq)?;
+            let cutout = detector.model().meta().cutout.clone();
             for row in seq.labelled_rows() {
                 detector.predict_row(&mut builder, seq, row, &mut pred)?;
                 let mut xy = Vec::new();
                 window_votes_to_xy(&seq.scans[row].ranges, &seq.sensor, &pred.votes, &mut xy)?;
-                frames.push(CachedFrame { sequence: si, seq: seq.scans[row].seq, probs: std::mem::take(&mut pred.probs), xy });
+                let (t, s) = (cutout.time_steps, cutout.samples);
+                let windows = detector.cutouts().chunks_exact(t * s).flat_map(|beam| &beam[(t - 1) * s..]).copied().collect();
+                frames.push(CachedFrame { sequence: si, seq: seq.scans[row].seq, probs: std::mem::take(&mut pred.probs), xy, windows });
             }
         }
-        Self::from_frames(sequences, frames)
+        let cutout = &detector.model().meta().cutout;
+        Self::from_frames(sequences, frames, cutout.samples, cutout.width_m)
     }
 
     /// A cache of frames computed elsewhere; each must name a sequence of `sequences` and
-    /// have as many probabilities as vote positions.
-    pub fn from_frames(sequences: &'a [Sequence], frames: Vec<CachedFrame>) -> Result<Self> {
+    /// have as many probabilities as vote positions, and a window of `samples` values
+    /// spanning `width_m` for each.
+    pub fn from_frames(sequences: &'a [Sequence], frames: Vec<CachedFrame>, samples: usize, width_m: f64) -> Result<Self> {
         for (i, f) in frames.iter().enumerate() {
-            if f.sequence >= sequences.len() || f.probs.len() != f.xy.len() {
+            if f.sequence >= sequences.len() || f.probs.len() != f.xy.len() || f.windows.len() != f.xy.len() * samples {
                 return Err(Error::Invalid(format!(
-                    "cached frame {i}: sequence index {} of {}, {} probabilities for {} votes",
+                    "cached frame {i}: sequence index {} of {}, {} probabilities and {} window values for {} votes of {samples} samples",
                     f.sequence,
                     sequences.len(),
                     f.probs.len(),
+                    f.windows.len(),
                     f.xy.len()
                 )));
             }
         }
-        Ok(FrameCache { sequences, frames })
+        Ok(FrameCache { sequences, frames, samples, width_m })
+    }
+
+    /// The cache as `gate` would have left it: the beams it does not pass get
+    /// [`GATED_PROBS`], exactly what [`crate::model::DrowModel::infer`] gives them (their vote
+    /// positions no longer matter: the voting drops a vote without foreground). Also returns
+    /// the share of beams the gate passes.
+    pub fn gated(&self, gate: &BeamGate) -> (FrameCache<'a>, f64) {
+        let (mut beams, mut passed) = (0usize, 0usize);
+        let frames = self
+            .frames
+            .iter()
+            .map(|f| {
+                let mut g = f.clone();
+                for (i, (p, window)) in g.probs.iter_mut().zip(f.windows.chunks_exact(self.samples)).enumerate() {
+                    beams += 1;
+                    if gate.passes_beam(i, window, self.width_m) {
+                        passed += 1;
+                    } else {
+                        *p = GATED_PROBS;
+                    }
+                }
+                g
+            })
+            .collect();
+        let share = if beams == 0 { 1.0 } else { passed as f64 / beams as f64 };
+        (FrameCache { frames, ..*self }, share)
+    }
+
+    /// The share of beams whose vote enters `params`' grid (weighted foreground above
+    /// `min_thresh`): the least share any gate must pass to lose nothing.
+    pub fn voting_share(&self, params: &VotingParams) -> f64 {
+        let w = params.class_weights;
+        let (mut beams, mut voting) = (0usize, 0usize);
+        for p in self.frames.iter().flat_map(|f| &f.probs) {
+            beams += 1;
+            let foreground = (p[1] as f64 * w[0]) as f32 + (p[2] as f64 * w[1]) as f32 + (p[3] as f64 * w[2]) as f32;
+            if foreground as f64 > params.min_thresh {
+                voting += 1;
+            }
+        }
+        if beams == 0 {
+            1.0
+        } else {
+            voting as f64 / beams as f64
+        }
     }
 
     /// Cached frames.
@@ -469,6 +526,10 @@ mod tests {
     /// One sequence of 12 labelled frames, each with a person and a walker; cached network
     /// outputs: 8 beams voting tightly for each object (person-ish / walker-ish), and 16
     /// clutter beams with weak foreground scattered around.
+    /// The test frames' windows: 4 samples over 1 m; an object's is a 0.5 m surface.
+    const SAMPLES: usize = 4;
+    const NARROW: [f32; SAMPLES] = [1.0, 0.0, 0.0, 1.0];
+
     fn case() -> (Vec<Sequence>, Vec<CachedFrame>) {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let mut labels = BTreeMap::new();
@@ -477,20 +538,23 @@ mod tests {
             let person = (3.0 + 0.2 * seq as f64, 0.3);
             let walker = (5.0, -0.4 + 0.05 * seq as f64);
             labels.insert(seq, FrameLabels { persons: vec![person], walkers: vec![walker], ..Default::default() });
-            let (mut probs, mut xy) = (Vec::new(), Vec::new());
+            let (mut probs, mut xy, mut windows) = (Vec::new(), Vec::new(), Vec::new());
             for (obj, p) in [(person, [0.1, 0.02, 0.18, 0.7]), (walker, [0.1, 0.05, 0.65, 0.2])] {
                 let (x, y) = rphi_to_xy(obj.0, obj.1);
                 for _ in 0..8 {
                     xy.push([x + rng.random_range(-0.08..0.08), y + rng.random_range(-0.08..0.08)]);
                     probs.push(p);
+                    windows.extend(NARROW);
                 }
             }
-            for _ in 0..16 {
+            // Clutter: half of it on smooth windows (walls), half on edges.
+            for k in 0..16 {
                 xy.push([rng.random_range(-6.0..6.0), rng.random_range(0.0..10.0)]);
                 let fg: f32 = rng.random_range(0.0..0.5);
                 probs.push([1.0 - fg, fg / 3.0, fg / 3.0, fg / 3.0]);
+                windows.extend(if k % 2 == 0 { [0.0; SAMPLES] } else { NARROW });
             }
-            frames.push(CachedFrame { sequence: 0, seq, probs, xy });
+            frames.push(CachedFrame { sequence: 0, seq, probs, xy, windows });
         }
         let scans = (0..12).map(|seq| Scan { seq, time: seq as f64, ranges: vec![1.0; 3] }).collect();
         let mut sensor = SensorProfile::drow_s300();
@@ -501,7 +565,7 @@ mod tests {
     #[test]
     fn search_is_deterministic_and_never_worse() {
         let (seqs, frames) = case();
-        let cache = FrameCache::from_frames(&seqs, frames).unwrap();
+        let cache = FrameCache::from_frames(&seqs, frames, SAMPLES, 1.0).unwrap();
         // A poor start: a threshold above every vote leaves no detections at all.
         let start = VotingParams { min_thresh: 5.0, ..Default::default() };
         let opts = SearchOptions { trials: 24, seed: 3, threads: 2, ..Default::default() };
@@ -537,7 +601,7 @@ mod tests {
     #[test]
     fn a_common_weight_factor_changes_no_auc() {
         let (seqs, frames) = case();
-        let cache = FrameCache::from_frames(&seqs, frames).unwrap();
+        let cache = FrameCache::from_frames(&seqs, frames, SAMPLES, 1.0).unwrap();
         let p = VotingParams { class_weights: [0.3, 0.6, 0.9], min_thresh: 0.03, ..Default::default() };
         let scaled = VotingParams { class_weights: [0.1, 0.2, 0.3], min_thresh: 0.01, ..p.clone() };
         let (a, b) = (cache.score(&p, Objective::default(), 0.5, 1).unwrap(), cache.score(&scaled, Objective::default(), 0.5, 1).unwrap());
@@ -559,7 +623,7 @@ mod tests {
     #[test]
     fn the_objective_adds_the_agnostic_auc_or_not() {
         let (seqs, frames) = case();
-        let cache = FrameCache::from_frames(&seqs, frames).unwrap();
+        let cache = FrameCache::from_frames(&seqs, frames, SAMPLES, 1.0).unwrap();
         let p = VotingParams { class_weights: [1.0, 0.05, 1.0], ..Default::default() };
         let paper = cache.score(&p, Objective::PerClass, 0.5, 1).unwrap();
         let both = cache.score(&p, Objective::PerClassAndAgnostic, 0.5, 1).unwrap();
@@ -605,9 +669,33 @@ mod tests {
         let bad = SearchSpace { bin_size: [0.0, 0.1], ..Default::default() };
         assert!(bad.validate().unwrap_err().to_string().contains("bin_size"));
         let (seqs, _) = case();
-        let empty = FrameCache::from_frames(&seqs, Vec::new()).unwrap();
+        let empty = FrameCache::from_frames(&seqs, Vec::new(), SAMPLES, 1.0).unwrap();
         assert!(tune(&empty, &p, &SearchOptions::default(), |_, _, _| ()).unwrap_err().to_string().contains("no labelled frames"));
-        let bad = vec![CachedFrame { sequence: 3, seq: 0, probs: vec![], xy: vec![] }];
-        assert!(FrameCache::from_frames(&seqs, bad).is_err());
+        let bad = vec![CachedFrame { sequence: 3, seq: 0, probs: vec![], xy: vec![], windows: vec![] }];
+        assert!(FrameCache::from_frames(&seqs, bad, SAMPLES, 1.0).is_err());
+        let bad = vec![CachedFrame { sequence: 0, seq: 0, probs: vec![[1.0, 0.0, 0.0, 0.0]], xy: vec![[0.0, 1.0]], windows: vec![0.0] }];
+        assert!(FrameCache::from_frames(&seqs, bad, SAMPLES, 1.0).err().expect("refused").to_string().contains("window values"));
+    }
+
+    #[test]
+    fn a_gated_cache_keeps_the_edges_and_drops_the_smooth_windows() {
+        let (seqs, frames) = case();
+        let cache = FrameCache::from_frames(&seqs, frames.clone(), SAMPLES, 1.0).unwrap();
+        let (open, share) = cache.gated(&BeamGate { min_step_m: 0.5, max_width_m: 1.5, stride: 1 });
+        assert_eq!(share, 1.0);
+        let p = VotingParams::default();
+        assert_eq!(open.detections(&p, 1).unwrap(), cache.detections(&p, 1).unwrap(), "wider than the window: every beam passes");
+        let (gated, share) = cache.gated(&BeamGate { min_step_m: 0.5, max_width_m: 0.8, stride: 1 });
+        assert!((share - 24.0 / 32.0).abs() < 1e-12, "{share}");
+        for (g, f) in gated.frames.iter().zip(&frames) {
+            for ((gp, fp), window) in g.probs.iter().zip(&f.probs).zip(f.windows.chunks_exact(SAMPLES)) {
+                assert_eq!(*gp, if window == NARROW { *fp } else { GATED_PROBS });
+            }
+        }
+        assert!(cache.voting_share(&p) <= 1.0 && gated.voting_share(&p) <= cache.voting_share(&p));
+        // The objects sit on edges, so their detections survive the gate.
+        let s = Score::of(&gated.report(&p, &[0.5], 1).unwrap(), Objective::default());
+        let s0 = Score::of(&cache.report(&p, &[0.5], 1).unwrap(), Objective::default());
+        assert!(s.total >= s0.total - 1e-9, "{} vs {}", s.summary(), s0.summary());
     }
 }

@@ -394,7 +394,7 @@ impl ScanSource for SimSource {
 /// the source options of `scan-ingest` (`--kind bag --path x.bag --topic /scan --loop`): clap
 /// derives the flags from this struct and [`SourceConfig::to_args`] writes them from its serde
 /// fields, so the two cannot drift apart.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, clap::Args)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
     /// `sequence` (a DROW-format recording), `bag` (ROS1 bag or rosbag2), `sim` (live simulator),
@@ -429,6 +429,11 @@ pub struct SourceConfig {
     #[serde(default)]
     #[arg(long)]
     pub odom_topic: Option<String>,
+    /// Ros2: odometry from `/tf` instead of a topic, as `PARENT,CHILD` (e.g. `odom,base_link`:
+    /// the pose of CHILD in PARENT, published as one transform).
+    #[serde(default)]
+    #[arg(long, value_name = "PARENT,CHILD")]
+    pub odom_frames: Option<String>,
     /// Replay speed factor over the recorded pace (default 1).
     #[serde(default)]
     #[arg(long)]
@@ -456,10 +461,11 @@ pub struct SourceConfig {
 }
 
 /// Kinds of [`SourceConfig`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum SourceKind {
     /// A DROW-format sequence.
+    #[default]
     Sequence,
     /// A ROS1 bag, or a ROS 2 bag (rosbag2 directory, `.mcap` or `.db3`).
     Bag,
@@ -474,6 +480,11 @@ pub enum SourceKind {
 }
 
 impl SourceConfig {
+    /// A recording of `kind` at `path`, replayed as fast as it is read.
+    pub fn replay(kind: SourceKind, path: &Path) -> Self {
+        SourceConfig { kind, path: Some(path.to_path_buf()), fast: true, ..Default::default() }
+    }
+
     /// Checks the combination of fields; `what` names the place (file) in errors.
     pub fn validate(&self, what: &Path) -> Result<()> {
         if self.kind == SourceKind::Bag && self.topic.is_none() {
@@ -519,7 +530,11 @@ impl SourceConfig {
             if self.path.is_some() || self.looping || self.speed.is_some() || self.fast {
                 return Err(Error::config(what, "source: a live ros2 topic takes no path, loop, speed or fast"));
             }
+            crate::ros2::Ros2Odometry::from_fields(self.odom_topic.as_deref(), self.odom_frames.as_deref()).map_err(|e| Error::config(what, e.to_string()))?;
             return Ok(());
+        }
+        if self.odom_frames.is_some() {
+            return Err(Error::config(what, "source: odom_frames (odometry from /tf) applies to kind = \"ros2\" only"));
         }
         if self.kind != SourceKind::Sim && self.path.as_deref().is_none_or(|p| p.as_os_str().is_empty()) {
             return Err(Error::config(what, "source: path = \"...\" is missing"));
@@ -580,7 +595,10 @@ impl SourceConfig {
                 sensor.rate_hz,
             )?),
             SourceKind::Mcap => Box::new(McapSource::open(path()?, self.topic.as_deref())?),
-            SourceKind::Ros2 => Box::new(crate::ros2::Ros2Source::open(self.topic.as_deref().unwrap_or("/scan"), self.odom_topic.as_deref(), sensor.rate_hz)?),
+            SourceKind::Ros2 => {
+                let odometry = crate::ros2::Ros2Odometry::from_fields(self.odom_topic.as_deref(), self.odom_frames.as_deref())?;
+                Box::new(crate::ros2::Ros2Source::open(self.topic.as_deref().unwrap_or("/scan"), &odometry, sensor.rate_hz)?)
+            }
             SourceKind::Sim => {
                 let world = drow_sim::WorldConfig::load(self.world.as_deref().unwrap_or("care-home-aisle"))?;
                 let profile = match &self.profile {
@@ -617,21 +635,7 @@ pub fn sequence_of_recording(path: &Path, topic: Option<&str>, odom_topic: Optio
     if kind == SourceKind::Bag && topic.is_none() {
         return Err(Error::Invalid(format!("{}: a bag needs --topic (its sensor_msgs/LaserScan topic)", path.display())));
     }
-    let config = SourceConfig {
-        kind,
-        path: Some(path.to_path_buf()),
-        world: None,
-        profile: None,
-        seed: None,
-        topic: topic.map(str::to_owned),
-        odom_topic: odom_topic.map(str::to_owned),
-        speed: None,
-        fast: true,
-        looping: false,
-        address: None,
-        serial: None,
-        baud: None,
-    };
+    let config = SourceConfig { topic: topic.map(str::to_owned), odom_topic: odom_topic.map(str::to_owned), ..SourceConfig::replay(kind, path) };
     config.validate(path)?;
     let mut source = config.open(sensor)?;
     let (mut scans, mut odom, mut geometry) = (Vec::new(), Vec::new(), None);
@@ -919,6 +923,12 @@ mod tests {
         assert_eq!(c.to_args(), ["--baud", "19200", "--kind", "hokuyo", "--serial", "/dev/ttyACM0"]);
         assert_eq!(parsed(&c.to_args()), c);
         assert_eq!(c.pacing(), Pacing::Fast, "a live scanner paces itself");
+        let c: SourceConfig = toml::from_str("kind = \"ros2\"\ntopic = \"/front/scan\"\nodom_frames = \"/odom, base_link\"").unwrap();
+        c.validate(Path::new("l.toml")).unwrap();
+        assert_eq!(parsed(&c.to_args()), c);
+        let odometry = crate::ros2::Ros2Odometry::from_fields(None, c.odom_frames.as_deref()).unwrap();
+        assert_eq!(odometry, crate::ros2::Ros2Odometry::Tf { parent: "odom".into(), child: "base_link".into() }, "tf2 ids carry no slash");
+        assert_eq!(SourceConfig::replay(SourceKind::Mcap, Path::new("r.mcap")).to_args(), ["--fast", "--kind", "mcap", "--path", "r.mcap"]);
         for (bad, why) in [
             ("kind = \"hokuyo\"", "either address"),
             ("kind = \"hokuyo\"\naddress = \"10.0.0.1:10940\"\nserial = \"/dev/x\"", "either address"),
@@ -926,6 +936,11 @@ mod tests {
             ("kind = \"hokuyo\"\naddress = \"10.0.0.1:10940\"\nbaud = 9600", "serial hokuyo only"),
             ("kind = \"hokuyo\"\naddress = \"10.0.0.1:10940\"\nloop = true", "no path"),
             ("kind = \"sim\"\naddress = \"10.0.0.1:10940\"", "hokuyo\" only"),
+            ("kind = \"ros2\"\nodom_topic = \"/odom\"\nodom_frames = \"odom,base_link\"", "exclude each other"),
+            ("kind = \"ros2\"\nodom_frames = \"odom\"", "PARENT,CHILD"),
+            ("kind = \"ros2\"\nodom_frames = \"odom,odom\"", "PARENT,CHILD"),
+            ("kind = \"ros2\"\nodom_frames = \"a,b,c\"", "PARENT,CHILD"),
+            ("kind = \"bag\"\npath = \"x.bag\"\ntopic = \"/scan\"\nodom_frames = \"odom,base_link\"", "ros2\" only"),
         ] {
             let c: SourceConfig = toml::from_str(bad).unwrap();
             let e = c.validate(Path::new("l.toml")).unwrap_err().to_string();

@@ -12,8 +12,9 @@ use drow_core::error::{Error, Result};
 use drow_core::pose::pose;
 use drow_io::ros2_msgs::{
     marker_action, marker_type, BoundingBox3D, ColorRGBA, Detection3D, Detection3DArray, Header, LaserScan, Marker, MarkerArray, ObjectHypothesis,
-    ObjectHypothesisWithPose, Odometry, Pose, PoseArray, PoseWithCovariance, Time, Vector3,
+    ObjectHypothesisWithPose, Odometry, Pose, PoseArray, PoseWithCovariance, TFMessage, Time, Vector3,
 };
+use drow_io::recording::Look;
 use drow_ipc::contract::{DetectionRecord, FrameHeader, TrackedObject};
 use drow_ipc::transport::shutdown_requested;
 use ros2_client::dds::{Context, ContextOptions, Node, Publisher, Subscription};
@@ -60,9 +61,15 @@ pub fn reliable_qos() -> QosProfile {
     QosProfile::publisher_default().reliability_reliable(WhenFull::DEFAULT).history(History::KeepLast { depth: 10 }).durability(Durability::Volatile)
 }
 
-fn subscription<M: 'static + for<'de> serde::Deserialize<'de>>(node: &mut Node, topic: &str, package: &str, kind: &str) -> Result<Subscription<M>> {
+/// What `/tf` subscribers take: every transform, reliable or not, the last 100 (a robot's state
+/// publisher sends many frames per tick on the same topic).
+pub fn tf_qos() -> QosProfile {
+    sensor_qos().history(History::KeepLast { depth: 100 })
+}
+
+fn subscription<M: 'static + for<'de> serde::Deserialize<'de>>(node: &mut Node, topic: &str, package: &str, kind: &str, qos: &QosProfile) -> Result<Subscription<M>> {
     let t = node
-        .create_topic(&topic_name(topic)?, MessageTypeName::new(package, kind), &sensor_qos())
+        .create_topic(&topic_name(topic)?, MessageTypeName::new(package, kind), qos)
         .map_err(|e| Error::Invalid(format!("ROS 2 topic {topic} ({package}/{kind}): {e:?}")))?;
     node.create_subscription::<M>(&t, None).map_err(|e| Error::Invalid(format!("ROS 2 subscription to {topic}: {e:?}")))
 }
@@ -82,16 +89,65 @@ const SILENCE: Duration = Duration::from_secs(5);
 /// How often an idle source looks for new samples: a scan waits at most this long.
 const POLL: Duration = Duration::from_millis(1);
 
+/// Where a ROS 2 source takes the robot's pose from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Ros2Odometry {
+    /// No odometry: the temporal cutouts are not motion-corrected.
+    None,
+    /// A `nav_msgs/Odometry` topic.
+    Topic(String),
+    /// One transform of `/tf` (`tf2_msgs/TFMessage`): the pose of `child` (e.g. `base_link`) in
+    /// `parent` (e.g. `odom`), REP 105's odometry. It must be published as one transform; a
+    /// chain (`odom -> base_footprint -> base_link`) is not composed.
+    Tf { parent: String, child: String },
+}
+
+impl Ros2Odometry {
+    /// From `odom_topic` and `odom_frames` (`PARENT,CHILD`), which exclude each other.
+    pub fn from_fields(odom_topic: Option<&str>, odom_frames: Option<&str>) -> Result<Self> {
+        match (odom_topic, odom_frames) {
+            (Some(_), Some(_)) => Err(Error::Invalid("source: odom_topic and odom_frames exclude each other (odometry from a topic, or from /tf)".into())),
+            (Some(t), None) => Ok(Ros2Odometry::Topic(t.to_string())),
+            (None, Some(frames)) => {
+                let (parent, child) = frames
+                    .split_once(',')
+                    .map(|(p, c)| (p.trim().trim_start_matches('/'), c.trim().trim_start_matches('/')))
+                    .filter(|(p, c)| !p.is_empty() && !c.is_empty() && !c.contains(',') && p != c)
+                    .ok_or_else(|| Error::Invalid(format!("source: odom_frames = {frames:?}: need PARENT,CHILD, two frame ids such as odom,base_link")))?;
+                Ok(Ros2Odometry::Tf { parent: parent.to_string(), child: child.to_string() })
+            }
+            (None, None) => Ok(Ros2Odometry::None),
+        }
+    }
+
+    fn describe(&self) -> Option<String> {
+        match self {
+            Ros2Odometry::None => None,
+            Ros2Odometry::Topic(t) => Some(t.clone()),
+            Ros2Odometry::Tf { parent, child } => Some(format!("/tf {parent} -> {child}")),
+        }
+    }
+}
+
+/// The subscription odometry arrives on.
+enum OdomSubscription {
+    None,
+    Topic(Subscription<Odometry>),
+    Tf { sub: Subscription<TFMessage>, parent: String, child: String },
+}
+
 /// Live `sensor_msgs/LaserScan`s of a ROS 2 topic, each with the robot's pose interpolated from
-/// a `nav_msgs/Odometry` topic when one is named (the last 2 s are kept). ROS 2 headers have no
-/// sequence number: scans are numbered as they arrive.
+/// a `nav_msgs/Odometry` topic or a `/tf` transform when one is named (the last 2 s are kept).
+/// ROS 2 headers have no sequence number: scans are numbered as they arrive.
 pub struct Ros2Source {
     topic: String,
     scans: Subscription<LaserScan>,
-    odom_topic: Option<String>,
-    odom: Option<Subscription<Odometry>>,
+    /// Where odometry comes from, in words (`None`: no odometry).
+    odom_from: Option<String>,
+    odom: OdomSubscription,
     poses: VecDeque<Odom>,
     rate_hz: f64,
+    domain: u16,
     seq: u64,
     last: Instant,
     said_silent: bool,
@@ -100,19 +156,29 @@ pub struct Ros2Source {
 }
 
 impl Ros2Source {
-    /// Subscribes to `topic` (and `odom_topic`) with the sensor-data QoS; `rate_hz` is assumed
+    /// Subscribes to `topic` (and the odometry) with the sensor-data QoS; `rate_hz` is assumed
     /// for scans without `scan_time`.
-    pub fn open(topic: &str, odom_topic: Option<&str>, rate_hz: f64) -> Result<Self> {
+    pub fn open(topic: &str, odometry: &Ros2Odometry, rate_hz: f64) -> Result<Self> {
+        let domain = domain_id()?;
         let mut node = node("drow_scan_ingest")?;
-        let scans = subscription::<LaserScan>(&mut node, topic, "sensor_msgs", "LaserScan")?;
-        let odom = odom_topic.map(|t| subscription::<Odometry>(&mut node, t, "nav_msgs", "Odometry")).transpose()?;
+        let scans = subscription::<LaserScan>(&mut node, topic, "sensor_msgs", "LaserScan", &sensor_qos())?;
+        let odom = match odometry {
+            Ros2Odometry::None => OdomSubscription::None,
+            Ros2Odometry::Topic(t) => OdomSubscription::Topic(subscription(&mut node, t, "nav_msgs", "Odometry", &sensor_qos())?),
+            Ros2Odometry::Tf { parent, child } => OdomSubscription::Tf {
+                sub: subscription(&mut node, "/tf", "tf2_msgs", "TFMessage", &tf_qos())?,
+                parent: parent.clone(),
+                child: child.clone(),
+            },
+        };
         Ok(Ros2Source {
             topic: topic.to_string(),
             scans,
-            odom_topic: odom_topic.map(str::to_owned),
+            odom_from: odometry.describe(),
             odom,
             poses: VecDeque::new(),
             rate_hz,
+            domain,
             seq: 0,
             last: Instant::now(),
             said_silent: false,
@@ -121,11 +187,30 @@ impl Ros2Source {
     }
 
     fn take_odometry(&mut self) {
-        let Some(sub) = &self.odom else { return };
-        while let Ok(Some((o, _))) = sub.take() {
-            let o = o.to_ros1(0);
-            let time = o.header.stamp_ns as f64 * 1e-9;
-            self.poses.push_back(Odom { seq: 0, time, pose: pose(o.pose.position[0], o.pose.position[1], o.pose.yaw()) });
+        let at = |stamp_ns: u64, x: f64, y: f64, yaw: f64| Odom { seq: 0, time: stamp_ns as f64 * 1e-9, pose: pose(x, y, yaw) };
+        match &self.odom {
+            OdomSubscription::None => return,
+            OdomSubscription::Topic(sub) => {
+                while let Ok(Some((o, _))) = sub.take() {
+                    let o = o.to_ros1(0);
+                    self.poses.push_back(at(o.header.stamp_ns, o.pose.position[0], o.pose.position[1], o.pose.yaw()));
+                }
+            }
+            OdomSubscription::Tf { sub, parent, child } => {
+                while let Ok(Some((msg, _))) = sub.take() {
+                    for t in msg.transforms {
+                        // tf2 frame ids carry no leading slash; older publishers' may.
+                        if t.header.frame_id.trim_start_matches('/') == parent && t.child_frame_id.trim_start_matches('/') == child {
+                            let (p, q) = (t.transform.translation, t.transform.rotation);
+                            let yaw = drow_core::pose::yaw_of_quaternion(q.x, q.y, q.z, q.w);
+                            // Out-of-order stamps (several publishers) would break the interpolation.
+                            if self.poses.back().is_none_or(|last| last.time < t.header.stamp.to_ns() as f64 * 1e-9) {
+                                self.poses.push_back(at(t.header.stamp.to_ns(), p.x, p.y, yaw));
+                            }
+                        }
+                    }
+                }
+            }
         }
         let newest = self.poses.back().map_or(0.0, |p| p.time);
         while self.poses.front().is_some_and(|p| p.time < newest - ODOM_WINDOW_S) {
@@ -136,8 +221,8 @@ impl Ros2Source {
 
 impl ScanSource for Ros2Source {
     fn describe(&self) -> String {
-        let odom = self.odom_topic.as_deref().map(|t| format!(", odometry from {t}")).unwrap_or_default();
-        format!("ROS 2 topic {} (DDS domain {}){odom}", self.topic, domain_id().unwrap_or(0))
+        let odom = self.odom_from.as_deref().map(|t| format!(", odometry from {t}")).unwrap_or_default();
+        format!("ROS 2 topic {} (DDS domain {}){odom}", self.topic, self.domain)
     }
 
     fn next_scan(&mut self) -> Result<Option<std::result::Result<SourceScan, Skipped>>> {
@@ -155,9 +240,9 @@ impl ScanSource for Ros2Source {
                         tracing::info!("{}: scans again", self.topic);
                         self.said_silent = false;
                     }
-                    let poses = self.odom.is_some().then(|| self.poses.make_contiguous() as &[Odom]).filter(|p| !p.is_empty());
-                    if self.odom.is_some() && poses.is_none() {
-                        return Ok(Some(Err(Skipped { reason: format!("{}: scan {seq} before any odometry on {}", self.topic, self.odom_topic.as_deref().unwrap_or("")) })));
+                    let poses = self.odom_from.is_some().then(|| self.poses.make_contiguous() as &[Odom]).filter(|p| !p.is_empty());
+                    if let (Some(from), None) = (&self.odom_from, poses) {
+                        return Ok(Some(Err(Skipped { reason: format!("{}: scan {seq} before any odometry on {from}", self.topic) })));
                     }
                     let stamp = scan.header.stamp.to_ns();
                     return Ok(Some(Ok(scan_from_ros(&scan.to_ros1(seq as u32), seq, stamp, self.rate_hz, poses))));
@@ -170,7 +255,7 @@ impl ScanSource for Ros2Source {
                     "{}: no LaserScan for {} s (is the driver running, on DDS domain {} (ROS_DOMAIN_ID)?)",
                     self.topic,
                     SILENCE.as_secs(),
-                    domain_id().unwrap_or(0)
+                    self.domain
                 );
                 self.said_silent = true;
             }
@@ -230,28 +315,27 @@ pub fn track_messages(h: &FrameHeader, tracks: &[TrackedObject], odom_frame: &st
     messages(header(h, odom_frame), items, Vector3 { x: 0.6, y: 0.6, z: 1.0 })
 }
 
-/// The class colours of every drow view (wheelchair blue, walker green, person orange).
-const CLASS_RGB: [(f32, f32, f32); 4] = [(0.6, 0.6, 0.6), (0.2, 0.5, 1.0), (0.2, 0.8, 0.3), (1.0, 0.45, 0.1)];
-
-fn color(class: u32, a: f32) -> ColorRGBA {
-    let (r, g, b) = CLASS_RGB.get(class as usize).copied().unwrap_or(CLASS_RGB[0]);
-    ColorRGBA { r, g, b, a }
+fn color(look: &Look, a: f64) -> ColorRGBA {
+    let [r, g, b] = look.rgb.map(|c| c as f32);
+    ColorRGBA { r, g, b, a: a as f32 }
 }
 
 /// One frame's markers: a DELETEALL that clears the last frame, then per object a cylinder in its
-/// class colour, a label above it and, where it moves, an arrow of one second of travel.
-fn markers(head: &Header, ns: &str, items: impl Iterator<Item = (Pose, u32, f32, String, Option<(f64, f64)>)>) -> MarkerArray {
+/// class colour, a label above it and, where it moves, an arrow of one second of travel (the
+/// same [`Look`] as the Foxglove scene's).
+fn markers(head: &Header, ns: &str, items: impl Iterator<Item = (Pose, Look)>) -> MarkerArray {
     let base = Marker { header: head.clone(), ns: ns.to_string(), action: marker_action::ADD, ..Default::default() };
     let mut out = vec![Marker { action: marker_action::DELETEALL, ..base.clone() }];
-    for (i, (pose, class, alpha, text, velocity)) in items.enumerate() {
+    for (i, (pose, look)) in items.enumerate() {
         let id = 3 * i as i32;
         let at = |z: f64| Pose { position: Vector3 { z, ..pose.position }, ..pose };
-        out.push(Marker { id, r#type: marker_type::CYLINDER, pose: at(0.4), scale: Vector3 { x: 0.3, y: 0.3, z: 0.8 }, color: color(class, alpha), ..base.clone() });
-        out.push(Marker { id: id + 1, r#type: marker_type::TEXT_VIEW_FACING, pose: at(1.0), scale: Vector3 { x: 0.0, y: 0.0, z: 0.2 }, color: color(class, 1.0), text, ..base.clone() });
-        if let Some((vx, vy)) = velocity.filter(|(vx, vy)| vx.hypot(*vy) > 0.05) {
+        out.push(Marker { id, r#type: marker_type::CYLINDER, pose: at(0.4), scale: Vector3 { x: 0.3, y: 0.3, z: 0.8 }, color: color(&look, look.alpha), ..base.clone() });
+        let label = Marker { id: id + 1, r#type: marker_type::TEXT_VIEW_FACING, pose: at(1.0), scale: Vector3 { x: 0.0, y: 0.0, z: 0.2 }, color: color(&look, 1.0), ..base.clone() };
+        out.push(Marker { text: look.label.clone(), ..label });
+        if let Some((vx, vy)) = look.velocity {
             let arrow = Pose::planar(pose.position.x, pose.position.y, vy.atan2(vx));
             let arrow = Pose { position: Vector3 { z: 0.9, ..arrow.position }, ..arrow };
-            out.push(Marker { id: id + 2, r#type: marker_type::ARROW, pose: arrow, scale: Vector3 { x: vx.hypot(vy), y: 0.05, z: 0.05 }, color: color(class, 1.0), ..base.clone() });
+            out.push(Marker { id: id + 2, r#type: marker_type::ARROW, pose: arrow, scale: Vector3 { x: vx.hypot(vy), y: 0.05, z: 0.05 }, color: color(&look, 1.0), ..base.clone() });
         }
     }
     MarkerArray { markers: out }
@@ -259,21 +343,13 @@ fn markers(head: &Header, ns: &str, items: impl Iterator<Item = (Pose, u32, f32,
 
 /// A frame's detections as markers, in the scan's frame (faint below the operating threshold).
 pub fn detection_markers(h: &FrameHeader, detections: &[DetectionRecord]) -> MarkerArray {
-    let items = detections.iter().map(|d| {
-        let name = drow_io::recording::class_name(d.class);
-        let p = d.probs.get(d.class as usize).copied().unwrap_or(0.0);
-        (Pose::planar(d.x_ros as f64, d.y_ros as f64, 0.0), d.class, if d.above_threshold() { 0.85 } else { 0.25 }, format!("{name} {p:.2}"), None)
-    });
+    let items = detections.iter().map(|d| (Pose::planar(d.x_ros as f64, d.y_ros as f64, 0.0), Look::of_detection(d)));
     markers(&header(h, h.frame_id.as_str()), "drow_detections", items)
 }
 
 /// A tracker update's tracks as markers, in `odom_frame` (faint while tentative).
 pub fn track_markers(h: &FrameHeader, tracks: &[TrackedObject], odom_frame: &str) -> MarkerArray {
-    let items = tracks.iter().map(|t| {
-        let (vx, vy) = (t.vx_odom as f64, t.vy_odom as f64);
-        let text = format!("#{} {} {:.1} m/s", t.id, drow_io::recording::class_name(t.class), vx.hypot(vy));
-        (Pose::planar(t.x_odom, t.y_odom, 0.0), t.class, if t.is_confirmed() { 0.6 } else { 0.2 }, text, Some((vx, vy)))
-    });
+    let items = tracks.iter().map(|t| (Pose::planar(t.x_odom, t.y_odom, 0.0), Look::of_track(t)));
     markers(&header(h, odom_frame), "drow_tracks", items)
 }
 

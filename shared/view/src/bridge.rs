@@ -5,6 +5,7 @@
 use drow_core::pose::{heading, Pose};
 use drow_core::sensor::NO_RETURN;
 use drow_io::recording::{
+    Look,
     json_schema, DetectionsRecord, LatencyRecord, ScanInfo, Topics, TrackEntry, TracksRecord, BASE_FRAME, DETECTIONS_SCHEMA, LATENCY_SCHEMA,
     ODOM_FRAME, SCAN_INFO_SCHEMA, TF_TOPIC, TRACKS_SCHEMA,
 };
@@ -72,12 +73,8 @@ fn pose_at(x: f64, y: f64, z: f64, angle: f64) -> Option<foxglove::messages::Pos
     Some(foxglove::messages::Pose { position: vec3(x, y, z), orientation: yaw(angle) })
 }
 
-/// The class colours of the viewer, the page and the README's pictures: wheelchair blue, walker
-/// green, person orange (index 0, background, grey).
-pub const CLASS_RGB: [(f64, f64, f64); 4] = [(0.6, 0.6, 0.6), (0.2, 0.5, 1.0), (0.2, 0.8, 0.3), (1.0, 0.45, 0.1)];
-
-fn class_color(class: u32, alpha: f64) -> Option<Color> {
-    let (r, g, b) = CLASS_RGB.get(class as usize).copied().unwrap_or(CLASS_RGB[0]);
+fn color(look: &Look, alpha: f64) -> Option<Color> {
+    let [r, g, b] = look.rgb;
     Some(Color { r, g, b, a: alpha })
 }
 
@@ -211,9 +208,8 @@ impl Bridge {
 /// threshold) with its class and probability above it.
 fn detection_entity(h: &FrameHeader, i: usize, d: &DetectionRecord, ts: Timestamp) -> SceneEntity {
     let (x, y) = (d.x_ros as f64, d.y_ros as f64);
-    let alpha = if d.above_threshold() { 0.85 } else { 0.25 };
+    let look = Look::of_detection(d);
     let name = drow_io::recording::class_name(d.class);
-    let p = d.probs.get(d.class as usize).copied().unwrap_or(0.0);
     let mut pairs = vec![("class", name.to_string()), ("votes", d.votes.to_string()), ("above_threshold", d.above_threshold().to_string()), ("seq", h.seq.to_string())];
     pairs.extend(probs_meta(&d.probs));
     SceneEntity {
@@ -221,15 +217,8 @@ fn detection_entity(h: &FrameHeader, i: usize, d: &DetectionRecord, ts: Timestam
         frame_id: h.frame_id.as_str().to_string(),
         id: format!("detection-{i}"),
         metadata: meta(&pairs),
-        cylinders: vec![CylinderPrimitive { pose: pose_at(x, y, 0.4, 0.0), size: vec3(0.3, 0.3, 0.8), bottom_scale: 1.0, top_scale: 1.0, color: class_color(d.class, alpha) }],
-        texts: vec![TextPrimitive {
-            pose: pose_at(x, y, 1.0, 0.0),
-            billboard: true,
-            font_size: 14.0,
-            scale_invariant: true,
-            color: class_color(d.class, 1.0),
-            text: format!("{name} {p:.2}"),
-        }],
+        cylinders: vec![CylinderPrimitive { pose: pose_at(x, y, 0.4, 0.0), size: vec3(0.3, 0.3, 0.8), bottom_scale: 1.0, top_scale: 1.0, color: color(&look, look.alpha) }],
+        texts: vec![TextPrimitive { pose: pose_at(x, y, 1.0, 0.0), billboard: true, font_size: 14.0, scale_invariant: true, color: color(&look, 1.0), text: look.label.clone() }],
         ..Default::default()
     }
 }
@@ -238,9 +227,8 @@ fn detection_entity(h: &FrameHeader, i: usize, d: &DetectionRecord, ts: Timestam
 /// and its identity; tentative tracks faint.
 fn track_entity(t: &TrackedObject, frame: &str, ts: Timestamp) -> SceneEntity {
     let (x, y) = (t.x_odom, t.y_odom);
-    let (vx, vy) = (t.vx_odom as f64, t.vy_odom as f64);
-    let speed = vx.hypot(vy);
-    let alpha = if t.is_confirmed() { 0.6 } else { 0.2 };
+    let look = Look::of_track(t);
+    let speed = (t.vx_odom as f64).hypot(t.vy_odom as f64);
     let name = drow_io::recording::class_name(t.class);
     let mut pairs = vec![
         ("id", t.id.to_string()),
@@ -252,33 +240,26 @@ fn track_entity(t: &TrackedObject, frame: &str, ts: Timestamp) -> SceneEntity {
         ("hits", t.hits.to_string()),
     ];
     pairs.extend(probs_meta(&t.probs));
-    let arrows = if speed > 0.05 {
-        vec![ArrowPrimitive {
+    let arrows = look
+        .velocity
+        .map(|(vx, vy)| ArrowPrimitive {
             pose: pose_at(x, y, 0.9, vy.atan2(vx)),
-            shaft_length: speed,
+            shaft_length: vx.hypot(vy),
             shaft_diameter: 0.04,
             head_length: 0.15,
             head_diameter: 0.12,
-            color: class_color(t.class, 1.0),
-        }]
-    } else {
-        Vec::new()
-    };
+            color: color(&look, 1.0),
+        })
+        .into_iter()
+        .collect();
     SceneEntity {
         timestamp: Some(ts),
         frame_id: frame.to_string(),
         id: format!("track-{}", t.id),
         metadata: meta(&pairs),
-        cylinders: vec![CylinderPrimitive { pose: pose_at(x, y, 0.9, 0.0), size: vec3(0.6, 0.6, 0.05), bottom_scale: 1.0, top_scale: 1.0, color: class_color(t.class, alpha) }],
+        cylinders: vec![CylinderPrimitive { pose: pose_at(x, y, 0.9, 0.0), size: vec3(0.6, 0.6, 0.05), bottom_scale: 1.0, top_scale: 1.0, color: color(&look, look.alpha) }],
         arrows,
-        texts: vec![TextPrimitive {
-            pose: pose_at(x, y, 1.3, 0.0),
-            billboard: true,
-            font_size: 14.0,
-            scale_invariant: true,
-            color: class_color(t.class, 1.0),
-            text: format!("#{} {name} {speed:.1} m/s", t.id),
-        }],
+        texts: vec![TextPrimitive { pose: pose_at(x, y, 1.3, 0.0), billboard: true, font_size: 14.0, scale_invariant: true, color: color(&look, 1.0), text: look.label.clone() }],
         ..Default::default()
     }
 }
