@@ -9,5 +9,6 @@ mod bench;
 mod common;
 mod demo;
 mod errors;
+mod gate;
 mod parity;
 mod smoke;
