@@ -11,6 +11,7 @@ mod contract;
 mod hokuyo;
 mod launch;
 mod malformed;
+mod permissions;
 mod pipeline;
 mod rejoin;
 mod ros2;

@@ -195,6 +195,21 @@ pub struct StageNode {
     options: TransportOptions,
 }
 
+/// Why a node may not be created: iceoryx2 keeps its nodes and services in `/tmp/iceoryx2` and
+/// its segments in `/dev/shm`, both for the user that runs the set only, so another user's
+/// process is refused (issue 25: nobody else reads the scans or injects detections).
+fn node_hint() -> String {
+    use std::os::unix::fs::MetadataExt;
+    let me = unsafe { libc::geteuid() };
+    match std::fs::metadata("/tmp/iceoryx2") {
+        Ok(m) if m.uid() != me => format!(
+            "/tmp/iceoryx2 belongs to uid {} and this process runs as uid {me}: a set's shared memory is only for the user that runs it",
+            m.uid()
+        ),
+        _ => "is /dev/shm writable?".to_string(),
+    }
+}
+
 impl StageNode {
     /// Creates the node (named after the stage) and reclaims what dead nodes left behind.
     pub fn new(stage: Stage, prefix: &str, options: TransportOptions) -> Result<Self> {
@@ -209,10 +224,7 @@ impl StageNode {
             .name(&name)
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<Ipc>()
-            .map_err(|e| Error::Transport {
-                service: prefix.to_string(),
-                msg: format!("cannot create iceoryx2 node ({e:?}); is /dev/shm writable?"),
-            })?;
+            .map_err(|e| Error::Transport { service: prefix.to_string(), msg: format!("cannot create iceoryx2 node ({e:?}); {}", node_hint()) })?;
         let cleaned = node.try_cleanup_dead_nodes();
         if cleaned.cleanups > 0 {
             tracing::info!("reclaimed the resources of {} dead iceoryx2 node(s)", cleaned.cleanups);
