@@ -7,6 +7,7 @@ pub mod demo;
 pub mod detect;
 pub mod eval;
 pub mod launch;
+pub mod model_out;
 pub mod profile;
 pub mod record;
 pub mod render;

@@ -12,7 +12,8 @@ use drow_core::dataset::load_sequences;
 use drow_core::gate::BeamGate;
 use drow_core::model::resolve_model_path;
 use drow_core::sensor::SensorProfile;
-use drow_io::onnx_props::{edit_drow_metadata, read_drow_metadata};
+use drow_io::onnx_props::edit_drow_metadata;
+use super::model_out::ModelOut;
 use drow_runtime::detector::Detector;
 use drow_runtime::model::DrowModel;
 use drow_runtime::runtime::{Device, RuntimeOptions};
@@ -21,7 +22,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(clap::Args)]
-#[command(group(clap::ArgGroup::new("dest").args(["out", "in_place"])))]
 pub struct Args {
     /// Model file (.onnx) or the name of a shipped model.
     #[arg(long, value_name = "M.onnx")]
@@ -44,15 +44,8 @@ pub struct Args {
     /// Matching radius, metres.
     #[arg(long, default_value_t = 0.5)]
     radius: f64,
-    /// Write the gated model here.
-    #[arg(long, value_name = "OUT.onnx")]
-    out: Option<PathBuf>,
-    /// Rewrite the model file itself.
-    #[arg(long)]
-    in_place: bool,
-    /// Other models (e.g. the int8 sibling) to receive the same gate, in place.
-    #[arg(long, value_name = "OTHER.onnx", num_args = 1..)]
-    also: Vec<PathBuf>,
+    #[command(flatten)]
+    write: ModelOut,
     /// Threads: ONNX Runtime intra-op while predicting, and voting (0: all cores).
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -84,9 +77,7 @@ fn worst_loss(s: &Score, base: &Score) -> f64 {
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.max_loss.is_finite() && args.max_loss >= 0.0, "--max-loss {}: need a non-negative number of AUC points", args.max_loss);
     let model_path = resolve_model_path(&args.model);
-    for p in &args.also {
-        read_drow_metadata(p)?;
-    }
+    args.write.check()?;
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
     let mut sequences = load_sequences(&args.data, sensor.as_ref())?;
     disambiguate_names(&mut sequences);
@@ -149,18 +140,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         worst_loss(&chosen.score, &base),
         args.max_loss
     );
-    let dest = match (&args.out, args.in_place) {
-        (Some(out), _) => Some(out.clone()),
-        (None, true) => Some(model_path.clone()),
-        (None, false) => None,
-    };
-    let Some(dest) = dest else {
-        if !args.also.is_empty() {
-            bail!("--also needs --out or --in-place (the gated model itself must be written too)");
-        }
+    let targets = args.write.targets(&model_path);
+    if targets.is_empty() {
         println!("(no --out or --in-place: nothing written)");
         return Ok(());
-    };
+    }
     let gate = serde_json::to_value(&chosen.gate)?;
     let tuning = serde_json::json!({
         "data": args.data.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
@@ -171,7 +155,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "ungated": base.to_json(),
         "gated": chosen.score.to_json(),
     });
-    let targets = std::iter::once((model_path.clone(), dest)).chain(args.also.iter().map(|p| (p.clone(), p.clone())));
     for (source, dest) in targets {
         edit_drow_metadata(&source, &dest, |meta| {
             meta.insert("gate".into(), gate.clone());

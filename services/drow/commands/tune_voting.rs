@@ -2,12 +2,13 @@
 //! hyperparameter search of the vote aggregation, see `drow_runtime::tune`) and writes them into the
 //! model's `drow` metadata.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use drow_core::dataset::load_sequences;
 use drow_core::model::{resolve_model_path, METADATA_KEY};
 use drow_core::sensor::SensorProfile;
 use drow_core::voting::VotingParams;
 use drow_io::onnx_props::{read_drow_metadata, rewrite_metadata};
+use super::model_out::ModelOut;
 use drow_runtime::detector::Detector;
 use drow_runtime::model::DrowModel;
 use drow_runtime::runtime::{Device, RuntimeOptions};
@@ -16,7 +17,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(clap::Args)]
-#[command(group(clap::ArgGroup::new("dest").args(["out", "in_place"])))]
 pub struct Args {
     /// Model file (.onnx) or the name of a shipped model.
     #[arg(long, value_name = "M.onnx")]
@@ -41,15 +41,8 @@ pub struct Args {
     /// Share of the trials spent on random search before local refinement.
     #[arg(long, default_value_t = 0.5)]
     random_fraction: f64,
-    /// Write the tuned model here.
-    #[arg(long, value_name = "OUT.onnx")]
-    out: Option<PathBuf>,
-    /// Rewrite the model file itself.
-    #[arg(long)]
-    in_place: bool,
-    /// Other models (e.g. the int8 sibling) to receive the same voting parameters, in place.
-    #[arg(long, value_name = "OTHER.onnx", num_args = 1..)]
-    also: Vec<PathBuf>,
+    #[command(flatten)]
+    write: ModelOut,
     /// Start from these voting parameters (TOML) instead of the model's own.
     #[arg(long, value_name = "FILE")]
     voting: Option<PathBuf>,
@@ -66,7 +59,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let model_path = resolve_model_path(&args.model);
     // Fail on unwritable targets before minutes of search.
-    let others: Vec<(PathBuf, String)> = args.also.iter().map(|p| Ok((p.clone(), read_drow_metadata(p)?))).collect::<anyhow::Result<_>>()?;
+    args.write.check()?;
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
     let mut sequences = load_sequences(&args.data, sensor.as_ref())?;
     disambiguate_names(&mut sequences);
@@ -129,20 +122,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "after": outcome.best.score.to_json(),
         "wall_s": secs,
     });
-    let dest = match (&args.out, args.in_place) {
-        (Some(out), _) => Some(out.clone()),
-        (None, true) => Some(model_path.clone()),
-        (None, false) => None,
-    };
-    let Some(dest) = dest else {
-        if !others.is_empty() {
-            bail!("--also needs --out or --in-place (the tuned model itself must be written too)");
-        }
+    let targets = args.write.targets(&model_path);
+    if targets.is_empty() {
         println!("(no --out or --in-place: nothing written)");
         return Ok(());
-    };
-    let targets = std::iter::once((model_path.clone(), read_drow_metadata(&model_path)?, dest)).chain(others.into_iter().map(|(p, m)| (p.clone(), m, p)));
-    for (source, meta, dest) in targets {
+    }
+    for (source, dest) in targets {
+        let meta = read_drow_metadata(&source)?;
         let text = with_voting(&meta, &outcome.best.params, &tuning).with_context(|| format!("metadata of {}", source.display()))?;
         rewrite_metadata(&source, &dest, METADATA_KEY, Some(&text))?;
         // The written file must load and carry exactly the tuned parameters.
