@@ -102,26 +102,38 @@ fn scans_arrive_with_their_odometry(python: &PathBuf, prefix: &str, ingest_odom:
 
 #[test]
 fn the_bridge_publishes_detections_and_tracks_that_an_independent_participant_reads() {
+    let Some(python) = python() else { return };
+    bridge_round_trip(&python, "ros2-out", "iron");
+}
+
+#[test]
+fn humble_reads_the_bridges_markers_in_its_own_layout() {
+    let Some(python) = python() else { return };
+    bridge_round_trip(&python, "ros2-humble", "humble");
+}
+
+/// The bridge's messages as an independent participant reads them, its markers in `layout`.
+fn bridge_round_trip(python: &PathBuf, tag: &str, layout: &str) {
     use drow_core::geometry::ros_to_drow;
     use drow_ipc::contract::{monotonic_ns, DetectionRecord, Detections, FrameHeader, Odometry, SensorGeometry, Stage, TensorShape, TrackedObject, Tracks, TRACK_CONFIRMED};
     use drow_ipc::transport::{StageNode, TransportOptions};
-    let Some(python) = python() else { return };
-    let prefix = unique_prefix("ros2-out");
+    let prefix = unique_prefix(tag);
     let domain = domain(&prefix);
     let topics: Vec<String> = ["dets", "det_array", "tracks", "track_array", "det_markers", "track_markers"].iter().map(|n| ros_topic(&prefix, n)).collect();
     let mut bridge = Command::new(bin("ros2-bridge"))
         .args(["--prefix", &prefix, "--detections-topic", &topics[0], "--detection-array-topic", &topics[1], "--tracks-topic", &topics[2], "--track-array-topic", &topics[3]])
-        .args(["--detection-markers-topic", &topics[4], "--track-markers-topic", &topics[5]])
+        .args(["--detection-markers-topic", &topics[4], "--track-markers-topic", &topics[5], "--marker-layout", layout])
         .env("ROS_DOMAIN_ID", &domain)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let lines = stderr_lines(&mut bridge);
-    let mut listener = peer(
-        &python,
-        &domain,
-        &["listen", "--seconds", "6", "--pose-array", &topics[0], "--detections", &topics[1], "--pose-array", &topics[2], "--detections", &topics[3], "--markers", &topics[4], "--markers", &topics[5]],
-    );
+    let mut args = vec!["listen", "--seconds", "6", "--pose-array", &topics[0], "--detections", &topics[1], "--pose-array", &topics[2], "--detections", &topics[3]];
+    args.extend(["--markers", &topics[4], "--markers", &topics[5]]);
+    if layout == "humble" {
+        args.push("--humble-markers");
+    }
+    let mut listener = peer(python, &domain, &args);
     let listened = read_out(&mut listener);
 
     // The set's side: a voting publisher's detections and a tracker's tracks, 40 frames at 20 Hz.

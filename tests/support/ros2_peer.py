@@ -9,7 +9,8 @@ from their .msg files. No ROS installation.
         on /tf (tf2_msgs/TFMessage), beside a transform of other frames that must be ignored.
     python ros2_peer.py listen --seconds 5 --pose-array /a --detections /b --markers /m [...]
         subscribes and prints one JSON line per message received: topic, frame, stamp, poses,
-        detections (position, class scores, id) or markers (namespace, id, type, action, text).
+        detections (position, class scores, id) or markers (namespace, id, type, action, text);
+        --humble-markers reads Marker in Humble's layout.
 
 The domain is $ROS_DOMAIN_ID (0 unset), as for ROS 2 nodes.
 """
@@ -256,6 +257,33 @@ class MarkerArray(IdlStruct, typename="visualization_msgs::msg::dds_::MarkerArra
     markers: sequence[Marker]
 
 
+# visualization_msgs/msg/Marker as Humble declares it (before Iron's texture and mesh-file fields).
+@dataclass
+@annotate.final
+class HumbleMarker(IdlStruct, typename="visualization_msgs::msg::dds_::Marker_"):
+    header: Header
+    ns: str
+    id: int32
+    type: int32
+    action: int32
+    pose: Pose
+    scale: Vector3
+    color: ColorRGBA
+    lifetime: Duration
+    frame_locked: bool
+    points: sequence[Point]
+    colors: sequence[ColorRGBA]
+    text: str
+    mesh_resource: str
+    mesh_use_embedded_materials: bool
+
+
+@dataclass
+@annotate.final
+class HumbleMarkerArray(IdlStruct, typename="visualization_msgs::msg::dds_::MarkerArray_"):
+    markers: sequence[HumbleMarker]
+
+
 def dds_topic(name):
     """ROS 2's DDS name of a topic: rt/ before the name without its leading slash."""
     return "rt/" + name.lstrip("/")
@@ -311,7 +339,8 @@ def listen(args):
     for name in args.detections:
         readers.append((name, "detections", DataReader(dp, Topic(dp, dds_topic(name), Detection3DArray))))
     for name in args.markers:
-        readers.append((name, "markers", DataReader(dp, Topic(dp, dds_topic(name), MarkerArray))))
+        layout = HumbleMarkerArray if args.humble_markers else MarkerArray
+        readers.append((name, "markers", DataReader(dp, Topic(dp, dds_topic(name), layout))))
     end = time.time() + args.seconds
     while time.time() < end:
         got = False
@@ -361,6 +390,7 @@ def main():
     l.add_argument("--pose-array", action="append", default=[])
     l.add_argument("--detections", action="append", default=[])
     l.add_argument("--markers", action="append", default=[])
+    l.add_argument("--humble-markers", action="store_true", help="read markers in Humble's layout")
     args = p.parse_args()
     publish_scans(args) if args.mode == "scans" else listen(args)
 

@@ -287,7 +287,8 @@ pub struct MeshFile {
 }
 
 /// `visualization_msgs/msg/Marker` as Iron and later (Jazzy, Kilted) lay it out: the texture
-/// and mesh-file fields that Iron added are here, so a Humble subscriber cannot read it.
+/// and mesh-file fields that Iron added are here, so a Humble subscriber cannot read it
+/// ([`HumbleMarker`] is Humble's).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Marker {
     pub header: Header,
@@ -309,6 +310,63 @@ pub struct Marker {
     pub mesh_resource: String,
     pub mesh_file: MeshFile,
     pub mesh_use_embedded_materials: bool,
+}
+
+/// `visualization_msgs/msg/Marker` as Humble lays it out (before Iron's texture and mesh-file
+/// fields). The type name is the same, so a subscriber reads whichever layout its own ROS has:
+/// the bridge sends one or the other (`--marker-layout`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct HumbleMarker {
+    pub header: Header,
+    pub ns: String,
+    pub id: i32,
+    pub r#type: i32,
+    pub action: i32,
+    pub pose: Pose,
+    pub scale: Vector3,
+    pub color: ColorRGBA,
+    pub lifetime: Duration,
+    pub frame_locked: bool,
+    pub points: Vec<Point>,
+    pub colors: Vec<ColorRGBA>,
+    pub text: String,
+    pub mesh_resource: String,
+    pub mesh_use_embedded_materials: bool,
+}
+
+impl From<Marker> for HumbleMarker {
+    /// Drops the fields Humble does not have (drow's markers leave them empty).
+    fn from(m: Marker) -> Self {
+        HumbleMarker {
+            header: m.header,
+            ns: m.ns,
+            id: m.id,
+            r#type: m.r#type,
+            action: m.action,
+            pose: m.pose,
+            scale: m.scale,
+            color: m.color,
+            lifetime: m.lifetime,
+            frame_locked: m.frame_locked,
+            points: m.points,
+            colors: m.colors,
+            text: m.text,
+            mesh_resource: m.mesh_resource,
+            mesh_use_embedded_materials: m.mesh_use_embedded_materials,
+        }
+    }
+}
+
+/// `visualization_msgs/msg/MarkerArray` of Humble.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct HumbleMarkerArray {
+    pub markers: Vec<HumbleMarker>,
+}
+
+impl From<MarkerArray> for HumbleMarkerArray {
+    fn from(a: MarkerArray) -> Self {
+        HumbleMarkerArray { markers: a.markers.into_iter().map(HumbleMarker::from).collect() }
+    }
 }
 
 /// `Marker.type` values drow uses.

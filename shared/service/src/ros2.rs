@@ -11,7 +11,7 @@ use drow_core::dataset::Odom;
 use drow_core::error::{Error, Result};
 use drow_core::pose::pose;
 use drow_io::ros2_msgs::{
-    marker_action, marker_type, BoundingBox3D, ColorRGBA, Detection3D, Detection3DArray, Header, LaserScan, Marker, MarkerArray, ObjectHypothesis,
+    marker_action, marker_type, BoundingBox3D, ColorRGBA, Detection3D, Detection3DArray, Header, HumbleMarkerArray, LaserScan, Marker, MarkerArray, ObjectHypothesis,
     ObjectHypothesisWithPose, Odometry, Pose, PoseArray, PoseWithCovariance, TFMessage, Time, Vector3,
 };
 use drow_io::recording::Look;
@@ -369,12 +369,16 @@ pub struct BridgeTopics {
     /// The tracks with their class scores and ids (`vision_msgs/Detection3DArray`, `id` = track id).
     #[arg(long, default_value = "/drow/track_array")]
     pub track_array_topic: String,
-    /// The detections as `visualization_msgs/MarkerArray` (for RViz; the Iron-and-later layout).
+    /// The detections as `visualization_msgs/MarkerArray` (for RViz).
     #[arg(long, default_value = "/drow/detection_markers")]
     pub detection_markers_topic: String,
     /// The tracks as `visualization_msgs/MarkerArray`, with velocity arrows and ids.
     #[arg(long, default_value = "/drow/track_markers")]
     pub track_markers_topic: String,
+    /// The `Marker` layout of the robot's ROS 2: `iron` (Iron, Jazzy, Kilted and later) or
+    /// `humble` (Humble, without the texture and mesh-file fields Iron added).
+    #[arg(long, value_enum, default_value_t = MarkerLayout::Iron)]
+    pub marker_layout: MarkerLayout,
     /// The odometry frame of the tracks (REP 105), as the peers' `fixed_frame`; a source without
     /// odometry puts the tracks in the scan's frame instead.
     #[arg(long, default_value = "odom")]
@@ -385,14 +389,43 @@ pub struct BridgeTopics {
     pub all: bool,
 }
 
+/// Which `visualization_msgs/Marker` the subscribers' ROS 2 has.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum MarkerLayout {
+    Iron,
+    Humble,
+}
+
+/// A marker publisher in one of the layouts.
+enum MarkerPublisher {
+    Iron(Publisher<MarkerArray>),
+    Humble(Publisher<HumbleMarkerArray>),
+}
+
+impl MarkerPublisher {
+    fn open(node: &mut Node, topic: &str, layout: MarkerLayout) -> Result<Self> {
+        Ok(match layout {
+            MarkerLayout::Iron => MarkerPublisher::Iron(publisher(node, topic, "visualization_msgs", "MarkerArray")?),
+            MarkerLayout::Humble => MarkerPublisher::Humble(publisher(node, topic, "visualization_msgs", "MarkerArray")?),
+        })
+    }
+
+    fn publish(&self, markers: MarkerArray) -> std::result::Result<(), String> {
+        match self {
+            MarkerPublisher::Iron(p) => p.publish(markers).map_err(|e| format!("{e:?}")),
+            MarkerPublisher::Humble(p) => p.publish(markers.into()).map_err(|e| format!("{e:?}")),
+        }
+    }
+}
+
 /// The ROS 2 publishers of a set's detections and tracks.
 pub struct Bridge {
     detections: Publisher<PoseArray>,
     detection_array: Publisher<Detection3DArray>,
     tracks: Publisher<PoseArray>,
     track_array: Publisher<Detection3DArray>,
-    detection_markers: Publisher<MarkerArray>,
-    track_markers: Publisher<MarkerArray>,
+    detection_markers: MarkerPublisher,
+    track_markers: MarkerPublisher,
     topics: BridgeTopics,
     /// Frames published: detections, tracks.
     pub published: (u64, u64),
@@ -409,8 +442,8 @@ impl Bridge {
             detection_array: publisher(&mut node, &topics.detection_array_topic, "vision_msgs", "Detection3DArray")?,
             tracks: publisher(&mut node, &topics.tracks_topic, "geometry_msgs", "PoseArray")?,
             track_array: publisher(&mut node, &topics.track_array_topic, "vision_msgs", "Detection3DArray")?,
-            detection_markers: publisher(&mut node, &topics.detection_markers_topic, "visualization_msgs", "MarkerArray")?,
-            track_markers: publisher(&mut node, &topics.track_markers_topic, "visualization_msgs", "MarkerArray")?,
+            detection_markers: MarkerPublisher::open(&mut node, &topics.detection_markers_topic, topics.marker_layout)?,
+            track_markers: MarkerPublisher::open(&mut node, &topics.track_markers_topic, topics.marker_layout)?,
             _node: node,
             topics,
             published: (0, 0),
@@ -431,7 +464,7 @@ impl Bridge {
                 self.detections.publish(poses).map_err(|e| failed(&self.topics.detections_topic, format!("{e:?}")))?;
                 self.detection_array.publish(array).map_err(|e| failed(&self.topics.detection_array_topic, format!("{e:?}")))?;
                 let marks = detection_markers(h, &shown);
-                self.detection_markers.publish(marks).map_err(|e| failed(&self.topics.detection_markers_topic, format!("{e:?}")))?;
+                self.detection_markers.publish(marks).map_err(|e| failed(&self.topics.detection_markers_topic, e))?;
                 self.published.0 += 1;
             }
             drow_ipc::contract::Stage::Tracker => {
@@ -441,7 +474,7 @@ impl Bridge {
                 self.tracks.publish(poses).map_err(|e| failed(&self.topics.tracks_topic, format!("{e:?}")))?;
                 self.track_array.publish(array).map_err(|e| failed(&self.topics.track_array_topic, format!("{e:?}")))?;
                 let marks = track_markers(h, &shown, frame);
-                self.track_markers.publish(marks).map_err(|e| failed(&self.topics.track_markers_topic, format!("{e:?}")))?;
+                self.track_markers.publish(marks).map_err(|e| failed(&self.topics.track_markers_topic, e))?;
                 self.published.1 += 1;
             }
             _ => {}
