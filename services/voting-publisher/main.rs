@@ -12,6 +12,7 @@
 
 use clap::Parser;
 use drow_core::model::{resolve_model_path, OperatingThresholds};
+use drow_core::gate::GateChoice;
 use drow_core::voting::{StaticScene, Voter, VotingParams};
 use drow_io::onnx_props::read_model_meta;
 use drow_ipc::contract::{Detections, Predictions, Stage};
@@ -45,6 +46,10 @@ struct Args {
     udp: Option<String>,
     #[command(flatten)]
     static_scene: StaticSceneArgs,
+    /// The beam gate the inference worker runs (`model`: the model's own, `off`, or
+    /// `STEP_M,WIDTH_M[,STRIDE]` as given to it): its stride scales the vote support.
+    #[arg(long, value_name = "model|off|STEP_M,WIDTH_M[,STRIDE]", default_value = "model")]
+    gate: GateChoice,
 }
 
 /// Reads the voting parameters, opens the sinks and the ports; returns the loop.
@@ -55,6 +60,8 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
         (None, Some(meta)) => meta.voting.clone(),
         (None, None) => unreachable!("clap requires --model or --voting"),
     };
+    let stride = args.gate.resolve(meta.as_ref().and_then(|m| m.gate.as_ref())).map_or(1, |g| g.stride);
+    let params = params.for_stride(stride);
     let thresholds = match meta.and_then(|m| m.thresholds) {
         Some(t) => t,
         None => {

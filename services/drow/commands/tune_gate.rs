@@ -114,7 +114,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut candidates = Vec::new();
     for gate in gates {
         let (gated, share) = cache.gated(&gate);
-        let score = gated.score(&voting, Objective::PerClassAndAgnostic, args.radius, threads)?;
+        let score = gated.score(&voting.for_stride(gate.stride), Objective::PerClassAndAgnostic, args.radius, threads)?;
         println!(
             "{:>6} {:>8.3} {:>8.2} {:>10.1}%  {} (worst loss {:.2})",
             gate.stride,

@@ -91,6 +91,47 @@ impl BeamGate {
     }
 }
 
+/// Which gate a run uses: the model's own, none, or one given on the command line
+/// (`model`, `off`, `STEP_M,WIDTH_M[,STRIDE]`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum GateChoice {
+    #[default]
+    Model,
+    Off,
+    Gate(BeamGate),
+}
+
+impl GateChoice {
+    /// The gate in use for a model whose own is `model`.
+    pub fn resolve(&self, model: Option<&BeamGate>) -> Option<BeamGate> {
+        match self {
+            GateChoice::Model => model.cloned(),
+            GateChoice::Off => None,
+            GateChoice::Gate(g) => Some(g.clone()),
+        }
+    }
+}
+
+impl std::str::FromStr for GateChoice {
+    type Err = String;
+    fn from_str(text: &str) -> std::result::Result<Self, String> {
+        match text {
+            "model" => Ok(GateChoice::Model),
+            "off" => Ok(GateChoice::Off),
+            fields => {
+                let parts: Vec<&str> = fields.split(',').map(str::trim).collect();
+                let gate = match parts[..] {
+                    [s, w] => Some((s, w, "1")),
+                    [s, w, k] => Some((s, w, k)),
+                    _ => None,
+                }
+                .and_then(|(s, w, k)| Some(BeamGate { min_step_m: s.parse().ok()?, max_width_m: w.parse().ok()?, stride: k.parse().ok()? }));
+                gate.map(GateChoice::Gate).ok_or_else(|| format!("'{text}': expected model, off, or STEP_M,WIDTH_M[,STRIDE] such as 0.1,1.0 or 0.1,1.0,2"))
+            }
+        }
+    }
+}
+
 /// The width, in metres, of the run of samples around the window's centre in which no two
 /// neighbours differ by `min_step_m` or more (the window spans `width_m`).
 pub fn surface_width(window: &[f32], min_step_m: f32, width_m: f64) -> f64 {
@@ -169,6 +210,19 @@ mod tests {
         let every_other = BeamGate { min_step_m: 0.0, max_width_m: 9.0, stride: 2 };
         every_other.select(&[flat.clone(), flat.clone()].concat(), &cutout, &mut out);
         assert_eq!(out, vec![0, 2, 4], "step 0 ends every surface; the stride keeps every other beam");
+    }
+
+    #[test]
+    fn a_gate_is_chosen_on_the_command_line() {
+        let own = BeamGate { min_step_m: 0.2, max_width_m: 1.0, stride: 1 };
+        assert_eq!("model".parse::<GateChoice>().unwrap().resolve(Some(&own)), Some(own.clone()));
+        assert_eq!("off".parse::<GateChoice>().unwrap().resolve(Some(&own)), None);
+        let given = BeamGate { min_step_m: 0.1, max_width_m: 1.2, stride: 2 };
+        assert_eq!("0.1, 1.2, 2".parse::<GateChoice>().unwrap().resolve(Some(&own)), Some(given));
+        assert_eq!("0.1,1.2".parse::<GateChoice>().unwrap().resolve(None).map(|g| g.stride), Some(1));
+        for bad in ["0.1", "a,b", "0.1,1,2,3", ""] {
+            assert!(bad.parse::<GateChoice>().unwrap_err().contains("STEP_M,WIDTH_M"), "{bad}");
+        }
     }
 
     #[test]

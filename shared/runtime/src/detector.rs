@@ -27,9 +27,12 @@ pub struct Detector {
 }
 
 impl Detector {
-    /// A detector with the model's own voting parameters, or `voting` instead.
+    /// A detector with the model's own voting parameters, or `voting` instead, for the
+    /// model's gate as it is now (its stride scales the vote support,
+    /// [`VotingParams::for_stride`]).
     pub fn new(model: DrowModel, voting: Option<VotingParams>) -> Result<Self> {
-        let params = voting.unwrap_or_else(|| model.meta().voting.clone());
+        let stride = model.gate().map_or(1, |g| g.stride);
+        let params = voting.unwrap_or_else(|| model.meta().voting.clone()).for_stride(stride);
         Ok(Detector { voter: Voter::new(params)?, static_scene: None, model, cutouts: Vec::new(), probs: Vec::new(), votes: Vec::new(), xy: Vec::new() })
     }
 

@@ -2,7 +2,7 @@
 //! is read and checked against its input signature, running one scan's (or a batch's) cutouts.
 
 use crate::runtime::{OnnxSession, RuntimeOptions};
-use drow_core::gate::{BeamGate, GateCount, GATED_PROBS};
+use drow_core::gate::{BeamGate, GateChoice, GateCount, GATED_PROBS};
 use drow_core::model::{ModelMeta, METADATA_KEY, OUTPUT_PROBS, OUTPUT_VOTES};
 use drow_core::{Error, Result};
 use std::path::Path;
@@ -116,35 +116,6 @@ impl DrowModel {
 }
 
 
-/// Which gate a run uses: the model's own, none, or a step given on the command line.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub enum GateChoice {
-    #[default]
-    Model,
-    Off,
-    Gate(BeamGate),
-}
-
-impl std::str::FromStr for GateChoice {
-    type Err = String;
-    fn from_str(text: &str) -> std::result::Result<Self, String> {
-        match text {
-            "model" => Ok(GateChoice::Model),
-            "off" => Ok(GateChoice::Off),
-            fields => {
-                let parts: Vec<&str> = fields.split(',').map(str::trim).collect();
-                let gate = match parts[..] {
-                    [s, w] => Some((s, w, "1")),
-                    [s, w, k] => Some((s, w, k)),
-                    _ => None,
-                }
-                .and_then(|(s, w, k)| Some(BeamGate { min_step_m: s.parse().ok()?, max_width_m: w.parse().ok()?, stride: k.parse().ok()? }));
-                gate.map(GateChoice::Gate).ok_or_else(|| format!("'{text}': expected model, off, or STEP_M,WIDTH_M[,STRIDE] such as 0.1,1.0 or 0.1,1.0,2"))
-            }
-        }
-    }
-}
-
 /// `--gate`, shared by the commands that run a model.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct GateArgs {
@@ -159,10 +130,7 @@ pub struct GateArgs {
 impl GateArgs {
     /// Sets the chosen gate on `model`.
     pub fn apply(&self, model: &mut DrowModel) -> Result<()> {
-        match &self.gate {
-            GateChoice::Model => Ok(()),
-            GateChoice::Off => model.set_gate(None),
-            GateChoice::Gate(g) => model.set_gate(Some(g.clone())),
-        }
+        let gate = self.gate.resolve(model.meta().gate.as_ref());
+        model.set_gate(gate)
     }
 }

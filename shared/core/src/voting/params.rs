@@ -79,6 +79,13 @@ pub const MAX_GRID_CELLS: usize = 1 << 22;
 pub const DEFAULT_TOML: &str = include_str!("../../../../config/voting.toml");
 
 impl VotingParams {
+    /// The parameters for a network that evaluates every `stride`-th beam (the beam gate's
+    /// stride): a detection then gets about `1 / stride` of the votes, so the vote support
+    /// scales by the same factor and keeps the share it leaves each detection.
+    pub fn for_stride(&self, stride: u32) -> VotingParams {
+        VotingParams { support_votes: self.support_votes / f64::from(stride.max(1)), ..self.clone() }
+    }
+
     /// Parses TOML (as in `config/voting.toml`); `path` names the source in errors.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
         crate::config::parse_toml(text, path, Self::validate)
@@ -154,6 +161,15 @@ impl VotingParams {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_stride_scales_the_vote_support() {
+        let p = VotingParams { support_votes: 3.0, ..VotingParams::default() };
+        assert_eq!(p.for_stride(3).support_votes, 1.0);
+        assert_eq!(p.for_stride(1), p);
+        assert_eq!(p.for_stride(0), p, "0 is taken as 1");
+    }
+
     use super::*;
 
     #[test]
