@@ -76,10 +76,6 @@ impl Detector {
         &self.cutouts
     }
 
-    pub fn model_mut(&mut self) -> &mut DrowModel {
-        &mut self.model
-    }
-
     /// Joint (or split) voting of one scan's prediction.
     pub fn vote(&mut self, seq: &Sequence, row: usize, pred: &Prediction, out: &mut Vec<VoteDetection>) -> Result<()> {
         window_votes_to_xy(&seq.scans[row].ranges, &seq.sensor, &pred.votes, &mut self.xy)?;
