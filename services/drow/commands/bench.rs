@@ -62,8 +62,8 @@ struct Row {
     beams: usize,
     /// Mean beams per scan that went through the network (the beam gate's share).
     beams_evaluated: f64,
-    /// The gate's least step, metres (`None`: every beam evaluated).
-    gate_step_m: Option<f32>,
+    /// The beam gate in use (`None`: every beam evaluated).
+    gate: Option<drow_core::gate::BeamGate>,
 }
 
 /// The machine, as the speed table names it.
@@ -107,7 +107,7 @@ fn simulated(sensor: &SensorProfile, world: &str, frames: usize) -> anyhow::Resu
 fn measure(path: &std::path::Path, threads: usize, device: Device, gate: &GateArgs, seq: &Sequence, warmup: usize) -> anyhow::Result<Row> {
     let mut model = DrowModel::load(path, &RuntimeOptions { threads, device, ..Default::default() })?;
     gate.apply(&mut model)?;
-    let gate_step_m = model.gate().map(|g| g.min_step_m);
+    let gate = model.gate().cloned();
     let meta = model.meta().clone();
     let mut detector = Detector::new(model, None)?;
     let mut builder = detector.builder_for(seq)?;
@@ -146,7 +146,7 @@ fn measure(path: &std::path::Path, threads: usize, device: Device, gate: &GateAr
         voting_ms: mean_ms(&voting),
         beams: seq.sensor.n_beams,
         beams_evaluated,
-        gate_step_m,
+        gate,
     })
 }
 
@@ -167,16 +167,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     println!("machine: {}, {} cores, {}", m.cpu, m.cores, if m.isa.is_empty() { "no AVX2".to_string() } else { m.isa.join(" ") });
     println!(
-        "{:<22} {:<9} {:>2} {:>7} {:>9} {:>9} {:>7} {:>10} {:>17} {:>6}",
+        "{:<22} {:<9} {:>2} {:>7} {:>9} {:>9} {:>7} {:>10} {:>17} {:>10}",
         "model", "precision", "T", "threads", "p50 ms", "p90 ms", "Hz", "voting ms", "beams evaluated", "gate"
     );
     let mut rows = Vec::new();
     for path in &paths {
         for &threads in &args.threads {
             let r = measure(path, threads, args.device, &args.gate, &seq, args.warmup)?;
-            let gate = r.gate_step_m.map_or_else(|| "off".to_string(), |s| format!("{s} m"));
+            // step m, width m, stride: the `--gate` value that gives it.
+            let gate = r.gate.as_ref().map_or_else(|| "off".to_string(), |g| format!("{},{},{}", g.min_step_m, g.max_width_m, g.stride));
             println!(
-                "{:<22} {:<9} {:>2} {:>7} {:>9.1} {:>9.1} {:>7.1} {:>10.2} {:>9.1} of {:<4} {:>6}",
+                "{:<22} {:<9} {:>2} {:>7} {:>9.1} {:>9.1} {:>7.1} {:>10.2} {:>9.1} of {:<4} {:>10}",
                 r.model, r.precision, r.time_steps, r.threads, r.p50_ms, r.p90_ms, r.hz, r.voting_ms, r.beams_evaluated, r.beams, gate
             );
             rows.push(r);
