@@ -2,12 +2,14 @@
 //!
 //! Most beams of a scan fall on walls and open floor. Their windows are smooth: a wall is a
 //! line through the centre, open floor (no return) is flat. A beam can only be on a person's
-//! leg, a wheelchair or a walker if its window holds an edge of that object: every object the
-//! network knows is narrower than the 1.66 m window, so a window centred on one reaches past
-//! its side onto whatever is behind or in front. The gate passes a beam when two neighbouring
-//! samples of its current-scan window differ by at least `min_step_m`; the others get the
+//! leg, a wheelchair or a walker if the surface it hits is narrow: every object the network
+//! knows is narrower than the 1.66 m window, so a window centred on one reaches past its side
+//! onto whatever is behind or in front. The gate passes a beam when the run of samples around
+//! its current-scan window's centre without a depth step of `min_step_m` is narrower than
+//! `max_width_m` (and, with a stride, only every `stride`-th such beam); the others get the
 //! background class and no vote, which the voting drops anyway (a vote whose foreground is
-//! `<= min_thresh` never enters the grid). The network's output for a passed beam is exactly
+//! `<= min_thresh` never enters the grid). (A first rule, any step anywhere in the window,
+//! passed 98% of the beams of the simulator's worlds: almost every window holds an edge.) The network's output for a passed beam is exactly
 //! what it would have been without the gate: the gate changes which beams are computed, never
 //! how.
 //!
