@@ -51,6 +51,9 @@ def parse_args(argv=None) -> TrainOptions:
                              "activations, about 2x faster on CPUs with AMX or AVX-512 BF16 and on CUDA tensor "
                              "cores, emulated and slower on other CPUs; the exported models are fp32 either way "
                              "(default: %(default)s)")
+    parser.add_argument("--init", help="fine-tune from this model: an fp32 .onnx (or its .pt beside it) or a .pt "
+                                       "checkpoint; keeps its fusion and voting, freezes BatchNorm (drow adapt)")
+    parser.add_argument("--adaptation", help="JSON object stored as the metadata's 'adaptation' (with --init)")
     cli.add_data_args(parser, DEFAULTS.calibration)
     parser.add_argument("--smoke", action="store_true",
                         help="a few steps on a few hundred cutouts, full export: checks the pipeline in seconds")

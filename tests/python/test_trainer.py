@@ -92,6 +92,9 @@ def test_voting_defaults_are_read_from_the_rust_config():
     assert "support_votes" in VOTING_DEFAULTS and load_voting(None) == VOTING_DEFAULTS
     tuned = dict(VOTING_DEFAULTS, support_votes=2.89)
     assert validate_voting(tuned, "t") == tuned
+    # A model exported before a field existed lacks it: it takes the default, as in Rust.
+    older = {k: v for k, v in tuned.items() if k != "support_votes"}
+    assert validate_voting(older, "t") == VOTING_DEFAULTS
     with pytest.raises(DrowTrainError, match="'blur_win' must be like 11"):
         validate_voting(dict(VOTING_DEFAULTS, blur_win=1.5), "t")
     with pytest.raises(DrowTrainError, match="unknown voting field"):

@@ -9,6 +9,7 @@ Modules, in data-flow order:
 - `augment`: target noise and left-right flip ("Training" in the paper).
 - `model`: the DROW3 network and its early/late temporal fusion variants.
 - `trainer`: loss, optimiser, sampling, the training loop.
+- `init_weights`: starting weights for fine-tuning, from a checkpoint or an fp32 ONNX model.
 - `evaluate`: per-class accuracy and vote error, per sensor profile.
 - `metadata`: the `drow-model/1` metadata and the paper's voting parameters.
 - `onnx_export`: fp32 ONNX export with metadata and parity files.
@@ -24,6 +25,7 @@ __all__ = [
     "cli",
     "evaluate",
     "fake_shards",
+    "init_weights",
     "metadata",
     "model",
     "onnx_export",

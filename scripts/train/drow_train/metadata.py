@@ -58,20 +58,20 @@ def _same_kind(value, default) -> bool:
 
 
 def validate_voting(voting: dict, where: str) -> dict:
-    """Checks that a voting object has the fields of config/voting.toml, each of its kind; raises
-    naming the field. The rules on the values (odd windows, positive sizes, ...) are Rust's
-    (`VotingParams::validate`), applied whenever `drow` loads the exported model."""
+    """Checks that a voting object has only fields of config/voting.toml, each of its kind, and
+    returns it with the missing ones at their defaults (as Rust's `VotingParams` reads it: models
+    exported before a field existed lack it); raises naming the field. The rules on the values
+    (odd windows, positive sizes, ...) are Rust's (`VotingParams::validate`), applied whenever
+    `drow` loads the exported model."""
     if not isinstance(voting, dict):
         raise DrowTrainError(f"{where}: voting parameters must be an object")
     unknown = sorted(set(voting) - set(VOTING_DEFAULTS))
     if unknown:
         raise DrowTrainError(f"{where}: unknown voting field(s) {unknown}; known: {sorted(VOTING_DEFAULTS)}")
-    for key, default in VOTING_DEFAULTS.items():
-        if key not in voting:
-            raise DrowTrainError(f"{where}: field '{key}' is missing")
-        if not _same_kind(voting[key], default):
-            raise DrowTrainError(f"{where}: field '{key}' must be like {default!r} (config/voting.toml), got {voting[key]!r}")
-    return voting
+    for key, value in voting.items():
+        if not _same_kind(value, VOTING_DEFAULTS[key]):
+            raise DrowTrainError(f"{where}: field '{key}' must be like {VOTING_DEFAULTS[key]!r} (config/voting.toml), got {value!r}")
+    return {**VOTING_DEFAULTS, **voting}
 
 
 def load_voting(path: str | None) -> dict:
@@ -139,7 +139,7 @@ def validate_metadata(meta: object, where: str) -> dict:
     if meta["quantization"] not in QUANTIZATIONS:
         raise DrowTrainError(f"{where}: metadata field 'quantization' is {meta['quantization']!r}")
     validate_cutout(meta["cutout"], f"{where}: metadata")
-    validate_voting(meta["voting"], f"{where}: metadata 'voting'")
+    meta["voting"] = validate_voting(meta["voting"], f"{where}: metadata 'voting'")
     return meta
 
 

@@ -17,9 +17,10 @@ import torch.nn.functional as F
 
 from . import DrowTrainError, artifacts, evaluate
 from .augment import augment_batch
+from .init_weights import freeze_batchnorm, load_source
 from .metadata import build_metadata, default_name, load_voting
 from .model import MIN_SAMPLES, Drow3, network_config, parameter_count
-from .shards import Pool, load_shards, split_data, subsampled, truncated
+from .shards import Pool, load_shards, same_cutout, split_data, subsampled, truncated
 
 CHECKPOINT_FORMAT = "drow-checkpoint/1"
 # Default run lengths: about ten minutes on a 2-core CPU (0.4 s per batch of 256 at T=1,
@@ -59,6 +60,8 @@ class TrainOptions:
     threads: int | None = None
     precision: str = "fp32"
     smoke: bool = False
+    init: str | None = None
+    adaptation: str | None = None
 
 
 def available_cores() -> int:
@@ -161,8 +164,16 @@ def train(options: TrainOptions) -> dict:
     time_steps = train_set.time_steps
     if train_set.samples < MIN_SAMPLES:
         raise DrowTrainError(f"{options.shards}: cutouts of {train_set.samples} samples; the DROW3 network needs at least {MIN_SAMPLES}")
-    fusion = options.fusion or ("none" if time_steps == 1 else "late")
-    name = options.name or default_name(fusion, time_steps)
+    source_meta = None
+    if options.init:
+        network, source_meta = load_source(options.init, options.dropout)
+        if not same_cutout(train_set.cutout, source_meta["cutout"]):
+            raise DrowTrainError(f"{options.shards}: cutout parameters {train_set.cutout} differ from "
+                                 f"{options.init}'s {source_meta['cutout']}")
+        if options.fusion and options.fusion != source_meta["fusion"]:
+            raise DrowTrainError(f"--fusion {options.fusion}, but {options.init} has fusion {source_meta['fusion']}")
+    fusion = source_meta["fusion"] if source_meta else options.fusion or ("none" if time_steps == 1 else "late")
+    name = options.name or (f"{source_meta['name']}-tuned" if source_meta else default_name(fusion, time_steps))
     steps = options.steps if options.steps is not None else default_steps(options, time_steps)
     batch = SMOKE_BATCH if options.smoke else options.batch
     if steps < 1 or batch < 2:
@@ -171,9 +182,15 @@ def train(options: TrainOptions) -> dict:
         raise DrowTrainError(f"--fg-fraction must be in [0, 1], got {options.fg_fraction}")
     if options.int8 and options.calibration < 1:
         raise DrowTrainError(f"--calibration must be >= 1 (or --no-int8), got {options.calibration}")
-    voting = load_voting(options.voting)
+    # A fine-tuned model keeps the voting tuned for its source unless told otherwise.
+    voting = source_meta["voting"] if source_meta and not options.voting else load_voting(options.voting)
+    if options.adaptation and not options.init:
+        raise DrowTrainError("--adaptation records a fine-tuning: it needs --init")
+    adaptation = _read_adaptation(options.adaptation)
 
-    network = Drow3(fusion, time_steps, options.dropout).to(device)
+    if source_meta is None:
+        network = Drow3(fusion, time_steps, options.dropout)
+    network = network.to(device)
     print(f"[train] {name}: fusion {fusion}, T={time_steps}, {parameter_count(network):,} parameters; "
           f"{len(pool):,} training cutouts {pool.class_counts()}, validation: {val_source}; "
           f"{steps} steps of {batch} on {device} ({threads} threads, {options.precision})", flush=True)
@@ -191,6 +208,9 @@ def train(options: TrainOptions) -> dict:
     metrics = {"val": val_result["all"], "val_per_profile": val_result["per_profile"], "val_source": val_source}
     meta = build_metadata(name, fusion, train_set.cutout, voting,
                           {"shards": train_set.sources, "class_counts": pool.class_counts()}, training, metrics)
+    if source_meta:
+        meta["adaptation"] = {"source": source_meta["name"], "source_file": os.path.basename(options.init),
+                              "source_training": source_meta["training"], **adaptation}
 
     os.makedirs(options.out, exist_ok=True)
     parity_input = artifacts.pick_parity_input(val_shards or train_shards, rng)
@@ -221,6 +241,22 @@ def train(options: TrainOptions) -> dict:
     return report
 
 
+def _read_adaptation(path: str | None) -> dict:
+    """The JSON object `drow adapt` writes about the pseudo-labels (stored in the metadata)."""
+    if path is None:
+        return {}
+    try:
+        with open(path, encoding="utf-8") as handle:
+            value = json.load(handle)
+    except FileNotFoundError:
+        raise DrowTrainError(f"{path}: adaptation record not found") from None
+    except json.JSONDecodeError as err:
+        raise DrowTrainError(f"{path}: line {err.lineno} column {err.colno}: invalid JSON: {err.msg}") from None
+    if not isinstance(value, dict):
+        raise DrowTrainError(f"{path}: the adaptation record must be a JSON object")
+    return value
+
+
 def _train_loop(network, pool: Pool, options: TrainOptions, steps: int, batch: int, device: str,
                 rng: np.random.Generator):
     optimiser = torch.optim.Adam(network.parameters(), lr=options.lr)
@@ -234,6 +270,8 @@ def _train_loop(network, pool: Pool, options: TrainOptions, steps: int, batch: i
     if bf16:
         network.to(memory_format=torch.channels_last)
     network.train()
+    if options.init:
+        freeze_batchnorm(network)
     started = last_log = time.time()
     for step in range(steps):
         for group in optimiser.param_groups:
