@@ -31,6 +31,9 @@ enum Command {
     Track(commands::track::Args),
     /// Tune a model's voting parameters on validation data and write them into its metadata.
     TuneVoting(commands::tune_voting::Args),
+    /// Fine-tune a model to a site from its unlabelled recordings (scenery and movers as
+    /// pseudo-labels) and optional hand labels.
+    Adapt(commands::adapt::Args),
     /// Choose a model's beam gate (which beams the network evaluates) on validation data and write it into its metadata.
     TuneGate(commands::tune_gate::Args),
     /// Simulate DROW datasets (or print a dataset's statistics with --stats).
@@ -69,6 +72,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => commands::eval::run(a),
         Command::Track(a) => commands::track::run(a),
         Command::TuneVoting(a) => commands::tune_voting::run(a),
+        Command::Adapt(a) => commands::adapt::run(a),
         Command::TuneGate(a) => commands::tune_gate::run(a),
         Command::Sim(a) => commands::sim::run(a),
         Command::Render(a) => commands::render::run(a),

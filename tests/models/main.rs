@@ -5,6 +5,7 @@
 //! Needs ONNX Runtime (`ORT_DYLIB_PATH` or `.venv/libonnxruntime.so`) and, for the training
 //! smoke run, the training venv (`.venv/bin/python`, or `DROW_PYTHON`).
 
+mod adapt;
 mod bench;
 mod common;
 mod demo;

@@ -1,4 +1,5 @@
 //! One module per `drow` subcommand.
+pub mod adapt;
 pub mod bench;
 pub mod cutout_args;
 pub mod cutouts;

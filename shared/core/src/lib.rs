@@ -6,6 +6,7 @@
 //! no IPC, no ONNX Runtime and no plotting, so that every other crate (and a user's) can build
 //! on it alone.
 
+pub mod adapt;
 pub mod assignment;
 pub mod config;
 pub mod cutout;

@@ -64,6 +64,10 @@ pub struct ModelMeta {
     /// network evaluates every beam.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gate: Option<BeamGate>,
+    /// How the model was adapted to a site (`drow adapt`): its source model, the recordings
+    /// and what was mined from them; absent in models trained on the simulator alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptation: Option<serde_json::Value>,
 }
 
 /// Per-class operating thresholds on a detection's class probability (`probs[class]`, the score

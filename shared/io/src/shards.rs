@@ -154,6 +154,19 @@ impl Writer<'_> {
 
 /// Exports the labelled frames of `sequences` into `out_dir` and returns the manifest.
 pub fn export(sequences: &[Sequence], opts: &ExportOptions, out_dir: &Path) -> Result<Manifest> {
+    export_masked(sequences, &vec![None; sequences.len()], opts, out_dir)
+}
+
+/// Which beams of each labelled frame (by row) may be exported as background, of one sequence:
+/// `drow adapt`'s scenery beams. A labelled row it does not hold exports no background.
+pub type BackgroundMask = std::collections::BTreeMap<usize, Vec<bool>>;
+
+/// [`export`], with the background of the sequences that have a mask (`masks` is aligned with
+/// `sequences`) drawn only from the beams it allows.
+pub fn export_masked(sequences: &[Sequence], masks: &[Option<&BackgroundMask>], opts: &ExportOptions, out_dir: &Path) -> Result<Manifest> {
+    if masks.len() != sequences.len() {
+        return Err(Error::Invalid(format!("{} background masks for {} sequences", masks.len(), sequences.len())));
+    }
     opts.cutout.validate()?;
     if opts.shard_size == 0 {
         return Err(Error::Invalid("shard size must be at least 1".into()));
@@ -185,8 +198,10 @@ pub fn export(sequences: &[Sequence], opts: &ExportOptions, out_dir: &Path) -> R
             let labels = seq.labels_at(row).expect("labelled row has labels");
             builder.sequence_row_into(seq, row, &mut frame)?;
             let targets = vote_targets(&seq.sensor, &seq.scans[row].ranges, labels)?;
-            let background: Vec<usize> =
-                (0..seq.sensor.n_beams).filter(|&i| targets.classes[i] == Class::Background).collect();
+            let allowed = masks[k].map(|m| m.get(&row).map(Vec::as_slice).unwrap_or(&[]));
+            let background: Vec<usize> = (0..seq.sensor.n_beams)
+                .filter(|&i| targets.classes[i] == Class::Background && allowed.is_none_or(|a| a.get(i).copied().unwrap_or(false)))
+                .collect();
             let mut chosen: Vec<usize> = (0..seq.sensor.n_beams).filter(|&i| targets.classes[i] != Class::Background).collect();
             match opts.negatives_per_frame {
                 Some(n) if n < background.len() => {
@@ -281,6 +296,21 @@ mod tests {
         assert_eq!(a.data, b.data);
         let text = std::fs::read_to_string(dir.path().join("out/manifest.json")).unwrap();
         assert!(text.contains("\"format\": \"drow-shards/1\"") && text.contains("\"time_steps\": 2"), "{text}");
+    }
+
+    #[test]
+    fn a_background_mask_limits_the_negatives_to_its_beams() {
+        let dir = tempfile::tempdir().unwrap();
+        let seq = sequence(dir.path());
+        let opts = ExportOptions { cutout: CutoutParams::default(), negatives_per_frame: None, hard_negative_fraction: 0.0, seed: 0, shard_size: 1000 };
+        // Row 2: beams 0-9 allowed; row 3 absent from the mask: no background at all.
+        let mask: BackgroundMask = [(2, (0..60).map(|i| i < 10).collect())].into_iter().collect();
+        let m = export_masked(std::slice::from_ref(&seq), &[Some(&mask)], &opts, &dir.path().join("out")).unwrap();
+        let fg = vote_targets(&seq.sensor, &seq.scans[2].ranges, seq.labels_at(2).unwrap()).unwrap();
+        let allowed_bg = (0..10).filter(|&i| fg.classes[i] == Class::Background).count();
+        assert_eq!(m.class_counts, [allowed_bg, 0, 0, fg.foreground_count()]);
+        let e = export_masked(std::slice::from_ref(&seq), &[], &opts, &dir.path().join("o2")).unwrap_err().to_string();
+        assert!(e.contains("0 background masks for 1 sequences"), "{e}");
     }
 
     #[test]

@@ -47,6 +47,11 @@ impl Detector {
         &self.model
     }
 
+    /// The model, to run it on cutouts of one's own (`drow adapt` scores the scenery with it).
+    pub fn model_mut(&mut self) -> &mut DrowModel {
+        &mut self.model
+    }
+
     pub fn voting(&self) -> &VotingParams {
         self.voter.params()
     }

@@ -1,0 +1,350 @@
+//! `drow adapt`: fine-tunes a model to a site from its unlabelled recordings (and, optionally, a
+//! few hand-labelled ones), with the simulator's data mixed in so that no class is forgotten.
+//!
+//! The steps, each the project's one implementation of it: the source model detects on every
+//! frame (`drow detect`'s [`Detector`]), the tracker follows the detections
+//! ([`track_sequence`]), [`drow_core::adapt`] turns scenery and movers into pseudo-labels, the
+//! shard exporter makes the cutouts and vote targets ([`export_masked`]), and the trainer
+//! (`scripts/train/train.py --init`) fine-tunes and exports fp32 and int8 ONNX. Nothing of the
+//! recordings is modified, and their labels, where they have any, are never read.
+
+use anyhow::{bail, Context};
+use drow_core::adapt::{pseudo_labels, AdaptParams, MinedCounts};
+use drow_core::cutout::CutoutBuilder;
+use drow_core::dataset::{load_sequences, Sequence};
+use drow_core::model::resolve_model_path;
+use drow_core::sensor::SensorProfile;
+use drow_core::track::{track_sequence, TrackerParams};
+use drow_io::shards::{export_masked, BackgroundMask, ExportOptions};
+use drow_runtime::detector::Detector;
+use drow_runtime::model::DrowModel;
+use drow_runtime::runtime::RuntimeOptions;
+use drow_sim::dataset::{parse_profiles, write_dataset, DatasetSpec};
+use drow_sim::{LabelPolicy, WorldConfig};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The fp32 model to adapt (.onnx, or a shipped model's name, e.g. drow3-lf-t5).
+    #[arg(long, value_name = "M.onnx")]
+    model: String,
+    /// The site's unlabelled recordings: DROW sequences or directories, ROS1 bags, rosbag2 or
+    /// `drow record` MCAP files (with --topic for bags). Their labels are never read.
+    #[arg(long, value_name = "RECORDING", num_args = 1.., required_unless_present = "labelled")]
+    recordings: Vec<PathBuf>,
+    /// Hand-labelled DROW sequences of the site to fine-tune on as well.
+    #[arg(long, value_name = "PREFIX_OR_DIR", num_args = 1..)]
+    labelled: Vec<PathBuf>,
+    /// A bag's `sensor_msgs/LaserScan` topic.
+    #[arg(long)]
+    topic: Option<String>,
+    /// A bag's `nav_msgs/Odometry` topic [default: its first].
+    #[arg(long)]
+    odom_topic: Option<String>,
+    /// Output directory: the adapted models, their card, the shards and the mined counts.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Name of the adapted model [default: MODEL-adapted].
+    #[arg(long)]
+    name: Option<String>,
+    /// A labelled simulated dataset to mix in [default: simulate --sim-frames frames of each
+    /// built-in world into OUT/sim].
+    #[arg(long, value_name = "DIR")]
+    sim: Option<PathBuf>,
+    /// Frames simulated per built-in world when --sim is not given (every 5th labelled).
+    #[arg(long, default_value_t = 600)]
+    sim_frames: usize,
+    /// Background beams exported per labelled frame (real frames: drawn from the scenery); the
+    /// default is `scripts/train_all.sh`'s, so the class mix stays the one the model learnt.
+    #[arg(long, default_value_t = 200)]
+    negatives_per_frame: usize,
+    /// Fine-tuning steps.
+    #[arg(long, default_value_t = 300)]
+    steps: usize,
+    /// Batch size.
+    #[arg(long, default_value_t = 256)]
+    batch: usize,
+    /// Initial learning rate (it decays to 1e-6 over the run).
+    #[arg(long, default_value_t = 2e-4)]
+    lr: f64,
+    /// Where the trainer runs.
+    #[arg(long, value_enum, default_value_t = TrainDevice::Cpu)]
+    device: TrainDevice,
+    /// Threads of the detector and the trainer (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Pseudo-labelling parameters (TOML) [default: config/adapt.toml, embedded].
+    #[arg(long, value_name = "FILE")]
+    params: Option<PathBuf>,
+    /// Tracker parameters (TOML) [default: config/tracker.toml, embedded].
+    #[arg(long, value_name = "FILE")]
+    tracker: Option<PathBuf>,
+    /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
+    #[arg(long, value_name = "PROFILE")]
+    sensor: Option<String>,
+    /// The Python with the training stack [default: $DROW_PYTHON, else the checkout's .venv].
+    #[arg(long, value_name = "PYTHON")]
+    python: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum TrainDevice {
+    Cpu,
+    Cuda,
+}
+
+impl TrainDevice {
+    fn name(self) -> &'static str {
+        match self {
+            TrainDevice::Cpu => "cpu",
+            TrainDevice::Cuda => "cuda",
+        }
+    }
+}
+
+/// The checkout this binary was built from: where the trainer and its venv live.
+fn checkout() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// What was mined from one recording, as the metadata and the card record it.
+#[derive(Serialize)]
+struct RecordingReport {
+    recording: String,
+    #[serde(flatten)]
+    counts: MinedCounts,
+    /// Mean foreground probability of the source model on the scenery beams of the labelled frames.
+    scenery_foreground_before: f64,
+}
+
+#[derive(Serialize)]
+struct AdaptationRecord<'a> {
+    recordings: &'a [RecordingReport],
+    labelled: Vec<String>,
+    simulated: String,
+    params: &'a AdaptParams,
+    negatives_per_frame: usize,
+    class_counts: [usize; 4],
+    mining_wall_s: f64,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let params = match &args.params {
+        Some(file) => AdaptParams::load(file)?,
+        None => AdaptParams::default(),
+    };
+    let tracker = match &args.tracker {
+        Some(file) => TrackerParams::load(file)?,
+        None => TrackerParams::default(),
+    };
+    let model_path = resolve_model_path(&args.model);
+    let opts = RuntimeOptions { threads: args.threads, ..Default::default() };
+    let model = DrowModel::load(&model_path, &opts)?;
+    let meta = model.meta().clone();
+    if let Some(q) = &meta.quantization {
+        bail!("{}: a {q} model has no trainable weights; adapt its fp32 model ({}.onnx) instead", model_path.display(), meta.name);
+    }
+    let python = args.python.clone().or_else(|| std::env::var_os("DROW_PYTHON").map(PathBuf::from)).unwrap_or_else(|| checkout().join(".venv/bin/python"));
+    let trainer = checkout().join("scripts/train/train.py");
+    if !python.exists() || !trainer.exists() {
+        bail!(
+            "the trainer is not installed: {} or {} is missing (run scripts/setup.sh --train in the checkout, or give --python)",
+            python.display(),
+            trainer.display()
+        );
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let name = args.name.clone().unwrap_or_else(|| format!("{}-adapted", meta.name));
+
+    // 1. Pseudo-labels of the unlabelled recordings.
+    let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
+    let mut detector = Detector::new(model, None)?;
+    let mut sources: Vec<Sequence> = Vec::new();
+    let mut masks: Vec<Option<BackgroundMask>> = Vec::new();
+    let mut reports = Vec::new();
+    for seq in unlabelled(&args, sensor.as_ref())? {
+        let rows: Vec<usize> = (0..seq.scans.len()).collect();
+        let dets = detector.detect_rows(&seq, &rows)?;
+        let (records, _) = track_sequence(&seq, &dets.iter().collect::<Vec<_>>(), &tracker)?;
+        let mined = pseudo_labels(&seq, &records, &params)?;
+        let before = scenery_foreground(detector.model_mut(), &seq, &mined.scenery)?;
+        eprintln!(
+            "drow adapt: {}: {:.0} s, {} labelled frames; scenery: {} cells, {:.0}% of the returns, {} beams (source model's foreground on them {:.4}); movers: {} of {} confirmed tracks, {} person labels",
+            seq.name,
+            mined.counts.duration_s,
+            mined.counts.labelled_frames,
+            mined.counts.scenery_cells,
+            100.0 * mined.counts.static_share,
+            mined.counts.scenery_beams,
+            before,
+            mined.counts.movers,
+            mined.counts.tracks,
+            mined.counts.person_labels
+        );
+        reports.push(RecordingReport { recording: seq.prefix.display().to_string(), counts: mined.counts.clone(), scenery_foreground_before: before });
+        sources.push(Sequence { labels: mined.labels, ..seq });
+        masks.push(Some(mined.scenery));
+    }
+    // 2. Hand labels, where given, and the simulator's data.
+    let labelled = if args.labelled.is_empty() { Vec::new() } else { load_sequences(&args.labelled, sensor.as_ref())? };
+    let sim_dir = match &args.sim {
+        Some(dir) => dir.clone(),
+        None => simulate(&args.out.join("sim"), args.sim_frames)?,
+    };
+    let simulated = load_sequences(std::slice::from_ref(&sim_dir), None)?;
+    let labelled_names = labelled.iter().map(|s| s.prefix.display().to_string()).collect();
+    masks.extend((0..labelled.len() + simulated.len()).map(|_| None));
+    sources.extend(labelled);
+    sources.extend(simulated);
+
+    // 3. Shards, then the trainer.
+    let shards = args.out.join("shards");
+    let export = ExportOptions { cutout: meta.cutout.clone(), negatives_per_frame: Some(args.negatives_per_frame), hard_negative_fraction: 0.0, seed: 0, shard_size: 100_000 };
+    let mask_refs: Vec<Option<&BackgroundMask>> = masks.iter().map(Option::as_ref).collect();
+    let manifest = export_masked(&sources, &mask_refs, &export, &shards)?;
+    eprintln!("drow adapt: {}: per class {:?} (bg, wc, wa, wp)", shards.display(), manifest.class_counts);
+    let mining_wall_s = started.elapsed().as_secs_f64();
+    let record = AdaptationRecord {
+        recordings: &reports,
+        labelled: labelled_names,
+        simulated: sim_dir.display().to_string(),
+        params: &params,
+        negatives_per_frame: args.negatives_per_frame,
+        class_counts: manifest.class_counts,
+        mining_wall_s: (mining_wall_s * 10.0).round() / 10.0,
+    };
+    let record_path = args.out.join("adaptation.json");
+    std::fs::write(&record_path, serde_json::to_string_pretty(&record)? + "\n").with_context(|| format!("writing {}", record_path.display()))?;
+    let mut train = Command::new(&python);
+    train.arg(&trainer).arg("--shards").arg(&shards).arg("--out").arg(&args.out).arg("--init").arg(&model_path).arg("--adaptation").arg(&record_path);
+    train.args(["--name", &name, "--steps", &args.steps.to_string(), "--batch", &args.batch.to_string(), "--lr", &args.lr.to_string(), "--device", args.device.name()]);
+    if args.threads > 0 {
+        train.args(["--threads", &args.threads.to_string()]);
+    }
+    let status = train.status().with_context(|| format!("running {}", python.display()))?;
+    if !status.success() {
+        bail!("the trainer failed ({status}); its messages are above");
+    }
+
+    // 4. What the adaptation did to this site's scenery, and the card.
+    let adapted_path = args.out.join(format!("{name}.onnx"));
+    let mut adapted = DrowModel::load(&adapted_path, &opts)?;
+    let mut after = Vec::new();
+    for (seq, mask) in sources.iter().zip(&masks).take(reports.len()) {
+        after.push(scenery_foreground(&mut adapted, seq, mask.as_ref().expect("recordings have masks"))?);
+    }
+    for (r, a) in reports.iter().zip(&after) {
+        eprintln!("drow adapt: {}: foreground on the scenery {:.4} -> {a:.4}", r.recording, r.scenery_foreground_before);
+    }
+    let card = args.out.join(format!("{name}.card.md"));
+    std::fs::write(&card, model_card(&name, &meta.name, &reports, &after, &record, &args, started.elapsed().as_secs_f64())).with_context(|| format!("writing {}", card.display()))?;
+    let summary = args.out.join("adaptation-result.json");
+    let result = serde_json::json!({ "model": adapted_path, "scenery_foreground": reports.iter().zip(&after).map(|(r, a)| serde_json::json!({"recording": r.recording, "before": r.scenery_foreground_before, "after": a})).collect::<Vec<_>>(), "wall_s": started.elapsed().as_secs_f64() });
+    std::fs::write(&summary, serde_json::to_string_pretty(&result)? + "\n")?;
+    eprintln!("drow adapt: {} and its int8 model, card {} ({:.0} s in all)", adapted_path.display(), card.display(), started.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// The unlabelled recordings as sequences, their labels dropped: adaptation never reads them.
+fn unlabelled(args: &Args, sensor: Option<&SensorProfile>) -> anyhow::Result<Vec<Sequence>> {
+    let (recordings, datasets): (Vec<PathBuf>, Vec<PathBuf>) = args.recordings.iter().cloned().partition(|p| drow_service::ingest::is_recording(p));
+    let mut sequences = if datasets.is_empty() { Vec::new() } else { load_sequences(&datasets, sensor)? };
+    let assumed = sensor.cloned().unwrap_or_else(SensorProfile::drow_s300);
+    for path in &recordings {
+        sequences.push(drow_service::ingest::sequence_of_recording(path, args.topic.as_deref(), args.odom_topic.as_deref(), &assumed)?);
+    }
+    for seq in &mut sequences {
+        seq.labels.clear();
+    }
+    Ok(sequences)
+}
+
+/// Simulates `frames` frames of each built-in world (every sensor profile, every 5th frame
+/// labelled) into `dir`, unless it already holds them.
+fn simulate(dir: &Path, frames: usize) -> anyhow::Result<PathBuf> {
+    for (k, world) in ["care-home-aisle", "office", "open-hall"].into_iter().enumerate() {
+        let out = dir.join(world);
+        if out.exists() {
+            continue;
+        }
+        let spec = DatasetSpec {
+            out: out.clone(),
+            sequences: 1,
+            frames,
+            seed: 1000 + k as u64,
+            profiles: parse_profiles("mix")?,
+            world: WorldConfig::load(world)?,
+            split: false,
+            only_split: None,
+            policy: LabelPolicy::every(5),
+        };
+        write_dataset(&spec).with_context(|| format!("simulating into {}", out.display()))?;
+    }
+    Ok(dir.to_path_buf())
+}
+
+/// Mean foreground probability (1 - background) of `model` on the scenery beams of `seq`'s
+/// labelled frames.
+fn scenery_foreground(model: &mut DrowModel, seq: &Sequence, scenery: &BackgroundMask) -> anyhow::Result<f64> {
+    let mut builder = CutoutBuilder::new(&model.meta().cutout, &seq.sensor)?;
+    let per_beam = builder.output_len() / seq.sensor.n_beams;
+    let (mut frame, mut picked, mut probs, mut votes) = (vec![0.0; builder.output_len()], Vec::new(), Vec::new(), Vec::new());
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (&row, mask) in scenery {
+        builder.sequence_row_into(seq, row, &mut frame)?;
+        picked.clear();
+        let beams: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
+        for &i in &beams {
+            picked.extend_from_slice(&frame[i * per_beam..(i + 1) * per_beam]);
+        }
+        if beams.is_empty() {
+            continue;
+        }
+        probs.resize(4 * beams.len(), 0.0);
+        votes.resize(2 * beams.len(), 0.0);
+        model.infer(&picked, beams.len(), &mut probs, &mut votes)?;
+        sum += probs.chunks(4).map(|p| 1.0 - p[0] as f64).sum::<f64>();
+        count += beams.len();
+    }
+    Ok(sum / count.max(1) as f64)
+}
+
+fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f64], record: &AdaptationRecord, args: &Args, wall_s: f64) -> String {
+    let mut card = format!(
+        "# {name}\n\n`{source}` adapted to a site by `drow adapt` ({} steps of {} on {}, {:.0} s in all, of which {:.0} s mining).\n\n",
+        args.steps,
+        args.batch,
+        args.device.name(),
+        wall_s,
+        record.mining_wall_s
+    );
+    card += "| recording | s | odometry | labelled frames | scenery beams | scenery share | movers / tracks | person labels | foreground on scenery before -> after |\n|---|---|---|---|---|---|---|---|---|\n";
+    for (r, a) in reports.iter().zip(after) {
+        let c = &r.counts;
+        card += &format!(
+            "| {} | {:.0} | {} | {} | {} | {:.0}% | {} / {} | {} | {:.4} -> {a:.4} |\n",
+            r.recording,
+            c.duration_s,
+            if c.odometry { "yes" } else { "no" },
+            c.labelled_frames,
+            c.scenery_beams,
+            100.0 * c.static_share,
+            c.movers,
+            c.tracks,
+            c.person_labels,
+            r.scenery_foreground_before
+        );
+    }
+    card += &format!(
+        "\nHand-labelled sequences: {}. Simulated data mixed in: `{}`. Exported samples per class (bg, wc, wa, wp): {:?}.\n\
+         Voting: the source model's. The pseudo-labelling parameters are in the model's metadata (`adaptation`).\n",
+        if record.labelled.is_empty() { "none".to_string() } else { record.labelled.join(", ") },
+        record.simulated,
+        record.class_counts
+    );
+    card
+}
