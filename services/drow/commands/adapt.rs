@@ -1,10 +1,11 @@
 //! `drow adapt`: fine-tunes a model to a site from its unlabelled recordings (and, optionally, a
 //! few hand-labelled ones), with the simulator's data mixed in so that no class is forgotten.
 //!
-//! The steps, each the project's one implementation of it: the source model detects on every
-//! frame (`drow detect`'s [`Detector`]), the tracker follows the detections
-//! ([`track_sequence`]), [`drow_core::adapt`] turns scenery and movers into pseudo-labels, the
-//! shard exporter makes the cutouts and vote targets ([`export_masked`]), and the trainer
+//! The steps, each the project's one implementation of it: the source model (or
+//! `--mining-model`) detects on every frame (`drow detect`'s [`Detector`]), the tracker follows
+//! the detections ([`track_sequence`]), [`drow_core::adapt`] turns scenery and movers into
+//! pseudo-labels, the shard exporter makes the cutouts and vote targets ([`export_masked`]),
+//! and the trainer
 //! (`scripts/train/train.py --init`) fine-tunes and exports fp32 and int8 ONNX. Nothing of the
 //! recordings is modified, and their labels, where they have any, are never read.
 
@@ -31,6 +32,10 @@ pub struct Args {
     /// The fp32 model to adapt (.onnx, or a shipped model's name, e.g. drow3-lf-t5).
     #[arg(long, value_name = "M.onnx")]
     model: String,
+    /// The model whose detections find the movers [default: --model]; e.g. its int8 variant,
+    /// which detects about twice as fast on a CPU.
+    #[arg(long, value_name = "M.onnx")]
+    mining_model: Option<String>,
     /// The site's unlabelled recordings: DROW sequences or directories, ROS1 bags, rosbag2 or
     /// `drow record` MCAP files (with --topic for bags). Their labels are never read.
     #[arg(long, value_name = "RECORDING", num_args = 1.., required_unless_present = "labelled")]
@@ -44,7 +49,8 @@ pub struct Args {
     /// A bag's `nav_msgs/Odometry` topic [default: its first].
     #[arg(long)]
     odom_topic: Option<String>,
-    /// Output directory: the adapted models, their card, the shards and the mined counts.
+    /// Output directory: the adapted models, their card, the shards, the mined counts and the
+    /// pseudo-labels (`pseudo-labels/`, DROW files).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Name of the adapted model [default: MODEL-adapted].
@@ -116,12 +122,14 @@ struct RecordingReport {
     recording: String,
     #[serde(flatten)]
     counts: MinedCounts,
-    /// Mean foreground probability of the source model on the scenery beams of the labelled frames.
+    /// Mean foreground probability of the source model on the scenery beams of the labelled
+    /// frames (up to 100 of them, evenly spaced).
     scenery_foreground_before: f64,
 }
 
 #[derive(Serialize)]
 struct AdaptationRecord<'a> {
+    mining_model: String,
     recordings: &'a [RecordingReport],
     labelled: Vec<String>,
     simulated: String,
@@ -145,6 +153,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let opts = RuntimeOptions { threads: args.threads, ..Default::default() };
     let model = DrowModel::load(&model_path, &opts)?;
     let meta = model.meta().clone();
+    let mut source = DrowModel::load(&model_path, &opts)?;
     if let Some(q) = &meta.quantization {
         bail!("{}: a {q} model has no trainable weights; adapt its fp32 model ({}.onnx) instead", model_path.display(), meta.name);
     }
@@ -162,7 +171,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     // 1. Pseudo-labels of the unlabelled recordings.
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
-    let mut detector = Detector::new(model, None)?;
+    let mut detector = match &args.mining_model {
+        Some(m) => Detector::new(DrowModel::load(&resolve_model_path(m), &opts)?, None)?,
+        None => Detector::new(model, None)?,
+    };
     let mut sources: Vec<Sequence> = Vec::new();
     let mut masks: Vec<Option<BackgroundMask>> = Vec::new();
     let mut reports = Vec::new();
@@ -171,7 +183,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let dets = detector.detect_rows(&seq, &rows)?;
         let (records, _) = track_sequence(&seq, &dets.iter().collect::<Vec<_>>(), &tracker)?;
         let mined = pseudo_labels(&seq, &records, &params)?;
-        let before = scenery_foreground(detector.model_mut(), &seq, &mined.scenery)?;
+        let before = scenery_foreground(&mut source, &seq, &mined.scenery)?;
         eprintln!(
             "drow adapt: {}: {:.0} s, {} labelled frames; scenery: {} cells, {:.0}% of the returns, {} beams (source model's foreground on them {:.4}); movers: {} of {} confirmed tracks, {} person labels",
             seq.name,
@@ -185,8 +197,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             mined.counts.tracks,
             mined.counts.person_labels
         );
+        let seq = Sequence { labels: mined.labels, ..seq };
+        write_pseudo_labels(&args.out.join("pseudo-labels"), &seq, &mined.scenery)?;
         reports.push(RecordingReport { recording: seq.prefix.display().to_string(), counts: mined.counts.clone(), scenery_foreground_before: before });
-        sources.push(Sequence { labels: mined.labels, ..seq });
+        sources.push(seq);
         masks.push(Some(mined.scenery));
     }
     // 2. Hand labels, where given, and the simulator's data.
@@ -209,6 +223,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     eprintln!("drow adapt: {}: per class {:?} (bg, wc, wa, wp)", shards.display(), manifest.class_counts);
     let mining_wall_s = started.elapsed().as_secs_f64();
     let record = AdaptationRecord {
+        mining_model: args.mining_model.clone().unwrap_or_else(|| args.model.clone()),
         recordings: &reports,
         labelled: labelled_names,
         simulated: sim_dir.display().to_string(),
@@ -263,6 +278,22 @@ fn unlabelled(args: &Args, sensor: Option<&SensorProfile>) -> anyhow::Result<Vec
     Ok(sequences)
 }
 
+/// Writes the pseudo-labelled sequence as DROW files under `dir` (`drow render --data` shows its
+/// person labels, `drow eval` scores against them) and its scenery beams per labelled frame as
+/// `NAME.scenery.jsonl` (`{"seq": N, "beams": [i, ...]}`), for inspecting what was mined.
+fn write_pseudo_labels(dir: &Path, seq: &Sequence, scenery: &BackgroundMask) -> anyhow::Result<()> {
+    let prefix = dir.join(&seq.name);
+    seq.save(&prefix)?;
+    let path = drow_core::dataset::with_ext(&prefix, "scenery.jsonl");
+    let mut text = String::new();
+    for (&row, mask) in scenery {
+        let beams: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
+        text += &serde_json::json!({ "seq": seq.scans[row].seq, "beams": beams }).to_string();
+        text.push('\n');
+    }
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
 /// Simulates `frames` frames of each built-in world (every sensor profile, every 5th frame
 /// labelled) into `dir`, unless it already holds them.
 fn simulate(dir: &Path, frames: usize) -> anyhow::Result<PathBuf> {
@@ -287,14 +318,19 @@ fn simulate(dir: &Path, frames: usize) -> anyhow::Result<PathBuf> {
     Ok(dir.to_path_buf())
 }
 
-/// Mean foreground probability (1 - background) of `model` on the scenery beams of `seq`'s
-/// labelled frames.
+/// Frames of a recording whose scenery is scored before and after (evenly spaced): enough for a
+/// mean, at a fraction of a detection pass.
+const SCORED_FRAMES: usize = 100;
+
+/// Mean foreground probability (1 - background) of `model` on the scenery beams of (up to
+/// [`SCORED_FRAMES`] of) `seq`'s labelled frames.
 fn scenery_foreground(model: &mut DrowModel, seq: &Sequence, scenery: &BackgroundMask) -> anyhow::Result<f64> {
     let mut builder = CutoutBuilder::new(&model.meta().cutout, &seq.sensor)?;
     let per_beam = builder.output_len() / seq.sensor.n_beams;
     let (mut frame, mut picked, mut probs, mut votes) = (vec![0.0; builder.output_len()], Vec::new(), Vec::new(), Vec::new());
     let (mut sum, mut count) = (0.0, 0usize);
-    for (&row, mask) in scenery {
+    let every = scenery.len().div_ceil(SCORED_FRAMES).max(1);
+    for (&row, mask) in scenery.iter().step_by(every) {
         builder.sequence_row_into(seq, row, &mut frame)?;
         picked.clear();
         let beams: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();

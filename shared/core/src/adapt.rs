@@ -4,8 +4,9 @@
 //! - **Scenery.** Every return goes, through the odometry (zero motion without), into a grid
 //!   of [`AdaptParams::cell_m`] cells in the odometry frame. A cell that returns were seen in is
 //!   then checked in every frame by the beams that point into it: *hit* when a return reaches
-//!   the cell, *missed* when they all went through (their returns are farther, or there are
-//!   none), otherwise *occluded* (that frame does not count). A cell hit in at least
+//!   the cell, *missed* when they all went through to a farther return, otherwise *unseen*
+//!   (occluded by a nearer return, or no return at all: that frame does not count). Dark or
+//!   glossy furniture flickers between a return and none, and stays scenery. A cell hit in at least
 //!   [`AdaptParams::scenery_share`] of the frames that observed it, and observed in at least
 //!   [`AdaptParams::min_observed_share`] of all frames, is scenery: walls, table legs, posts.
 //!   A person who walks through a cell leaves it missed most of the time; one who stands still
@@ -65,7 +66,7 @@ impl Default for AdaptParams {
         AdaptParams {
             cell_m: 0.1,
             scenery_share: 0.8,
-            min_observed_share: 0.5,
+            min_observed_share: 0.2,
             min_duration_s: 10.0,
             min_static_share_without_odometry: 0.7,
             track_min_hits: 10,
@@ -264,8 +265,12 @@ impl Frames {
         let (mut missed, mut occluded) = (false, false);
         for i in beam(phi - spread)..=beam(phi + spread) {
             let r = seq.scans[f].ranges[i];
-            if is_no_return(r) || (r as f64) > dist + half {
-                missed |= dist <= seq.sensor.max_range_m;
+            if is_no_return(r) {
+                // Absorbed, mirrored or out of range: says nothing (a dark chair leg flickers
+                // between a return and none).
+                occluded = true;
+            } else if (r as f64) > dist + half {
+                missed = true;
             } else if (r as f64) < dist - half {
                 occluded = true;
             } else {
@@ -441,6 +446,19 @@ mod tests {
         let person = beam_towards(3.0, 2.0 - 4.0 * 100.0 / 150.0, 0.0);
         assert!(!mask[person - 1] && !mask[person] && !mask[person + 1], "the passer-by at beam {person}");
         assert!(p.counts.static_share > 0.9, "{:?}", p.counts);
+    }
+
+    #[test]
+    fn a_dark_post_that_flickers_between_a_return_and_none_is_scenery() {
+        let mut seq = recording(150, 0.0, false);
+        let post = beam_towards(2.0, -1.15, 0.0);
+        for (k, scan) in seq.scans.iter_mut().enumerate() {
+            if k % 3 != 0 {
+                scan.ranges[post - 2..=post + 2].iter_mut().filter(|r| **r < 2.5).for_each(|r| *r = crate::sensor::NO_RETURN);
+            }
+        }
+        let p = pseudo_labels(&seq, &[], &AdaptParams::default()).unwrap();
+        assert!(p.scenery[&0][post], "the post's return at beam {post}, seen in a third of the frames");
     }
 
     #[test]
