@@ -39,6 +39,16 @@ fn adapting_to_a_new_world_lowers_the_score_of_its_scenery() {
     assert!(load(&out.join("drow3-t1-adapted-int8.onnx")).unwrap().meta().adaptation.is_some());
     let card = std::fs::read_to_string(out.join("drow3-t1-adapted.card.md")).unwrap();
     assert!(card.contains("`drow3-t1` adapted to a site") && card.contains("office_s77_000_sick-s300"), "{card}");
+    // A second model of the same site from the pseudo-labels written (here the same model).
+    let again = dir.path().join("again");
+    drow_ok(&[
+        "adapt", "--model", "drow3-t1", "--reuse-pseudo-labels", &s(&out.join("pseudo-labels")), "--sim", &s(&out.join("sim")),
+        "--out", &s(&again), "--steps", "2", "--batch", "32", "--threads", "2", "--python", &py, "--name", "again",
+    ]);
+    let reused = load(&again.join("again.onnx")).unwrap();
+    let record = reused.meta().adaptation.clone().unwrap();
+    assert!(record["mining_model"].as_str().unwrap().starts_with("the pseudo-labels in"), "{record}");
+    assert_eq!(record["recordings"][0]["person_labels"], mined["person_labels"]);
     // The recording is untouched (its labels were never read, nothing was written beside it).
     let mut files: Vec<String> = std::fs::read_dir(&site).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     files.sort();

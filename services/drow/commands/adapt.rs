@@ -12,7 +12,7 @@
 use anyhow::{bail, Context};
 use drow_core::adapt::{pseudo_labels, AdaptParams, MinedCounts};
 use drow_core::cutout::CutoutBuilder;
-use drow_core::dataset::{load_sequences, Sequence};
+use drow_core::dataset::{load_sequences, with_ext, Sequence};
 use drow_core::model::resolve_model_path;
 use drow_core::sensor::SensorProfile;
 use drow_core::track::{track_sequence, TrackerParams};
@@ -38,8 +38,12 @@ pub struct Args {
     mining_model: Option<String>,
     /// The site's unlabelled recordings: DROW sequences or directories, ROS1 bags, rosbag2 or
     /// `drow record` MCAP files (with --topic for bags). Their labels are never read.
-    #[arg(long, value_name = "RECORDING", num_args = 1.., required_unless_present = "labelled")]
+    #[arg(long, value_name = "RECORDING", num_args = 1.., required_unless_present_any = ["labelled", "reuse_pseudo_labels"])]
     recordings: Vec<PathBuf>,
+    /// Instead of mining --recordings, take the pseudo-labels an earlier run wrote
+    /// (`OUT/pseudo-labels`), e.g. to adapt a second model to the same site.
+    #[arg(long, value_name = "DIR", conflicts_with = "recordings")]
+    reuse_pseudo_labels: Option<PathBuf>,
     /// Hand-labelled DROW sequences of the site to fine-tune on as well.
     #[arg(long, value_name = "PREFIX_OR_DIR", num_args = 1..)]
     labelled: Vec<PathBuf>,
@@ -178,30 +182,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut sources: Vec<Sequence> = Vec::new();
     let mut masks: Vec<Option<BackgroundMask>> = Vec::new();
     let mut reports = Vec::new();
-    for seq in unlabelled(&args, sensor.as_ref())? {
-        let rows: Vec<usize> = (0..seq.scans.len()).collect();
-        let dets = detector.detect_rows(&seq, &rows)?;
-        let (records, _) = track_sequence(&seq, &dets.iter().collect::<Vec<_>>(), &tracker)?;
-        let mined = pseudo_labels(&seq, &records, &params)?;
-        let before = scenery_foreground(&mut source, &seq, &mined.scenery)?;
+    let mined = match &args.reuse_pseudo_labels {
+        Some(dir) => read_pseudo_labels(dir)?,
+        None => {
+            let mut mined = Vec::new();
+            for seq in unlabelled(&args, sensor.as_ref())? {
+                let rows: Vec<usize> = (0..seq.scans.len()).collect();
+                let dets = detector.detect_rows(&seq, &rows)?;
+                let (records, _) = track_sequence(&seq, &dets.iter().collect::<Vec<_>>(), &tracker)?;
+                let labels = pseudo_labels(&seq, &records, &params)?;
+                let seq = Sequence { labels: labels.labels, ..seq };
+                let recording = seq.prefix.display().to_string();
+                write_pseudo_labels(&args.out.join("pseudo-labels"), &seq, &labels.scenery, &recording, &labels.counts)?;
+                mined.push(Mined { seq, scenery: labels.scenery, recording, counts: labels.counts });
+            }
+            mined
+        }
+    };
+    for m in mined {
+        let before = scenery_foreground(&mut source, &m.seq, &m.scenery)?;
+        let c = &m.counts;
         eprintln!(
             "drow adapt: {}: {:.0} s, {} labelled frames; scenery: {} cells, {:.0}% of the returns, {} beams (source model's foreground on them {:.4}); movers: {} of {} confirmed tracks, {} person labels",
-            seq.name,
-            mined.counts.duration_s,
-            mined.counts.labelled_frames,
-            mined.counts.scenery_cells,
-            100.0 * mined.counts.static_share,
-            mined.counts.scenery_beams,
+            m.seq.name,
+            c.duration_s,
+            c.labelled_frames,
+            c.scenery_cells,
+            100.0 * c.static_share,
+            c.scenery_beams,
             before,
-            mined.counts.movers,
-            mined.counts.tracks,
-            mined.counts.person_labels
+            c.movers,
+            c.tracks,
+            c.person_labels
         );
-        let seq = Sequence { labels: mined.labels, ..seq };
-        write_pseudo_labels(&args.out.join("pseudo-labels"), &seq, &mined.scenery)?;
-        reports.push(RecordingReport { recording: seq.prefix.display().to_string(), counts: mined.counts.clone(), scenery_foreground_before: before });
-        sources.push(seq);
-        masks.push(Some(mined.scenery));
+        reports.push(RecordingReport { recording: m.recording, counts: m.counts, scenery_foreground_before: before });
+        sources.push(m.seq);
+        masks.push(Some(m.scenery));
     }
     // 2. Hand labels, where given, and the simulator's data.
     let labelled = if args.labelled.is_empty() { Vec::new() } else { load_sequences(&args.labelled, sensor.as_ref())? };
@@ -223,7 +239,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     eprintln!("drow adapt: {}: per class {:?} (bg, wc, wa, wp)", shards.display(), manifest.class_counts);
     let mining_wall_s = started.elapsed().as_secs_f64();
     let record = AdaptationRecord {
-        mining_model: args.mining_model.clone().unwrap_or_else(|| args.model.clone()),
+        mining_model: match &args.reuse_pseudo_labels {
+            Some(dir) => format!("the pseudo-labels in {}", dir.display()),
+            None => args.mining_model.clone().unwrap_or_else(|| args.model.clone()),
+        },
         recordings: &reports,
         labelled: labelled_names,
         simulated: sim_dir.display().to_string(),
@@ -278,20 +297,63 @@ fn unlabelled(args: &Args, sensor: Option<&SensorProfile>) -> anyhow::Result<Vec
     Ok(sequences)
 }
 
+/// One recording's pseudo-labels: the sequence with them as its labels, and its scenery beams.
+struct Mined {
+    seq: Sequence,
+    scenery: BackgroundMask,
+    recording: String,
+    counts: MinedCounts,
+}
+
 /// Writes the pseudo-labelled sequence as DROW files under `dir` (`drow render --data` shows its
-/// person labels, `drow eval` scores against them) and its scenery beams per labelled frame as
-/// `NAME.scenery.jsonl` (`{"seq": N, "beams": [i, ...]}`), for inspecting what was mined.
-fn write_pseudo_labels(dir: &Path, seq: &Sequence, scenery: &BackgroundMask) -> anyhow::Result<()> {
+/// person labels, `drow eval` scores against them), its scenery beams per labelled frame as
+/// `NAME.scenery.jsonl` (`{"seq": N, "beams": [i, ...]}`) and what was mined as
+/// `NAME.mined.json`: for inspecting, and for `--reuse-pseudo-labels`.
+fn write_pseudo_labels(dir: &Path, seq: &Sequence, scenery: &BackgroundMask, recording: &str, counts: &MinedCounts) -> anyhow::Result<()> {
     let prefix = dir.join(&seq.name);
     seq.save(&prefix)?;
-    let path = drow_core::dataset::with_ext(&prefix, "scenery.jsonl");
+    let path = with_ext(&prefix, "scenery.jsonl");
     let mut text = String::new();
     for (&row, mask) in scenery {
         let beams: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
         text += &serde_json::json!({ "seq": seq.scans[row].seq, "beams": beams }).to_string();
         text.push('\n');
     }
-    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+    let path = with_ext(&prefix, "mined.json");
+    let record = serde_json::json!({ "recording": recording, "counts": counts });
+    std::fs::write(&path, serde_json::to_string_pretty(&record)? + "\n").with_context(|| format!("writing {}", path.display()))
+}
+
+/// The pseudo-labels [`write_pseudo_labels`] wrote into `dir`.
+fn read_pseudo_labels(dir: &Path) -> anyhow::Result<Vec<Mined>> {
+    let mut mined = Vec::new();
+    for seq in load_sequences(&[dir.to_path_buf()], None)? {
+        let path = with_ext(&seq.prefix, "mined.json");
+        let text = std::fs::read_to_string(&path).with_context(|| format!("{}: not written by drow adapt (reading {})", dir.display(), path.display()))?;
+        let record: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: invalid JSON", path.display()))?;
+        let counts: MinedCounts = serde_json::from_value(record["counts"].clone()).with_context(|| format!("{}: field 'counts'", path.display()))?;
+        let recording = record["recording"].as_str().with_context(|| format!("{}: field 'recording' is missing", path.display()))?.to_string();
+        let path = with_ext(&seq.prefix, "scenery.jsonl");
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        let mut scenery = BackgroundMask::new();
+        for (k, line) in text.lines().enumerate() {
+            #[derive(serde::Deserialize)]
+            struct Line {
+                seq: u64,
+                beams: Vec<usize>,
+            }
+            let l: Line = serde_json::from_str(line).with_context(|| format!("{}:{}: invalid line", path.display(), k + 1))?;
+            let row = seq.row_of_seq(l.seq).with_context(|| format!("{}:{}: seq {} is no scan of {}", path.display(), k + 1, l.seq, seq.name))?;
+            let mut mask = vec![false; seq.sensor.n_beams];
+            for b in l.beams {
+                *mask.get_mut(b).with_context(|| format!("{}:{}: beam {b} of a {}-beam scan", path.display(), k + 1, seq.sensor.n_beams))? = true;
+            }
+            scenery.insert(row, mask);
+        }
+        mined.push(Mined { seq, scenery, recording, counts });
+    }
+    Ok(mined)
 }
 
 /// Simulates `frames` frames of each built-in world (every sensor profile, every 5th frame
