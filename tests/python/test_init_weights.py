@@ -46,3 +46,17 @@ def test_a_missing_model_is_named(tmp_path):
     missing = str(tmp_path / "nope.onnx")
     with pytest.raises(DrowTrainError, match="nope.onnx: model file not found"):
         load_source(missing, dropout=0.25)
+
+
+def test_the_adaptation_record_must_be_a_json_object(tmp_path):
+    from drow_train.trainer import _read_adaptation
+
+    good = tmp_path / "a.json"
+    good.write_text('{"source": "drow3-t1"}')
+    assert _read_adaptation(str(good)) == {"source": "drow3-t1"}
+    bad = tmp_path / "b.json"
+    bad.write_text("[1, 2]")
+    with pytest.raises(DrowTrainError, match="b.json: the adaptation record must be a JSON object"):
+        _read_adaptation(str(bad))
+    with pytest.raises(DrowTrainError, match="c.json: adaptation record not found"):
+        _read_adaptation(str(tmp_path / "c.json"))

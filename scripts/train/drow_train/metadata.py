@@ -79,17 +79,23 @@ def load_voting(path: str | None) -> dict:
     voting = dict(VOTING_DEFAULTS)
     if path is None:
         return voting
+    voting.update(read_json_object(path, "voting override file", "must be a JSON object of voting parameters"))
+    return validate_voting(voting, path)
+
+
+def read_json_object(path: str, what: str, not_object: str) -> dict:
+    """The JSON object in the file at `path`; errors name the file, what it is (`what`, when it is
+    missing) and, for valid JSON of another kind, say `not_object`."""
     try:
         with open(path, encoding="utf-8") as handle:
-            override = json.load(handle)
+            value = json.load(handle)
     except FileNotFoundError:
-        raise DrowTrainError(f"{path}: voting override file not found") from None
+        raise DrowTrainError(f"{path}: {what} not found") from None
     except json.JSONDecodeError as err:
         raise DrowTrainError(f"{path}: line {err.lineno} column {err.colno}: invalid JSON: {err.msg}") from None
-    if not isinstance(override, dict):
-        raise DrowTrainError(f"{path}: must be a JSON object of voting parameters")
-    voting.update(override)
-    return validate_voting(voting, path)
+    if not isinstance(value, dict):
+        raise DrowTrainError(f"{path}: {not_object}")
+    return value
 
 
 def build_metadata(

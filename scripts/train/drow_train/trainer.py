@@ -18,7 +18,7 @@ import torch.nn.functional as F
 from . import DrowTrainError, artifacts, evaluate
 from .augment import augment_batch
 from .init_weights import freeze_batchnorm, load_source
-from .metadata import build_metadata, default_name, load_voting
+from .metadata import build_metadata, default_name, load_voting, read_json_object
 from .model import MIN_SAMPLES, Drow3, network_config, parameter_count
 from .shards import Pool, load_shards, same_cutout, split_data, subsampled, truncated
 
@@ -245,16 +245,7 @@ def _read_adaptation(path: str | None) -> dict:
     """The JSON object `drow adapt` writes about the pseudo-labels (stored in the metadata)."""
     if path is None:
         return {}
-    try:
-        with open(path, encoding="utf-8") as handle:
-            value = json.load(handle)
-    except FileNotFoundError:
-        raise DrowTrainError(f"{path}: adaptation record not found") from None
-    except json.JSONDecodeError as err:
-        raise DrowTrainError(f"{path}: line {err.lineno} column {err.colno}: invalid JSON: {err.msg}") from None
-    if not isinstance(value, dict):
-        raise DrowTrainError(f"{path}: the adaptation record must be a JSON object")
-    return value
+    return read_json_object(path, "adaptation record", "the adaptation record must be a JSON object")
 
 
 def _train_loop(network, pool: Pool, options: TrainOptions, steps: int, batch: int, device: str,
