@@ -155,9 +155,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let model_path = resolve_model_path(&args.model);
     let opts = RuntimeOptions { threads: args.threads, ..Default::default() };
-    let model = DrowModel::load(&model_path, &opts)?;
-    let meta = model.meta().clone();
     let mut source = DrowModel::load(&model_path, &opts)?;
+    let meta = source.meta().clone();
     if let Some(q) = &meta.quantization {
         bail!("{}: a {q} model has no trainable weights; adapt its fp32 model ({}.onnx) instead", model_path.display(), meta.name);
     }
@@ -175,16 +174,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     // 1. Pseudo-labels of the unlabelled recordings.
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
-    let mut detector = match &args.mining_model {
-        Some(m) => Detector::new(DrowModel::load(&resolve_model_path(m), &opts)?, None)?,
-        None => Detector::new(model, None)?,
-    };
     let mut sources: Vec<Sequence> = Vec::new();
     let mut masks: Vec<Option<BackgroundMask>> = Vec::new();
     let mut reports = Vec::new();
     let mined = match &args.reuse_pseudo_labels {
         Some(dir) => read_pseudo_labels(dir)?,
         None => {
+            let mining_path = args.mining_model.as_deref().map_or_else(|| model_path.clone(), resolve_model_path);
+            let mut detector = Detector::new(DrowModel::load(&mining_path, &opts)?, None)?;
             let mut mined = Vec::new();
             for seq in unlabelled(&args, sensor.as_ref())? {
                 let rows: Vec<usize> = (0..seq.scans.len()).collect();

@@ -47,11 +47,6 @@ impl Detector {
         &self.model
     }
 
-    /// The model, to run it on cutouts of one's own (`drow adapt` scores the scenery with it).
-    pub fn model_mut(&mut self) -> &mut DrowModel {
-        &mut self.model
-    }
-
     pub fn voting(&self) -> &VotingParams {
         self.voter.params()
     }
