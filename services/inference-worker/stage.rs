@@ -27,6 +27,12 @@ pub fn run(input: &mut Input<Cutouts>, output: &mut Output<Predictions>, model: 
             summary.other_shards += 1;
             return Ok(Flow::Continue);
         }
+        if h.is_context() {
+            // History only (an exactly-once re-send): nothing to infer, the voting publisher
+            // only needs to hear of it.
+            output.context(&frame.forward())?;
+            return Ok(Flow::Continue);
+        }
         let n = h.sensor.n_beams as usize;
         let expected = TensorShape::cutouts(n, t, s);
         if h.shape != expected {

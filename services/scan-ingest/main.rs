@@ -3,7 +3,7 @@
 //! header) on `drow/<prefix>/scans`.
 //!
 //! `scan-ingest --prefix front --path ../shared/data/leigh/leigh_pos1 --loop` (`--kind sequence`)
-//! `scan-ingest --prefix front --kind bag --path x.bag --topic /scan --mode lossless --fast`
+//! `scan-ingest --prefix front --kind bag --path x.bag --topic /scan --mode lossless --fast [--exactly-once]`
 //! `scan-ingest --prefix demo --kind sim --world office --profile sick-s300 --seed 1`
 //! `scan-ingest --prefix front --kind hokuyo --address 192.168.0.10:10940` (or `--serial /dev/ttyACM0`)
 //!
@@ -15,6 +15,7 @@ use drow_core::sensor::SensorProfile;
 use drow_ipc::contract::{FrameId, Mode, Scans, Stage};
 use drow_ipc::transport::{StageNode, TransportOptions};
 use drow_service::ingest::{self, IngestOptions, SourceConfig};
+use drow_service::resend::Resender;
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -42,6 +43,12 @@ struct Args {
     /// Lossless mode: subscribers to wait for before the first frame.
     #[arg(long, default_value_t = 1)]
     min_subscribers: usize,
+    /// Lossless mode: keep each frame until the voting publisher has published it, and send
+    /// again what a restarted stage lost, so that every frame is published exactly once
+    /// through crashes of the middle stages (needs a voting publisher on the prefix; its
+    /// --min-subscribers must count this subscription to its detections).
+    #[arg(long)]
+    exactly_once: bool,
 }
 
 /// Opens the source and the port; returns the replay loop.
@@ -61,9 +68,11 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
         frame_id: FrameId::new(&args.frame_id)?,
         ..Default::default()
     };
+    anyhow::ensure!(!args.exactly_once || args.mode == Mode::Lossless, "--exactly-once needs --mode lossless (real time never re-sends)");
+    let mut resender = args.exactly_once.then(|| Resender::new(&node, ingest_options.stream_id)).transpose()?;
     Ok(move || {
         let _node = node;
-        let summary = ingest::run(scans.as_mut(), &mut output, &ingest_options).context("replay failed")?;
+        let summary = ingest::run(scans.as_mut(), &mut output, &ingest_options, resender.as_mut()).context("replay failed")?;
         drow_ipc::logging::print_line(&format!("scan-ingest: {summary}"));
         Ok(())
     })

@@ -15,9 +15,9 @@ use drow_core::model::{resolve_model_path, OperatingThresholds};
 use drow_core::gate::GateChoice;
 use drow_core::voting::{StaticScene, Voter, VotingParams};
 use drow_io::onnx_props::read_model_meta;
-use drow_ipc::contract::{Detections, Predictions, Stage};
+use drow_ipc::contract::{Detections, Mode, Predictions, Stage};
 use drow_ipc::transport::StageNode;
-use drow_service::stages::{open_jsonl, StageArgs};
+use drow_service::stages::{last_jsonl_seq, open_jsonl, restarted, StageArgs};
 use drow_service::stages::voting::StaticSceneArgs;
 use drow_service::stages::voting::{Sinks, UdpSink, Voting};
 use std::path::PathBuf;
@@ -78,8 +78,14 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
         }
         None => (None, false),
     };
+    // Lossless and restarted: the predecessor's lines stay, the re-sent frames are not written twice.
+    let written_through_seq = match &args.jsonl {
+        Some(p) if args.stage.mode == Mode::Lossless && restarted()? && p.as_os_str() != "-" => last_jsonl_seq(p)?,
+        _ => None,
+    };
     let sinks = Sinks {
         jsonl,
+        written_through_seq,
         sequence_name: args.sequence_name.clone().unwrap_or_else(|| args.stage.prefix.clone()),
         udp: args.udp.as_deref().map(|t| UdpSink::new(t, &args.stage.prefix)).transpose()?,
     };

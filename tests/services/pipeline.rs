@@ -2,7 +2,9 @@
 //! lossless replay gives exactly the offline detector's detections and `drow track`'s tracks, in
 //! order, with one or two inference replicas, and with static-scene suppression; a killed
 //! inference worker is restarted by the launcher while the others run on, the gap counted as
-//! drops; a killed tracker is restarted and its consumers see a new stream.
+//! drops; a killed tracker is restarted and its consumers see a new stream; SIGKILLs of each
+//! middle stage during a lossless replay lose and repeat nothing (exactly-once), and in real time
+//! leave counted gaps and no stale or repeated frame.
 
 use crate::common::*;
 use drow_core::dataset::Sequence;
@@ -38,13 +40,15 @@ fn leigh_slice(dir: &Path, rows: usize) -> Option<(Sequence, PathBuf)> {
 pub fn launch_config(dir: &Path, prefix: &str, mode: Mode, source: &str, voting_args: &str, replicas: usize) -> PathBuf {
     let path = dir.join("pipeline.toml");
     // Lossless: each publisher waits for all its subscribers (scans: cutout builder and voting
-    // publisher; cutouts: every replica; detections: the tracker and the test's consumer;
-    // tracks: the test's consumer) before the first frame.
+    // publisher; cutouts: every replica; detections: the tracker, the test's consumer and
+    // scan-ingest, which reads them to know what is published; tracks: the test's consumer)
+    // before the first frame.
+    // Exactly-once: scan-ingest keeps each frame until the voting publisher published it.
     let (ingest_extra, cutout_extra, voting_extra) = match mode {
         Mode::Lossless => (
-            r#", "--min-subscribers", "2""#.to_string(),
+            r#", "--min-subscribers", "2", "--exactly-once""#.to_string(),
             format!(r#", "--min-subscribers", "{replicas}""#),
-            r#", "--min-subscribers", "2""#.to_string(),
+            r#", "--min-subscribers", "3""#.to_string(),
         ),
         Mode::Realtime => (String::new(), String::new(), String::new()),
     };
@@ -114,9 +118,65 @@ pub struct LosslessRun {
 /// publisher's, `--static-scene` too with `static_scene`, and so in the offline detector) on the
 /// leigh_pos1 slice; `None` where the model or the recording is absent.
 pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_scene: bool) -> Option<LosslessRun> {
+    lossless_replay_with(tag, replicas, voting_args, static_scene, ROWS, &mut Chaos::none())
+}
+
+/// SIGKILLs of middle stages during a lossless replay: each stage of `victims` once, in that
+/// order, the first once `first_after` detection frames were consumed and each next one once
+/// the previous victim was restarted and `every` more frames came.
+pub struct Chaos {
+    victims: Vec<&'static str>,
+    first_after: usize,
+    every: usize,
+    /// Label -> pid of the launched processes, from the launcher's log.
+    pids: std::collections::HashMap<String, u32>,
+    /// (victim, frames consumed when it was killed, its pid).
+    killed: Vec<(&'static str, usize, u32)>,
+    /// The launcher's log.
+    pub log: Vec<String>,
+}
+
+impl Chaos {
+    fn none() -> Self {
+        Chaos::new(Vec::new(), 0, 0)
+    }
+
+    pub fn new(victims: Vec<&'static str>, first_after: usize, every: usize) -> Self {
+        Chaos { victims, first_after, every, pids: Default::default(), killed: Vec::new(), log: Vec::new() }
+    }
+
+    fn is_none(&self) -> bool {
+        self.victims.is_empty()
+    }
+
+    /// Reads the launcher's log so far; kills the next victim when its time has come.
+    fn step(&mut self, lines: &std::sync::mpsc::Receiver<String>, consumed: usize) {
+        for line in lines.try_iter() {
+            if let (Some(at), false) = (line.find("started ").filter(|_| line.contains(" (pid ")), line.starts_with('[')) {
+                let label = line[at + 8..].split(' ').next().unwrap_or_default().to_string();
+                self.pids.insert(label, pid_in(&line));
+            }
+            self.log.push(line);
+        }
+        let Some(&victim) = self.victims.get(self.killed.len()) else { return };
+        let due = match self.killed.last() {
+            None => consumed >= self.first_after,
+            // The previous victim is back (a new pid) and frames flowed since.
+            Some(&(prev, at, pid)) => self.pids.get(prev).is_some_and(|&p| p != pid) && consumed >= at + self.every,
+        };
+        if let (true, Some(&pid)) = (due, self.pids.get(victim)) {
+            eprintln!("chaos: SIGKILL {victim} (pid {pid}) after {consumed} frames");
+            signal(pid, libc::SIGKILL);
+            self.killed.push((victim, consumed, pid));
+        }
+    }
+}
+
+/// [`lossless_replay`] of the first `rows` scans, with `chaos` done meanwhile.
+pub fn lossless_replay_with(tag: &str, replicas: usize, voting_args: &str, static_scene: bool, rows: usize, chaos: &mut Chaos) -> Option<LosslessRun> {
     let model = model_path()?;
     let dir = tempfile::tempdir().unwrap();
-    let (seq, seq_prefix) = leigh_slice(dir.path(), ROWS)?;
+    let (seq, seq_prefix) = leigh_slice(dir.path(), rows)?;
     let prefix = unique_prefix(tag);
     let jsonl = dir.path().join("dets.jsonl");
     let config = launch_config(
@@ -135,10 +195,15 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_sce
     let node = StageNode::new(Stage::External, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
     let mut detections = node.input::<Detections>().unwrap();
     let mut tracks = node.input::<Tracks>().unwrap();
-    let mut launcher =
-        Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stdout(Stdio::piped()).spawn().unwrap();
+    let mut launcher = Command::new(bin("drow"))
+        .args(["launch", "--config", config.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(if chaos.is_none() { Stdio::inherit() } else { Stdio::piped() })
+        .spawn()
+        .unwrap();
     let stdout = launcher.stdout.take().unwrap();
     let stdout = std::thread::spawn(move || std::io::read_to_string(stdout).unwrap_or_default());
+    let log = (!chaos.is_none()).then(|| stderr_lines(&mut launcher));
 
     // `drow detect --all-frames` on the same rows, meanwhile (the consumer must keep polling:
     // iceoryx2 holds a lossless publisher only for subscribers that are receiving).
@@ -150,13 +215,17 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_sce
             if static_scene {
                 detector = detector.with_static_scene(StaticSceneParams::default()).unwrap();
             }
-            detector.detect_rows(&seq, &(0..ROWS).collect::<Vec<_>>()).unwrap()
+            detector.detect_rows(&seq, &(0..rows).collect::<Vec<_>>()).unwrap()
         })
     };
 
-    let deadline = Instant::now() + Duration::from_secs(60);
+    // Each kill costs a re-send after 4 s of silence and a model load.
+    let deadline = Instant::now() + Duration::from_secs(60 + 30 * chaos.victims.len() as u64);
     let (mut frames, mut end, mut track_frames, mut tracks_end) = (Vec::new(), None, Vec::new(), None);
     while (end.is_none() || tracks_end.is_none()) && Instant::now() < deadline {
+        if let Some(log) = &log {
+            chaos.step(log, frames.len());
+        }
         match detections.next(Duration::from_millis(20)).unwrap() {
             Next::Frame(f) => frames.push((*f.header(), f.payload().to_vec())),
             Next::EndOfStream(h) => end = Some(h),
@@ -170,6 +239,9 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_sce
     }
     let expected = offline.join().unwrap();
     let status = wait_with_timeout(&mut launcher, Duration::from_secs(10)).expect("the launched set finishes with the replay");
+    if let Some(log) = &log {
+        chaos.log.extend(log.try_iter());
+    }
     assert!(status.success(), "drow launch failed");
     let jsonl = read_jsonl(&jsonl).unwrap();
     let tracks_jsonl = read_json_lines(&dir.path().join("tracks.jsonl"), "tracks", |_: &TrackRecord| Ok(())).unwrap();
@@ -179,14 +251,27 @@ pub fn lossless_replay(tag: &str, replicas: usize, voting_args: &str, static_sce
 /// Every frame in order, nothing dropped, every stage stamped, and the detections of the topic
 /// and of the JSON-lines sink equal to `drow detect`'s (order and values).
 fn assert_same_as_drow_detect(run: &LosslessRun) {
+    assert_published_exactly_once(run, false)
+}
+
+/// [`assert_same_as_drow_detect`]; `restarted`: stages were killed and restarted, whose own
+/// input counters saw the frames their predecessors took as gaps, so only the voting publisher's
+/// count (frames given up) must be 0.
+fn assert_published_exactly_once(run: &LosslessRun, restarted: bool) {
+    let rows = run.seq.scans.len();
     let meta = drow_io::onnx_props::read_model_meta(&model_path().unwrap()).unwrap();
     let thresholds = meta.thresholds.unwrap_or_else(drow_core::model::OperatingThresholds::fallback);
     let end = run.end.expect("end-of-stream reaches the consumer");
-    assert_eq!(end.frame, ROWS as u64);
-    assert_eq!(run.frames.len(), ROWS, "one detections sample per frame");
+    assert_eq!(end.frame, rows as u64);
+    assert_eq!(run.frames.len(), rows, "one detections sample per frame");
     for (k, (h, records)) in run.frames.iter().enumerate() {
         assert_eq!((h.frame, h.seq), (k as u64, run.seq.scans[k].seq), "in order");
-        assert_eq!(h.total_dropped(), 0, "lossless: nothing dropped anywhere");
+        assert_eq!(h.flags, 0, "frame {k}: published as itself, not as a re-send");
+        if restarted {
+            assert_eq!(h.stage(Stage::VotingPublisher).unwrap().dropped, 0, "frame {k}: nothing given up");
+        } else {
+            assert_eq!(h.total_dropped(), 0, "lossless: nothing dropped anywhere");
+        }
         for stage in &Stage::PIPELINE[..Stage::Tracker as usize] {
             let r = h.stage(*stage).unwrap();
             assert!(r.received_ns > 0 && r.published_ns >= r.received_ns, "{stage:?} stamped: {r:?}");
@@ -213,9 +298,10 @@ fn assert_same_as_drow_detect(run: &LosslessRun) {
 /// The tracks topic has one update per frame, stamped by every stage, and the tracker's JSON
 /// lines equal `drow track` on the offline detections.
 fn assert_same_as_drow_track(run: &LosslessRun) {
+    let rows = run.seq.scans.len() as u64;
     let end = run.tracks_end.expect("end-of-stream reaches the tracks' consumer");
-    assert_eq!(end.frame, ROWS as u64);
-    assert_eq!(run.track_frames.len(), ROWS, "one tracks sample per frame");
+    assert_eq!(end.frame, rows);
+    assert_eq!(run.track_frames.len() as u64, rows, "one tracks sample per frame");
     let stream = run.track_frames[0].0.stream_id;
     for (k, (h, objects)) in run.track_frames.iter().enumerate() {
         assert_eq!((h.frame, h.seq, h.stream_id), (k as u64, run.seq.scans[k].seq, stream), "the tracker's own stream, in order");
@@ -280,6 +366,93 @@ fn static_scene_suppression_in_the_voting_publisher_equals_drow_detect_static_sc
         }
     }
     assert!(suppressed > 0, "no detection of the last frames was suppressed");
+}
+
+/// Rows of the chaos replay: enough frames for three kills and their restarts.
+const CHAOS_ROWS: usize = 45;
+
+#[test]
+fn sigkills_of_the_middle_stages_during_a_lossless_replay_lose_and_duplicate_nothing() {
+    // Every middle stage once, in an order that changes from run to run (printed).
+    let mut victims = vec!["cutout-builder.0", "inference-worker.0", "voting-publisher.0"];
+    let seed = drow_ipc::contract::monotonic_ns();
+    for i in (1..victims.len()).rev() {
+        victims.swap(i, (seed >> (8 * i)) as usize % (i + 1));
+    }
+    eprintln!("chaos order (seed {seed}): {victims:?}");
+    let mut chaos = Chaos::new(victims.clone(), 3, 4);
+    let Some(run) = lossless_replay_with("chaos", 1, "", false, CHAOS_ROWS, &mut chaos) else { return };
+    assert_eq!(chaos.killed.len(), 3, "every victim was killed: {:?}\n{:#?}", chaos.killed, chaos.log);
+    let restarts: Vec<&String> = chaos.log.iter().filter(|l| l.contains("exited (signal 9); restarting")).collect();
+    assert_eq!(restarts.len(), 3, "{restarts:#?}");
+    for v in &victims {
+        assert!(restarts.iter().any(|l| l.contains(&format!("{v} exited"))), "{v} restarted: {restarts:#?}");
+    }
+    // The topic and both JSON-lines sinks hold every frame once, equal to the offline tools.
+    assert_published_exactly_once(&run, true);
+    assert_same_as_drow_track(&run);
+    let ingest = run.stdout.lines().find(|l| l.starts_with("scan-ingest: ")).expect("scan-ingest's summary");
+    assert!(ingest.contains(&format!("sent {CHAOS_ROWS} frames")) && ingest.contains("given up 0"), "{ingest}");
+    assert!(ingest.contains("re-sends"), "what the killed stages held was sent again: {ingest}");
+}
+
+#[test]
+fn realtime_sigkills_of_the_middle_stages_leave_counted_gaps_and_no_stale_or_repeated_frame() {
+    let name = "realtime_sigkills_of_the_middle_stages_leave_counted_gaps_and_no_stale_or_repeated_frame";
+    let Some(mut set) = LoopingSet::start(name, "rtchaos", "voting-publisher.0") else { return };
+    let node = StageNode::new(Stage::External, &set.prefix, TransportOptions::default()).unwrap();
+    let mut detections = node.input::<Detections>().unwrap();
+    let mut seen: Vec<FrameHeader> = Vec::new();
+    let follow = |detections: &mut drow_ipc::transport::Input<Detections>, n: usize, seen: &mut Vec<FrameHeader>| {
+        for _ in 0..n {
+            seen.push(next_detections(detections, Duration::from_secs(20)).expect("detections flow"));
+        }
+    };
+    follow(&mut detections, 3, &mut seen);
+    for victim in ["cutout-builder.0", "inference-worker.0", "voting-publisher.0"] {
+        let mut pid = None;
+        for line in set.lines.try_iter() {
+            set.log.push(line);
+        }
+        for line in &set.log {
+            if line.contains(&format!("started {victim} (pid ")) {
+                pid = Some(pid_in(line));
+            }
+        }
+        let pid = pid.expect("the victim's pid in the launcher's log");
+        signal(pid, libc::SIGKILL);
+        // Until the restarted victim's frames arrive (the launcher logs its new pid).
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            assert!(Instant::now() < deadline, "{victim} was not restarted: {:#?}", set.log);
+            if let Ok(line) = set.lines.recv_timeout(Duration::from_millis(20)) {
+                let back = line.contains(&format!("started {victim} (pid "));
+                set.log.push(line);
+                if back {
+                    break;
+                }
+            }
+            if let Some(h) = next_detections(&mut detections, Duration::from_millis(20)) {
+                seen.push(h);
+            }
+        }
+        follow(&mut detections, 3, &mut seen);
+    }
+    let stats = detections.stats();
+    let log = set.stop();
+    let stream = seen[0].stream_id;
+    for w in seen.windows(2) {
+        assert_eq!(w[1].stream_id, stream, "scan-ingest was not restarted: one stream");
+        assert!(w[1].frame > w[0].frame, "frame {} after frame {}: stale or repeated", w[1].frame, w[0].frame);
+        assert_eq!(w[1].flags, 0);
+    }
+    let gaps: u64 = seen.windows(2).map(|w| w[1].frame - w[0].frame - 1).sum();
+    assert!(gaps > 0, "the kills lost frames");
+    // The consumer counts every gap as drops (its count also has the frames before it subscribed).
+    assert_eq!((stats.dropped, stats.late), (seen[0].frame + gaps, 0), "{stats:?}, gaps {gaps}");
+    assert_eq!(stats.received, seen.len() as u64);
+    let restarts = log.iter().filter(|l| l.contains("exited (signal 9); restarting")).count();
+    assert_eq!(restarts, 3, "{log:#?}");
 }
 
 fn pid_in(line: &str) -> u32 {

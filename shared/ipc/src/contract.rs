@@ -80,6 +80,15 @@ pub mod flags {
     /// The stream ended (a replay finished); the payload is empty and `frame` is the stream's
     /// frame count. Stages forward it downstream.
     pub const END_OF_STREAM: u32 = 1 << 0;
+    /// Lossless exactly-once replays (`scan-ingest --exactly-once`): the source sends this frame
+    /// again because a stage was restarted while the frame was on its way. Stages process it as
+    /// any frame; the voting publisher publishes it unless it already has.
+    pub const RESENT: u32 = 1 << 1;
+    /// Lossless exactly-once replays: an already published frame sent again ahead of the
+    /// re-sent ones, so that a restarted cutout builder gets its scan history back. The cutout
+    /// builder takes the scan into its history; every stage passes it on as an empty marker
+    /// ([`crate::transport::Output::context`]); nobody publishes detections for it.
+    pub const CONTEXT: u32 = 1 << 2;
 }
 
 /// Quality of service of a pipeline, fixed when its services are created.
@@ -488,6 +497,17 @@ impl FrameHeader {
     /// True for the end-of-stream marker.
     pub fn is_end_of_stream(&self) -> bool {
         self.flags & flags::END_OF_STREAM != 0
+    }
+
+    /// True for a history-only frame of a re-send ([`flags::CONTEXT`]).
+    pub fn is_context(&self) -> bool {
+        self.flags & flags::CONTEXT != 0
+    }
+
+    /// True for a frame sent again ([`flags::RESENT`] or [`flags::CONTEXT`]): consumers that
+    /// count or record frames skip it, they have seen it before.
+    pub fn is_replayed(&self) -> bool {
+        self.flags & (flags::RESENT | flags::CONTEXT) != 0
     }
 
     /// The record of a pipeline stage (`None` for [`Stage::External`]).

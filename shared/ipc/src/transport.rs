@@ -644,8 +644,18 @@ impl<T: Topic> Output<T> {
     /// Sends the end-of-stream marker after a stream's last frame. `header.frame` must be the
     /// number of frames of the stream (a forwarded end-of-stream header already is).
     pub fn end_of_stream(&mut self, header: &FrameHeader) -> Result<usize> {
+        self.marker(header, flags::END_OF_STREAM)
+    }
+
+    /// Passes a history-only frame of a re-send ([`flags::CONTEXT`]) on as an empty marker.
+    pub fn context(&mut self, header: &FrameHeader) -> Result<usize> {
+        self.marker(header, flags::CONTEXT)
+    }
+
+    /// Publishes `header` with `flag` set and no payload.
+    fn marker(&mut self, header: &FrameHeader, flag: u32) -> Result<usize> {
         let mut h = *header;
-        h.flags |= flags::END_OF_STREAM;
+        h.flags |= flag;
         h.shape = TensorShape::default();
         self.publish(&h, 0, |_| {})
     }
@@ -714,6 +724,9 @@ pub struct InputStats {
     pub restarts: u64,
     /// End-of-stream markers received.
     pub ended: u64,
+    /// Frames sent again by an exactly-once source ([`FrameHeader::is_replayed`]); not in
+    /// `received`, and never a drop or a late frame.
+    pub replayed: u64,
 }
 
 /// Drop accounting from the `(stream_id, frame)` sequence of received headers.
@@ -736,6 +749,18 @@ impl GapTracker {
     pub fn observe(&mut self, h: &FrameHeader, rx_ns: u64) {
         let same_stream = self.stream == Some(h.stream_id);
         let stats = &mut self.stats;
+        if h.is_replayed() {
+            // A re-send after a stage restarted: it fills what was lost, whoever lost it. A
+            // stage that joins the stream through it (the restarted one) missed nothing.
+            stats.replayed = stats.replayed.saturating_add(1);
+            if !same_stream {
+                self.stream = Some(h.stream_id);
+                self.next_frame = h.frame;
+            }
+            self.last_rx_ns = rx_ns;
+            self.next_frame = self.next_frame.max(h.frame.saturating_add(1));
+            return;
+        }
         if !same_stream {
             if self.stream.is_some() {
                 stats.restarts = stats.restarts.saturating_add(1);
@@ -1003,6 +1028,29 @@ mod tests {
         eos.flags |= flags::END_OF_STREAM;
         g.observe(&eos, 1_800_000_000);
         assert_eq!((g.stats().ended, g.stats().dropped, g.stats().received), (1, 12, 7), "frames 1, 2 never came");
+    }
+
+    #[test]
+    fn re_sent_frames_are_counted_apart_and_are_never_drops_or_late() {
+        let mut g = GapTracker::default();
+        for f in 0..10 {
+            g.observe(&header(3, f), f);
+        }
+        for f in 2..12 {
+            let mut h = header(3, f);
+            h.flags |= if f < 6 { flags::CONTEXT } else { flags::RESENT };
+            g.observe(&h, 20 + f);
+        }
+        g.observe(&header(3, 12), 40);
+        let s = g.stats();
+        assert_eq!((s.received, s.replayed, s.dropped, s.late), (11, 10, 0, 0), "{s:?}");
+        // A stage restarted into a re-send joins the stream through it and missed nothing.
+        let mut g = GapTracker::default();
+        let mut h = header(3, 4);
+        h.flags |= flags::CONTEXT;
+        g.observe(&h, 0);
+        g.observe(&header(3, 5), 1);
+        assert_eq!((g.stats().dropped, g.stats().received, g.stats().replayed), (0, 1, 1));
     }
 
     #[test]

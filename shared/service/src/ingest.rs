@@ -721,6 +721,10 @@ pub struct IngestSummary {
     pub elapsed: Duration,
     /// Lossless mode: times a stalled subscriber was skipped.
     pub stalls: u64,
+    /// Exactly-once: times the unpublished frames were sent again.
+    pub resends: u64,
+    /// Exactly-once: frames never published despite every re-send.
+    pub given_up: u64,
 }
 
 impl std::fmt::Display for IngestSummary {
@@ -728,21 +732,36 @@ impl std::fmt::Display for IngestSummary {
         let secs = self.elapsed.as_secs_f64();
         write!(
             f,
-            "sent {} frames in {secs:.2} s ({:.1} Hz), dropped {} (skipped scans), lost {} (sensor), loops {}, stalled subscribers {}{}",
+            "sent {} frames in {secs:.2} s ({:.1} Hz), dropped {} (skipped scans), lost {} (sensor), loops {}, stalled subscribers {}",
             self.sent,
             if secs > 0.0 { self.sent as f64 / secs } else { 0.0 },
             self.skipped,
             self.lost,
             self.loops,
             self.stalls,
-            if self.completed { ", source finished" } else { "" }
-        )
+        )?;
+        if self.resends > 0 || self.given_up > 0 {
+            write!(f, ", re-sends {}, given up {}", self.resends, self.given_up)?;
+        }
+        if self.completed {
+            write!(f, ", source finished")?;
+        }
+        Ok(())
     }
 }
 
 /// Replays `source` into `output` until it ends (then sends end-of-stream), a limit is reached
 /// or a termination signal arrives.
-pub fn run(source: &mut dyn ScanSource, output: &mut Output<Scans>, options: &IngestOptions) -> Result<IngestSummary> {
+///
+/// With `resender` (lossless mode, `--exactly-once`) each frame is kept until the voting
+/// publisher published it, and sent again when a restarted stage lost it ([`crate::resend`]);
+/// the end-of-stream marker follows once every frame is published.
+pub fn run(
+    source: &mut dyn ScanSource,
+    output: &mut Output<Scans>,
+    options: &IngestOptions,
+    mut resender: Option<&mut crate::resend::Resender>,
+) -> Result<IngestSummary> {
     // Lossless: the subscribers' wait is over before the first scan is read and stamped.
     match output.prepare() {
         Ok(()) => {}
@@ -825,20 +844,36 @@ pub fn run(source: &mut dyn ScanSource, output: &mut Output<Scans>, options: &In
         }
         header.stages[0].received_ns = drow_ipc::contract::monotonic_ns();
         header.stages[0].dropped = summary.skipped.saturating_add(summary.lost);
-        match output.publish_slice(&header, &scan.ranges) {
+        let published = match resender.as_deref_mut() {
+            Some(r) => r.make_room(output).and_then(|_| output.publish_slice(&header, &scan.ranges)),
+            None => output.publish_slice(&header, &scan.ranges),
+        };
+        match published {
             Ok(_) => {}
             Err(Error::Shutdown) => break,
             Err(e) => return Err(e),
+        }
+        if let Some(r) = resender.as_deref_mut() {
+            r.sent(&header, &scan.ranges);
         }
         summary.sent += 1;
         next_frame += 1;
         last_header = Some(header);
     }
+    if let Some(r) = resender.as_deref_mut().filter(|_| summary.completed) {
+        match r.finish(output) {
+            Ok(()) => {}
+            Err(Error::Shutdown) => summary.completed = false,
+            Err(e) => return Err(e),
+        }
+        summary.resends = r.window().resends;
+        summary.given_up = r.window().given_up;
+    }
     if summary.completed {
         let mut eos = last_header.unwrap_or_else(|| FrameHeader::new(options.stream_id, 0, 0, 0, geometry.unwrap_or_default()));
         eos.frame = next_frame;
         eos.stages[0].dropped = summary.skipped.saturating_add(summary.lost);
-        match output.end_of_stream(&eos) {
+        match output.end_of_stream(&eos).and_then(|_| resender.map_or(Ok(()), |r| r.await_end())) {
             Ok(_) | Err(Error::Shutdown) => {}
             Err(e) => return Err(e),
         }

@@ -36,7 +36,8 @@
 //! puts first. `args` may use the placeholders `{prefix} {mode} {sensor} {model} {threads}
 //! {replica} {replicas}`; an argument that is exactly `{source}` expands to the source's
 //! `scan-ingest` options. Children also get `DROW_PREFIX`, `DROW_MODE`, `DROW_REPLICA` (0-based),
-//! `DROW_REPLICAS` and `DROW_SPIN_US` (`spin_us`) in their environment: replicas of one stage
+//! `DROW_REPLICAS`, `DROW_SPIN_US` (`spin_us`) and `DROW_RESTART` (0 at the first start, then
+//! how many times this process was restarted) in their environment: replicas of one stage
 //! shard frames by `frame % replicas == replica`. Binaries are looked up next to the running `drow` executable
 //! unless `binary` contains a `/`. Relative paths (source, model) are relative to the working
 //! directory. Each child's stderr is forwarded line by line, prefixed with `[stage.replica]`.
@@ -409,10 +410,11 @@ fn describe(status: &ExitStatus) -> String {
     }
 }
 
-fn spawn(plan: &Planned, error_line: &Arc<Mutex<Option<String>>>) -> std::io::Result<(Child, Option<std::thread::JoinHandle<()>>)> {
+fn spawn(plan: &Planned, restart: u32, error_line: &Arc<Mutex<Option<String>>>) -> std::io::Result<(Child, Option<std::thread::JoinHandle<()>>)> {
     use std::os::unix::process::CommandExt;
     let mut cmd = Command::new(&plan.program);
-    cmd.args(&plan.args).envs(plan.env.iter().cloned()).stdin(Stdio::null()).stderr(Stdio::piped());
+    cmd.args(&plan.args).envs(plan.env.iter().cloned()).env(crate::stages::RESTART_ENV, restart.to_string());
+    cmd.stdin(Stdio::null()).stderr(Stdio::piped());
     // SAFETY: prctl is async-signal-safe; it only asks the kernel to SIGTERM the child when the
     // launcher dies, so that a crashed launcher leaves no orphans.
     unsafe {
@@ -520,7 +522,8 @@ pub fn supervise(
                 slot.next_start = None;
                 // A fresh error slot per run: the last run's forwarder may still be draining.
                 slot.error_line = Arc::default();
-                match spawn(&slot.plan, &slot.error_line) {
+                let restart = slot.restarts + u32::from(slot.last_exit.is_some());
+                match spawn(&slot.plan, restart, &slot.error_line) {
                     Ok((child, forwarder)) => {
                         slot.forwarder = forwarder;
                         if slot.last_exit.is_some() {

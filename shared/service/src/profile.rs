@@ -136,6 +136,8 @@ fn collect<T: Topic>(
     };
     while !stop.load(Ordering::Relaxed) {
         let obs = match input.next(Duration::from_millis(50))? {
+            // Sent again by an exactly-once source: seen (or published) before.
+            Next::Frame(f) if f.header().is_replayed() => continue,
             Next::Frame(f) => {
                 let Payload { detections, tracks, ranges } = keep(f.payload());
                 Observation { stage: T::PUBLISHER, header: *f.header(), received_ns: f.received_ns(), detections, tracks, ranges }

@@ -90,6 +90,14 @@ pub struct StageArgs {
 
 /// The environment variable the launcher sets from the launch config's `spin_us`.
 pub const SPIN_ENV: &str = "DROW_SPIN_US";
+/// The environment variable in which the launcher tells a process how often it was restarted.
+pub const RESTART_ENV: &str = "DROW_RESTART";
+
+/// True if the launcher restarted this process (`DROW_RESTART` > 0): its sinks append to what
+/// its predecessor wrote instead of starting the files over.
+pub fn restarted() -> Result<bool> {
+    Ok(env_number::<u32>(RESTART_ENV, 0)? > 0)
+}
 
 /// A number from the environment (set by the launcher), `default` when unset.
 fn env_number<N: std::str::FromStr>(name: &str, default: N) -> Result<N> {
@@ -262,7 +270,9 @@ pub(crate) fn drive<T: Topic>(
 }
 
 /// Opens a JSON-lines sink: `-` is stdout (the returned flag says so, so that the stage's
-/// summary goes to stderr instead), anything else a file whose directory is created.
+/// summary goes to stderr instead), anything else a file whose directory is created. A
+/// [`restarted`] process appends to the file (after cutting off a line its predecessor was
+/// killed in the middle of); otherwise the file starts over.
 pub fn open_jsonl(path: &std::path::Path) -> Result<(Box<dyn std::io::Write + Send>, bool)> {
     if path.as_os_str() == "-" {
         return Ok((Box::new(std::io::stdout()), true));
@@ -270,8 +280,33 @@ pub fn open_jsonl(path: &std::path::Path) -> Result<(Box<dyn std::io::Write + Se
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+    let file = if restarted()? && path.is_file() {
+        let whole = complete_lines_len(path)?;
+        let file = std::fs::OpenOptions::new().append(true).open(path).map_err(|e| Error::io(path, e))?;
+        file.set_len(whole).map_err(|e| Error::io(path, e))?;
+        file
+    } else {
+        std::fs::File::create(path).map_err(|e| Error::io(path, e))?
+    };
     Ok((Box::new(std::io::BufWriter::new(file)), false))
+}
+
+/// The `seq` of the last complete line of a JSON-lines sink, if the file has one.
+pub fn last_jsonl_seq(path: &std::path::Path) -> Result<Option<u64>> {
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let whole = &bytes[..complete_lines_len(path)? as usize];
+    let Some(last) = whole.split(|&b| b == b'\n').rev().find(|l| !l.is_empty()) else { return Ok(None) };
+    let value: serde_json::Value = serde_json::from_slice(last).map_err(|e| Error::Invalid(format!("{}: last line: {e}", path.display())))?;
+    Ok(value.get("seq").and_then(|s| s.as_u64()))
+}
+
+/// The length of `path` up to and including its last newline.
+fn complete_lines_len(path: &std::path::Path) -> Result<u64> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    Ok(bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i as u64 + 1))
 }
 
 /// Logs a refused frame: the first few at `error`, the rest at `debug` (a misconfigured peer

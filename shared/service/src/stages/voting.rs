@@ -25,7 +25,7 @@
 use drow_core::error::{Error, Result};
 use drow_core::sensor::SensorProfile;
 use drow_core::voting::{window_votes_to_xy, StaticScene, StaticSceneParams, VoteDetection, Voter};
-use drow_ipc::contract::{split_predictions, DetectionRecord, Detections, FrameHeader, Mode, Predictions, Scans, SensorGeometry, Stage, TensorShape};
+use drow_ipc::contract::{flags, split_predictions, DetectionRecord, Detections, FrameHeader, Mode, Predictions, Scans, SensorGeometry, Stage, TensorShape};
 use drow_ipc::transport::{shutdown_requested, Input, Next, Output, StageNode, TransportOptions, LOSSLESS_BUFFER, REALTIME_MAX_BUFFER};
 use std::collections::{BTreeMap, HashSet, VecDeque};
 use std::io::Write;
@@ -88,13 +88,19 @@ impl ScanHistory {
         self.scans.push_back(KeptScan { stream_id, frame, ranges: buf });
     }
 
+    /// Drops the frames of `stream_id` up to `frame` and every other stream's (lossless
+    /// order: nothing older is voted any more).
+    pub fn release_through(&mut self, stream_id: u64, frame: u64) {
+        self.scans.retain(|s| s.stream_id == stream_id && s.frame > frame);
+    }
+
     /// The ranges of a frame, if kept. In lossless mode the frame and everything older of its
     /// stream (and all of other streams) is released: frames are processed in order.
     pub fn take(&mut self, stream_id: u64, frame: u64) -> Option<Vec<f32>> {
         let pos = self.scans.iter().position(|s| s.stream_id == stream_id && s.frame == frame)?;
         let found = self.scans.remove(pos).map(|s| s.ranges);
         if self.lossless {
-            self.scans.retain(|s| s.stream_id == stream_id && s.frame > frame);
+            self.release_through(stream_id, frame);
         }
         found
     }
@@ -133,6 +139,9 @@ pub struct Sinks {
     pub jsonl: Option<Box<dyn Write + Send>>,
     /// The sequence name written into JSON lines (the header has only `seq`).
     pub sequence_name: String,
+    /// Lossless mode, a restarted voting publisher: the last scan `seq` its predecessor wrote
+    /// to the JSON-lines file; frames up to it are not written again.
+    pub written_through_seq: Option<u64>,
     /// One JSON datagram per frame.
     pub udp: Option<UdpSink>,
 }
@@ -234,17 +243,33 @@ impl VotingState {
         }
     }
 
-    /// Votes one frame and publishes its detections to the topic and the sinks.
-    fn process(&mut self, mut header: FrameHeader, payload: &[f32], output: &mut Output<Detections>, summary: &mut StageSummary) -> Result<()> {
+    /// Forgets the scans of `frame` and older (lossless: they will not be voted).
+    fn release_scans(&self, stream_id: u64, frame: u64) -> Result<()> {
+        let (lock, cond) = &*self.history;
+        let mut h = lock.lock().map_err(|_| Error::Invalid("scan history lock poisoned".into()))?;
+        h.release_through(stream_id, frame);
+        cond.notify_all();
+        Ok(())
+    }
+
+    /// Votes one frame and publishes its detections to the topic and the sinks. False (lossless
+    /// mode only) if the frame's scan never came: the frame then counts as not arrived (a
+    /// restarted voting publisher, whose predecessor took the scan with it; an exactly-once
+    /// source sends both again).
+    fn process(&mut self, mut header: FrameHeader, payload: &[f32], output: &mut Output<Detections>, summary: &mut StageSummary) -> Result<bool> {
         let _span = tracing::debug_span!("voting", frame = header.frame).entered();
         let n = header.sensor.n_beams as usize;
         let Some((probs, votes)) = split_predictions(payload, n) else {
             reject(summary, &header, &format!("{} prediction values for {n} beams (need {})", payload.len(), n * 6));
-            return Ok(());
+            return Ok(true);
         };
         let Some(ranges) = self.scan_of(header.stream_id, header.frame)? else {
+            if self.lossless {
+                tracing::warn!("frame {} (seq {}): its scan was not received; waiting for the frame to come again", header.frame, header.seq);
+                return Ok(false);
+            }
             reject(summary, &header, "its scan was not received (the scans subscription missed it)");
-            return Ok(());
+            return Ok(true);
         };
         if self.sensor.as_ref().is_none_or(|(g, _)| *g != header.sensor) {
             self.sensor = Some((header.sensor, header.sensor.to_profile(header.frame_id.as_str())));
@@ -252,35 +277,51 @@ impl VotingState {
         let sensor = &self.sensor.as_ref().expect("set above").1;
         if let Err(e) = window_votes_to_xy(&ranges, sensor, votes.as_chunks::<2>().0, &mut self.xy) {
             reject(summary, &header, &e.to_string());
-            return Ok(());
+            return Ok(true);
         }
         if let Err(e) = self.voting.voter.vote_into(probs.as_chunks::<4>().0, &self.xy, &mut self.dets) {
             reject(summary, &header, &e.to_string());
-            return Ok(());
+            return Ok(true);
         }
         if let Some(scene) = self.voting.static_scene.as_mut() {
             if let Err(e) = scene.apply(sensor, header.stamp_ns as f64 * 1e-9, header.odom.pose(), &ranges, &mut self.dets) {
                 reject(summary, &header, &e.to_string());
-                return Ok(());
+                return Ok(true);
             }
         }
         self.records.clear();
         let thresholds = &self.voting.thresholds;
         self.records.extend(self.dets.iter().map(|d| DetectionRecord::new(d.x, d.y, d.probs, d.votes).with_thresholds(thresholds)));
         header.shape = TensorShape::detections(self.records.len());
+        // A re-sent frame's detections are published here for the first time.
+        header.flags &= !flags::RESENT;
+        // Lossless: the file first, so that a crash between the two leaves the frame
+        // unpublished, and its re-send finds it written ([`Sinks::written_through_seq`]).
+        if self.lossless {
+            self.write_jsonl(&header)?;
+        }
         output.publish_slice(&header, &self.records)?;
         summary.published += 1;
-        if let Some(w) = self.sinks.jsonl.as_mut() {
-            self.jsonl.clear();
-            self.jsonl.extend(self.dets.iter().map(|d| d.to_detection(&self.sinks.sequence_name, header.seq)));
-            drow_core::detections::write_jsonl(&mut *w, &self.jsonl)
-                .and_then(|_| w.flush())
-                .map_err(|e| Error::Invalid(format!("JSON-lines sink: {e}")))?;
+        if !self.lossless {
+            self.write_jsonl(&header)?;
         }
         if let Some(udp) = self.sinks.udp.as_mut() {
             udp.send(&header, &self.records);
         }
-        Ok(())
+        Ok(true)
+    }
+
+    /// Appends a frame's detections to the JSON-lines sink, if there is one.
+    fn write_jsonl(&mut self, header: &FrameHeader) -> Result<()> {
+        let Some(w) = self.sinks.jsonl.as_mut() else { return Ok(()) };
+        if self.sinks.written_through_seq.is_some_and(|s| header.seq <= s) {
+            return Ok(());
+        }
+        self.jsonl.clear();
+        self.jsonl.extend(self.dets.iter().map(|d| d.to_detection(&self.sinks.sequence_name, header.seq)));
+        drow_core::detections::write_jsonl(&mut *w, &self.jsonl)
+            .and_then(|_| w.flush())
+            .map_err(|e| Error::Invalid(format!("JSON-lines sink: {e}")))
     }
 }
 
@@ -304,8 +345,9 @@ impl Reorder {
         if let Some(rec) = header.stage_mut(Stage::VotingPublisher) {
             rec.dropped = self.skipped;
         }
-        state.process(header, payload, output, summary)?;
-        self.next += 1;
+        if state.process(header, payload, output, summary)? {
+            self.next += 1;
+        }
         Ok(())
     }
 
@@ -353,7 +395,9 @@ pub fn run(
         }
         if !lossless {
             match event {
-                Event::Frame(f) => state.process(f.forward(), f.payload(), output, summary)?,
+                Event::Frame(f) => {
+                    state.process(f.forward(), f.payload(), output, summary)?;
+                }
                 Event::End(h) => {
                     // Every replica forwards the marker; pass it on once per stream.
                     if ended_streams.insert(h.stream_id) {
@@ -372,10 +416,20 @@ pub fn run(
                     order = Reorder { stream_id: Some(h.stream_id), ..Default::default() };
                 }
                 order.last_progress = Some(Instant::now());
-                if h.frame == order.next {
+                tracing::trace!("frame {} (flags {:#x}): next {}, {} pending", h.frame, h.flags, order.next, order.pending.len());
+                if h.is_context() {
+                    // Published before (by this process or the one it replaces): move past it.
+                    if h.frame >= order.next {
+                        order.pending.retain(|&k, _| k > h.frame);
+                        order.next = h.frame + 1;
+                    }
+                    state.release_scans(h.stream_id, h.frame)?;
+                } else if h.frame == order.next {
                     order.process_next(f.forward(), f.payload(), &mut state, output, summary)?;
                 } else if h.frame > order.next {
                     order.pending.insert(h.frame, (f.forward(), f.payload().to_vec()));
+                } else if h.is_replayed() {
+                    tracing::debug!("frame {} was sent again but is published already", h.frame);
                 } else {
                     reject(summary, h, &format!("arrived after frame {} was published (duplicate?)", order.next - 1));
                 }
