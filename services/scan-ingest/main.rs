@@ -53,6 +53,7 @@ struct Args {
 
 /// Opens the source and the port; returns the replay loop.
 fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
+    anyhow::ensure!(!args.exactly_once || args.mode == Mode::Lossless, "--exactly-once needs --mode lossless (real time never re-sends)");
     let source = args.source;
     source.validate(std::path::Path::new("command line"))?;
     let sensor = SensorProfile::load(&args.sensor)?;
@@ -68,7 +69,6 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
         frame_id: FrameId::new(&args.frame_id)?,
         ..Default::default()
     };
-    anyhow::ensure!(!args.exactly_once || args.mode == Mode::Lossless, "--exactly-once needs --mode lossless (real time never re-sends)");
     let mut resender = args.exactly_once.then(|| Resender::new(&node, ingest_options.stream_id)).transpose()?;
     Ok(move || {
         let _node = node;

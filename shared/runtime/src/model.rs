@@ -80,13 +80,14 @@ impl DrowModel {
                 votes.len()
             )));
         }
-        let Some(gate) = &self.gate else {
-            self.count.beams += n as u64;
-            self.count.evaluated += n as u64;
-            return self.session.run(cutouts, &[n, t, s], &mut [(OUTPUT_PROBS, probs), (OUTPUT_VOTES, votes)]);
+        // The beams the gate passes (all without one); every beam passed is one run as is.
+        let m = match &self.gate {
+            Some(gate) => {
+                gate.select(cutouts, &self.meta.cutout, &mut self.passed);
+                self.passed.len()
+            }
+            None => n,
         };
-        gate.select(cutouts, &self.meta.cutout, &mut self.passed);
-        let m = self.passed.len();
         self.count.beams += n as u64;
         self.count.evaluated += m as u64;
         if m == n {
