@@ -282,12 +282,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// The unlabelled recordings as sequences, their labels dropped: adaptation never reads them.
 fn unlabelled(args: &Args, sensor: Option<&SensorProfile>) -> anyhow::Result<Vec<Sequence>> {
-    let (recordings, datasets): (Vec<PathBuf>, Vec<PathBuf>) = args.recordings.iter().cloned().partition(|p| drow_service::ingest::is_recording(p));
-    let mut sequences = if datasets.is_empty() { Vec::new() } else { load_sequences(&datasets, sensor)? };
-    let assumed = sensor.cloned().unwrap_or_else(SensorProfile::drow_s300);
-    for path in &recordings {
-        sequences.push(drow_service::ingest::sequence_of_recording(path, args.topic.as_deref(), args.odom_topic.as_deref(), &assumed)?);
-    }
+    let mut sequences = drow_service::ingest::load_inputs("drow adapt", &args.recordings, sensor, args.topic.as_deref(), args.odom_topic.as_deref())?;
     for seq in &mut sequences {
         seq.labels.clear();
     }

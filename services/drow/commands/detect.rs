@@ -1,7 +1,6 @@
 //! `drow detect`: the offline detector over recordings, writing `drow eval`'s JSON lines.
 
 use anyhow::Context;
-use drow_core::dataset::load_sequences;
 use drow_core::model::resolve_model_path;
 use drow_core::sensor::SensorProfile;
 use drow_core::voting::VotingParams;
@@ -57,14 +56,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
-    let (recordings, datasets): (Vec<PathBuf>, Vec<PathBuf>) = args.data.iter().cloned().partition(|p| drow_service::ingest::is_recording(p));
-    let mut sequences = if datasets.is_empty() { Vec::new() } else { load_sequences(&datasets, sensor.as_ref())? };
-    let assumed = sensor.clone().unwrap_or_else(SensorProfile::drow_s300);
-    for path in &recordings {
-        let seq = drow_service::ingest::sequence_of_recording(path, args.topic.as_deref(), args.odom_topic.as_deref(), &assumed)?;
-        eprintln!("drow detect: {}: {} scans of {} beams{}", path.display(), seq.scans.len(), seq.sensor.n_beams, if seq.odom.is_some() { ", with odometry" } else { "" });
-        sequences.push(seq);
-    }
+    let sequences = drow_service::ingest::load_inputs("drow detect", &args.data, sensor.as_ref(), args.topic.as_deref(), args.odom_topic.as_deref())?;
     let opts = RuntimeOptions { threads: args.threads, device: args.device, ..Default::default() };
     let mut model = DrowModel::load(&resolve_model_path(&args.model), &opts)?;
     args.gate.apply(&mut model)?;
@@ -83,7 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (mut frames, mut total) = (0usize, 0usize);
     let start = Instant::now();
     for seq in &sequences {
-        let every = args.all_frames || seq.labels.is_empty() && recordings.iter().any(|r| *r == seq.prefix);
+        let every = args.all_frames || seq.labels.is_empty() && drow_service::ingest::is_recording(&seq.prefix);
         let mut rows: Vec<usize> = if every { (0..seq.scans.len()).collect() } else { seq.labelled_rows() };
         if let Some(range) = &args.rows {
             rows.retain(|r| range.contains(r));

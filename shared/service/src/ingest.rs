@@ -625,6 +625,22 @@ pub fn is_recording(path: &Path) -> bool {
     matches!(path.extension().and_then(|e| e.to_str()), Some("bag" | "mcap" | "db3")) || (path.is_dir() && drow_io::rosbag2::is_rosbag2(path))
 }
 
+/// What the offline tools (`drow detect`, `drow adapt`) read from `paths`: the DROW sequences
+/// (and directories of them) among them, with `sensor` where they have no `.sensor.json`, then
+/// each recording ([`is_recording`]) through [`sequence_of_recording`], whose size and odometry
+/// `tool` reports on stderr.
+pub fn load_inputs(tool: &str, paths: &[PathBuf], sensor: Option<&SensorProfile>, topic: Option<&str>, odom_topic: Option<&str>) -> Result<Vec<Sequence>> {
+    let (recordings, datasets): (Vec<PathBuf>, Vec<PathBuf>) = paths.iter().cloned().partition(|p| is_recording(p));
+    let mut sequences = if datasets.is_empty() { Vec::new() } else { drow_core::dataset::load_sequences(&datasets, sensor)? };
+    let assumed = sensor.cloned().unwrap_or_else(SensorProfile::drow_s300);
+    for path in &recordings {
+        let seq = sequence_of_recording(path, topic, odom_topic, &assumed)?;
+        eprintln!("{tool}: {}: {} scans of {} beams{}", path.display(), seq.scans.len(), seq.sensor.n_beams, if seq.odom.is_some() { ", with odometry" } else { "" });
+        sequences.push(seq);
+    }
+    Ok(sequences)
+}
+
 /// A whole recording read into a sequence without labels, for the offline tools: a bag's
 /// `topic` (ROS1 or rosbag2, odometry from `odom_topic` or the bag's first), or, with no topic,
 /// a `drow record` MCAP file. Scans a source skips are left out (with a warning); the sequence
