@@ -33,6 +33,7 @@ pub const TARGETS: &[(&str, fn(&[u8]))] = &[
     ("frame_header", frame_header),
     ("scip", scip),
     ("rosbag2", rosbag2),
+    ("recording", recording),
 ];
 
 fn s300() -> &'static SensorProfile {
@@ -322,4 +323,20 @@ pub fn rosbag2(data: &[u8]) {
             }
         }
     }
+}
+
+/// A `drow record` MCAP file, as `scan-ingest --kind mcap`, `drow eval` and `drow detect` read
+/// it: its scans (each with its `drow.ScanInfo` record), detections and tracks.
+pub fn recording(data: &[u8]) {
+    use drow_io::recording::{detections_of, read_bytes, scans_of, tracks_of};
+    let path = Path::new("fuzz.mcap");
+    let Ok(bag) = read_bytes(data, path) else { return };
+    if let Ok(scans) = scans_of(path, &bag, None) {
+        for s in &scans.scans {
+            assert_eq!(s.ranges.len(), s.info.sensor.n_beams as usize, "ranges as many as the record's beams");
+            assert!(s.ranges.iter().all(|r| r.is_finite()), "no NaN or infinity reaches a scan");
+        }
+    }
+    let _ = detections_of(path, &bag, None);
+    let _ = tracks_of(path, &bag, None);
 }

@@ -219,8 +219,10 @@ pub fn lossless_replay_with(tag: &str, replicas: usize, voting_args: &str, stati
         })
     };
 
-    // Each kill costs a re-send after 4 s of silence and a model load.
-    let deadline = Instant::now() + Duration::from_secs(60 + 30 * chaos.victims.len() as u64);
+    // Each kill costs a re-send after 4 s or more of silence (4 x the time per frame, which is
+    // seconds on a loaded 2-core machine), the re-sent frames and a model load. Only a hang
+    // should reach this.
+    let deadline = Instant::now() + Duration::from_secs(60 + 60 * chaos.victims.len() as u64);
     let (mut frames, mut end, mut track_frames, mut tracks_end) = (Vec::new(), None, Vec::new(), None);
     while (end.is_none() || tracks_end.is_none()) && Instant::now() < deadline {
         if let Some(log) = &log {
@@ -368,8 +370,9 @@ fn static_scene_suppression_in_the_voting_publisher_equals_drow_detect_static_sc
     assert!(suppressed > 0, "no detection of the last frames was suppressed");
 }
 
-/// Rows of the chaos replay: enough frames for three kills and their restarts.
-const CHAOS_ROWS: usize = 45;
+/// Rows of the chaos replay: enough frames for three kills and their restarts (the kills come
+/// after about 3, 7 and 11 frames).
+const CHAOS_ROWS: usize = 30;
 
 #[test]
 fn sigkills_of_the_middle_stages_during_a_lossless_replay_lose_and_duplicate_nothing() {

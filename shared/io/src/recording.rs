@@ -431,11 +431,26 @@ fn json_records<T: for<'de> Deserialize<'de>>(path: &Path, bag: &Bag2, topic: &s
 /// each `foxglove.LaserScan` with the `drow.ScanInfo` of the same log time. A scan without its
 /// record (a cut file) ends the reading there, as damage does.
 pub fn read_scans(path: &Path, prefix: Option<&str>) -> Result<RecordedScans> {
+    scans_of(path, &read(path, &[SCAN_SCHEMA, SCAN_INFO_SCHEMA])?, prefix)
+}
+
+/// The channels every reader of a recording reads ([`read_bytes`]).
+pub const SCHEMAS: [&str; 4] = [SCAN_SCHEMA, SCAN_INFO_SCHEMA, DETECTIONS_SCHEMA, TRACKS_SCHEMA];
+
+/// A recording held in memory (`path` names it in errors), with the channels of [`SCHEMAS`],
+/// for [`scans_of`], [`detections_of`] and [`tracks_of`] (the fuzzer reads recordings so).
+pub fn read_bytes(data: &[u8], path: &Path) -> Result<Bag2> {
+    let mut bag = Bag2::default();
+    crate::rosbag2::read_mcap_bytes(data, path, &SCHEMAS, &mut bag)?;
+    Ok(bag)
+}
+
+/// [`read_scans`] of a recording read already.
+pub fn scans_of(path: &Path, bag: &Bag2, prefix: Option<&str>) -> Result<RecordedScans> {
     use foxglove::Decode;
-    let bag = read(path, &[SCAN_SCHEMA, SCAN_INFO_SCHEMA])?;
-    let prefix = choose_prefix(path, &bag, "scan", SCAN_SCHEMA, prefix)?;
+    let prefix = choose_prefix(path, bag, "scan", SCAN_SCHEMA, prefix)?;
     let topics = Topics::of(&prefix);
-    let infos: Vec<(u64, ScanInfo)> = json_records(path, &bag, &topics.scan_info, SCAN_INFO_SCHEMA)?;
+    let infos: Vec<(u64, ScanInfo)> = json_records(path, bag, &topics.scan_info, SCAN_INFO_SCHEMA)?;
     let raw = &bag.topic_encoded(path, &topics.scan, SCAN_SCHEMA, "protobuf")?.messages;
     let mut stopped = bag.stopped.clone();
     let mut scans = Vec::with_capacity(raw.len());
@@ -460,25 +475,34 @@ pub fn read_scans(path: &Path, prefix: Option<&str>) -> Result<RecordedScans> {
                 info.sensor.n_beams
             )));
         }
-        scans.push(RecordedScan { info, ranges: scan.ranges.iter().map(|&r| if r.is_finite() { r as f32 } else { NO_RETURN }).collect() });
+        // A finite f64 beyond f32's range is infinite as f32: no return too.
+        scans.push(RecordedScan { info, ranges: scan.ranges.iter().map(|&r| Some(r as f32).filter(|r| r.is_finite()).unwrap_or(NO_RETURN)).collect() });
     }
     Ok(RecordedScans { prefix, scans, stopped })
 }
 
 /// Reads the detection records of `prefix` (or of the recording's only prefix), in frame order.
 pub fn read_detections(path: &Path, prefix: Option<&str>) -> Result<(String, Vec<DetectionsRecord>, Option<String>)> {
-    let bag = read(path, &[DETECTIONS_SCHEMA])?;
-    let prefix = choose_prefix(path, &bag, "detection_records", DETECTIONS_SCHEMA, prefix)?;
-    let records = json_records(path, &bag, &Topics::of(&prefix).detection_records, DETECTIONS_SCHEMA)?;
-    Ok((prefix, records.into_iter().map(|(_, r)| r).collect(), bag.stopped))
+    detections_of(path, &read(path, &[DETECTIONS_SCHEMA])?, prefix)
+}
+
+/// [`read_detections`] of a recording read already.
+pub fn detections_of(path: &Path, bag: &Bag2, prefix: Option<&str>) -> Result<(String, Vec<DetectionsRecord>, Option<String>)> {
+    let prefix = choose_prefix(path, bag, "detection_records", DETECTIONS_SCHEMA, prefix)?;
+    let records = json_records(path, bag, &Topics::of(&prefix).detection_records, DETECTIONS_SCHEMA)?;
+    Ok((prefix, records.into_iter().map(|(_, r)| r).collect(), bag.stopped.clone()))
 }
 
 /// Reads the track records of tracker prefix `prefix` (or of the recording's only one).
 pub fn read_tracks(path: &Path, prefix: Option<&str>) -> Result<(String, Vec<TracksRecord>, Option<String>)> {
-    let bag = read(path, &[TRACKS_SCHEMA])?;
-    let prefix = choose_prefix(path, &bag, "track_records", TRACKS_SCHEMA, prefix)?;
-    let records = json_records(path, &bag, &Topics::of(&prefix).track_records, TRACKS_SCHEMA)?;
-    Ok((prefix, records.into_iter().map(|(_, r)| r).collect(), bag.stopped))
+    tracks_of(path, &read(path, &[TRACKS_SCHEMA])?, prefix)
+}
+
+/// [`read_tracks`] of a recording read already.
+pub fn tracks_of(path: &Path, bag: &Bag2, prefix: Option<&str>) -> Result<(String, Vec<TracksRecord>, Option<String>)> {
+    let prefix = choose_prefix(path, bag, "track_records", TRACKS_SCHEMA, prefix)?;
+    let records = json_records(path, bag, &Topics::of(&prefix).track_records, TRACKS_SCHEMA)?;
+    Ok((prefix, records.into_iter().map(|(_, r)| r).collect(), bag.stopped.clone()))
 }
 
 #[cfg(test)]
