@@ -2,7 +2,7 @@
 
 use crate::common::*;
 use drow_ipc::contract::{FrameHeader, Mode, Scans, Stage, TensorShape, CONTRACT_ATTRIBUTE, CONTRACT_VERSION, MODE_ATTRIBUTE};
-use drow_ipc::transport::{StageNode, TransportOptions};
+use drow_ipc::transport::{Next, StageNode, TransportOptions};
 use iceoryx2::prelude::*;
 use std::time::Duration;
 
@@ -54,6 +54,14 @@ fn a_header_of_another_version_is_refused_on_receipt() {
     h.contract_version = 41;
     h.shape = TensorShape::scan(4);
     sample.send().unwrap();
-    let e = input.next(Duration::from_secs(2)).err().expect("refused").to_string();
-    assert!(e.contains("version 41") && e.contains(&format!("version {CONTRACT_VERSION}")), "{e}");
+    assert!(matches!(input.next(Duration::from_secs(1)).unwrap(), Next::Timeout), "dropped, and the input runs on");
+    assert_eq!(input.stats().malformed, 1);
+    assert_eq!(input.stats().received, 0, "never trusted");
+    // An oversized payload (more elements than its shape says) likewise.
+    let mut sample = publisher.loan_slice(4).unwrap();
+    let h = sample.user_header_mut();
+    h.shape = TensorShape::scan(3);
+    sample.send().unwrap();
+    assert!(matches!(input.next(Duration::from_secs(1)).unwrap(), Next::Timeout));
+    assert_eq!((input.stats().malformed, input.stats().received), (2, 0));
 }

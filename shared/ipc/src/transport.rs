@@ -284,6 +284,7 @@ impl StageNode {
             subscriber,
             listener,
             gaps: GapTracker::default(),
+            malformed: 0,
             last_activity: Instant::now(),
             last_cleanup: Instant::now(),
             pace: Pace::new(self.options.spin),
@@ -727,6 +728,8 @@ pub struct InputStats {
     /// Frames sent again by an exactly-once source ([`FrameHeader::is_replayed`]); not in
     /// `received`, and never a drop or a late frame.
     pub replayed: u64,
+    /// Samples dropped as malformed, never trusted (see [`Input::next`]).
+    pub malformed: u64,
 }
 
 /// Drop accounting from the `(stream_id, frame)` sequence of received headers.
@@ -806,6 +809,9 @@ pub struct Input<T: Topic> {
     subscriber: Subscriber<Ipc, [T::Item], FrameHeader>,
     listener: Listener<Ipc>,
     gaps: GapTracker,
+    /// Samples dropped as malformed (another contract version in the header, a payload that
+    /// contradicts its shape).
+    malformed: u64,
     last_activity: Instant,
     last_cleanup: Instant,
     pace: Pace,
@@ -905,7 +911,7 @@ impl<T: Topic> Input<T> {
 
     /// Counters so far.
     pub fn stats(&self) -> InputStats {
-        self.gaps.stats()
+        InputStats { malformed: self.malformed, ..self.gaps.stats() }
     }
 
     /// Publishers connected now.
@@ -914,7 +920,8 @@ impl<T: Topic> Input<T> {
     }
 
     /// The next frame, sleeping until one arrives, the timeout passes or a signal comes.
-    /// A header of another contract version or a payload that contradicts its shape is an error.
+    /// A sample whose header has another contract version or whose payload contradicts its
+    /// shape is dropped, logged (the first 5) and counted ([`InputStats::malformed`]).
     ///
     /// With [`TransportOptions::spin`] set, the wait polls instead of sleeping within `spin` of
     /// the moment the next frame is due (the last arrival plus the smoothed period).
@@ -933,23 +940,31 @@ impl<T: Topic> Input<T> {
                 self.last_activity = Instant::now();
                 self.pace.arrived(self.last_activity);
                 let header = *sample.user_header();
-                check_header(&self.name, &header, self.contract_version)?;
-                self.gaps.observe(&header, received_ns);
-                if header.is_end_of_stream() {
-                    return Ok(Next::EndOfStream(header));
-                }
-                let expected = header.shape.element_count();
-                if sample.payload().len() != expected {
-                    return Err(transport_error(
-                        &self.name,
+                // A malformed sample from a broken or foreign publisher is counted and dropped,
+                // never trusted, and the stage runs on.
+                let malformed = check_header(&self.name, &header, self.contract_version).err().map(|e| e.to_string()).or_else(|| {
+                    let expected = header.shape.element_count();
+                    (!header.is_end_of_stream() && sample.payload().len() != expected).then(|| {
                         format!(
-                            "frame {} (seq {}): payload has {} elements but its shape {:?} implies {expected}",
+                            "{}: frame {} (seq {}): payload has {} elements but its shape {:?} implies {expected}",
+                            self.name,
                             header.frame,
                             header.seq,
                             sample.payload().len(),
                             header.shape.dims()
-                        ),
-                    ));
+                        )
+                    })
+                });
+                if let Some(why) = malformed {
+                    self.malformed += 1;
+                    if self.malformed <= 5 {
+                        tracing::error!("dropped a malformed sample ({} so far): {why}", self.malformed);
+                    }
+                    continue;
+                }
+                self.gaps.observe(&header, received_ns);
+                if header.is_end_of_stream() {
+                    return Ok(Next::EndOfStream(header));
                 }
                 let dropped = self.gaps.stats().dropped;
                 return Ok(Next::Frame(Frame { sample, stage: self.stage, received_ns, dropped }));
