@@ -45,8 +45,6 @@ pub struct Window {
     kept: VecDeque<(FrameHeader, Vec<f32>)>,
     /// Every frame below this one is published (or given up).
     published: u64,
-    /// Frames sent so far (the next frame's number is not needed: frames may skip numbers).
-    sent: u64,
     /// When the last frame was published (or re-sent), for the interval.
     last_progress: Instant,
     /// Unpublished frames after this instant mean a stall.
@@ -64,7 +62,7 @@ pub struct Window {
 impl Window {
     /// An empty window at `now`.
     pub fn new(now: Instant) -> Self {
-        Window { kept: VecDeque::new(), published: 0, sent: 0, last_progress: now, deadline: now + MIN_STALL, interval: None, rounds: 0, resends: 0, given_up: 0 }
+        Window { kept: VecDeque::new(), published: 0, last_progress: now, deadline: now + MIN_STALL, interval: None, rounds: 0, resends: 0, given_up: 0 }
     }
 
     /// Frames sent and not yet published.
@@ -80,7 +78,6 @@ impl Window {
             self.deadline = now + self.stall_after();
         }
         self.kept.push_back((*header, ranges.to_vec()));
-        self.sent += 1;
     }
 
     /// The voting publisher published `frame` at `now`.
@@ -208,7 +205,7 @@ impl Resender {
         if !self.window.stalled(now) {
             return Ok(());
         }
-        let silent = self.window.stall_after();
+        let silent = now.saturating_duration_since(self.window.last_progress);
         let batch = self.window.resend(now);
         let unpublished = batch.iter().filter(|(h, _)| h.flags & flags::RESENT != 0).count();
         tracing::warn!(
