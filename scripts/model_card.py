@@ -117,6 +117,12 @@ def describe(meta, name):
     return "none", 1, "fixed", "none"
 
 
+def width_note(opts):
+    """`, width 0.25` for a network narrower or wider than the paper's (train.py --width)."""
+    width = opts.get("width", 1.0)
+    return "" if width == 1.0 else f", width {width:g} (channels of every layer times {width:g})"
+
+
 def card(report, ev, ev8):
     name = report["name"]
     meta = ev.get("meta") if ev else None
@@ -128,7 +134,7 @@ def card(report, ev, ev8):
     lines = [
         f"### `{name}`",
         "",
-        f"- **Architecture**: DROW3, fusion `{fusion}`, T = {t}, {report.get('parameters', 0):,} parameters.",
+        f"- **Architecture**: DROW3, fusion `{fusion}`, T = {t}{width_note(opts)}, {report.get('parameters', 0):,} parameters.",
         f"- **Input**: cutouts `variant` {variant}, `odometry` {odometry} (metadata `cutout`).",
         f"- **Training data**: shards `{opts.get('shards')}`; training cutouts per class bg/wc/wa/wp {counts}.",
         f"- **Training**: {tr.get('steps')} steps of batch {tr.get('batch_size')}, Adam {opts.get('lr')} → "

@@ -36,6 +36,9 @@ def parse_args(argv=None) -> TrainOptions:
     parser.add_argument("--lr-final", type=float, default=DEFAULTS.lr_final,
                         help="learning rate at the last step, exponential decay (default: %(default)s)")
     parser.add_argument("--dropout", type=float, default=DEFAULTS.dropout, help="after each pooling (default: %(default)s)")
+    parser.add_argument("--width", type=float, default=DEFAULTS.width,
+                        help="channel multiplier of every layer: 0.5 halves them, a quarter of the multiply-adds "
+                             "(default: %(default)s, the paper's network; with --init: the source's)")
     parser.add_argument("--target-noise", type=float, default=DEFAULTS.target_noise,
                         help="std-dev in metres of Gaussian noise on vote targets (default: %(default)s)")
     parser.add_argument("--no-flip", dest="flip", action="store_false", help="disable left-right flip augmentation")

@@ -134,6 +134,55 @@ def test_smoke_train_and_export(tmp_path, fusion, time_steps, precision):
         _check_requantization(os.path.join(out, f"{name}.onnx"), shards)
 
 
+def test_a_narrow_network_trains_exports_and_loads_back(tmp_path):
+    """`--width 0.25`: the name and metadata say so, the checkpoint re-exports to the same
+    network, and the folded ONNX graph alone loads back (fine-tuning's starting point)."""
+    from drow_train.init_weights import load_source
+
+    shards = write_fake_shards(str(tmp_path / "shards"), 3, ((600, "train", "sick-s300"), (200, "val", "sick-s300")))
+    out = str(tmp_path / "model")
+    done = _script("train.py", "--shards", shards, "--out", out, "--fusion", "late", "--width", "0.25", "--smoke",
+                   "--no-int8")
+    assert done.returncode == 0, done.stdout + done.stderr
+    name = "drow3-lf-t3-w25"
+    assert "width 0.25, 96,342 parameters" in done.stdout
+    meta = _check_model(os.path.join(out, f"{name}.onnx"), cutout_config(3), "late", None, TOLERANCE)
+    assert meta["name"] == name and meta["width"] == 0.25
+
+    again = _script("export.py", "--checkpoint", os.path.join(out, f"{name}.pt"), "--out", str(tmp_path / "re"),
+                    "--no-int8")
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert read_metadata(os.path.join(tmp_path, "re", f"{name}.onnx"))["width"] == 0.25
+
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    onnx_only = str(alone / f"{name}.onnx")
+    with open(os.path.join(out, f"{name}.onnx"), "rb") as src, open(onnx_only, "wb") as dst:
+        dst.write(src.read())
+    network, loaded_meta = load_source(onnx_only, dropout=0.25)
+    assert network.width == 0.25 and loaded_meta["width"] == 0.25
+    parity = {kind: np.load(p) for kind, p in parity_paths(os.path.join(out, f"{name}.onnx")).items()}
+    with torch.no_grad():
+        logits, votes = network.eval()(torch.from_numpy(parity["input"]))
+    np.testing.assert_allclose(torch.softmax(logits, -1).numpy(), parity["probs"], atol=TOLERANCE)
+    np.testing.assert_allclose(votes.numpy(), parity["votes"], atol=TOLERANCE)
+
+
+def test_a_width_in_the_metadata_must_be_a_positive_number():
+    from drow_train import DrowTrainError
+    from drow_train.metadata import validate_metadata
+
+    meta = build_metadata("drow3-t1", "none", cutout_config(1), VOTING_DEFAULTS,
+                          {"shards": [], "class_counts": [1, 0, 0, 0]},
+                          {"steps": 1, "batch_size": 2, "wall_s": 0.0, "device": "cpu", "seed": 0, "precision": "fp32"},
+                          {}, width=0.5)
+    assert validate_metadata(dict(meta), "m")["width"] == 0.5
+    assert validate_metadata({k: v for k, v in meta.items() if k != "width"}, "old")["width"] == 1.0
+    for bad in (0, -0.5, "half", True):
+        with pytest.raises(DrowTrainError, match="'width'"):
+            validate_metadata(dict(meta, width=bad), "m")
+
+
 def _check_requantization(fp32_path, shards):
     """scripts/train/quantize.py on a tuned model: the int8 model takes its voting and the record
     of the tuning, and the report's int8 entry follows."""

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from drow_train import DrowTrainError
-from drow_train.model import Drow3, parameter_count
+from drow_train.model import STAGE_CHANNELS, Drow3, parameter_count, scaled_channels
 
 
 def test_parameter_count_matches_paper():
@@ -58,3 +58,19 @@ def test_bad_configurations_are_refused():
         Drow3("middle", 5)
     with pytest.raises(DrowTrainError, match="dropout"):
         Drow3("none", 1, dropout=1.5)
+
+
+def test_width_scales_every_layer_and_the_multiply_adds_by_its_square():
+    assert scaled_channels(1.0) == STAGE_CHANNELS
+    assert scaled_channels(0.5) == ((32, 32, 64), (64, 64, 128), (128, 128, 256), (128, 64))
+    assert scaled_channels(0.375)[0] == (24, 24, 48)  # multiples of 8
+    assert scaled_channels(0.01)[0] == (8, 8, 8)  # never fewer than 8 channels
+    full, half = parameter_count(Drow3("late", 5)), parameter_count(Drow3("late", 5, width=0.5))
+    assert 0.24 < half / full < 0.27
+    network = Drow3("late", 5, width=0.25).eval()
+    logits, votes = network(torch.rand(3, 5, 48) * 2 - 1)
+    assert logits.shape == (3, 4) and votes.shape == (3, 2)
+    assert network.classifier.in_features == 32
+    for width in (0.0, -1.0, 5.0):
+        with pytest.raises(DrowTrainError, match="width"):
+            Drow3("none", 1, width=width)

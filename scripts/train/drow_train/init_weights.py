@@ -34,7 +34,7 @@ def load_source(path: str, dropout: float) -> tuple[Drow3, dict]:
     if path.endswith(".pt"):
         checkpoint = load_checkpoint(path)
         meta = dict(checkpoint["metadata"])
-        network = Drow3(meta["fusion"], int(meta["cutout"]["time_steps"]), dropout)
+        network = Drow3(meta["fusion"], int(meta["cutout"]["time_steps"]), dropout, float(meta.get("width", 1.0)))
         network.load_state_dict(checkpoint["state_dict"])
         return network, meta
     meta = read_metadata(path)
@@ -45,7 +45,7 @@ def load_source(path: str, dropout: float) -> tuple[Drow3, dict]:
     if os.path.exists(beside):
         network, _ = load_source(beside, dropout)
         return network, meta
-    network = Drow3(meta["fusion"], int(meta["cutout"]["time_steps"]), dropout)
+    network = Drow3(meta["fusion"], int(meta["cutout"]["time_steps"]), dropout, float(meta["width"]))
     load_folded_onnx(network, path)
     return network, meta
 

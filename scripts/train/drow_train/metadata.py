@@ -37,10 +37,12 @@ VOTING_DEFAULTS = _load_voting_defaults()
 TRAINING_FIELDS = ("steps", "batch_size", "wall_s", "device", "seed", "precision")
 
 
-def default_name(fusion: str, time_steps: int) -> str:
-    """`drow3-t1`, `drow3-ef-t5`, `drow3-lf-t5`: architecture, fusion, scans."""
+def default_name(fusion: str, time_steps: int, width: float = 1.0) -> str:
+    """`drow3-t1`, `drow3-ef-t5`, `drow3-lf-t5`: architecture, fusion, scans; a narrower or
+    wider network says its width in per cent (`drow3-lf-t5-w50`)."""
     tag = {"none": "", "early": "ef-", "late": "lf-"}[fusion]
-    return f"drow3-{tag}t{time_steps}"
+    suffix = "" if width == 1.0 else f"-w{round(100 * width)}"
+    return f"drow3-{tag}t{time_steps}{suffix}"
 
 
 def _same_kind(value, default) -> bool:
@@ -107,6 +109,7 @@ def build_metadata(
     training: dict,
     metrics: dict,
     quantization: str | None = None,
+    width: float = 1.0,
 ) -> dict:
     """The `drow-model/1` object, fields in the contract's order."""
     if quantization not in QUANTIZATIONS:
@@ -121,6 +124,7 @@ def build_metadata(
         "classes": list(CLASSES),
         "cutout": dict(cutout),
         "fusion": fusion,
+        "width": float(width),
         "voting": dict(voting),
         "quantization": quantization,
         "trained_on": {"shards": list(trained_on["shards"]), "class_counts": list(trained_on["class_counts"])},
@@ -144,6 +148,10 @@ def validate_metadata(meta: object, where: str) -> dict:
         raise DrowTrainError(f"{where}: metadata field 'fusion' is {meta['fusion']!r}")
     if meta["quantization"] not in QUANTIZATIONS:
         raise DrowTrainError(f"{where}: metadata field 'quantization' is {meta['quantization']!r}")
+    # `width` (the channel multiplier) is absent in models from before it existed: 1.
+    width = meta.setdefault("width", 1.0)
+    if isinstance(width, bool) or not isinstance(width, (int, float)) or not 0.0 < width <= 4.0:
+        raise DrowTrainError(f"{where}: metadata field 'width' is {width!r}, need a number in (0, 4]")
     validate_cutout(meta["cutout"], f"{where}: metadata")
     meta["voting"] = validate_voting(meta["voting"], f"{where}: metadata 'voting'")
     return meta

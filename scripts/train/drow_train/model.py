@@ -14,6 +14,9 @@ Fusion variants (input always [N, T, L]):
 - `early`: the T scans are the T input channels of the first convolution.
 - `late`: stages 1-2 run on every scan with shared weights; their features are summed over
   time before stage 3.
+
+`width` scales every layer's channels (not in the paper): the network's multiply-adds fall
+with its square, which is what a CPU at the scanner's rate needs (issue 22's narrower model).
 """
 
 from __future__ import annotations
@@ -29,6 +32,15 @@ LEAKY_SLOPE = 0.1
 STAGE_CHANNELS = ((64, 64, 128), (128, 128, 256), (256, 256, 512), (256, 128))
 # Stages 1-3 each halve the cutout (max-pooling by 2): fewer samples leave nothing to pool.
 MIN_SAMPLES = 8
+# Scaled widths are rounded to multiples of this (SIMD-friendly channel counts).
+CHANNEL_QUANTUM = 8
+
+
+def scaled_channels(width: float) -> tuple[tuple[int, ...], ...]:
+    """`STAGE_CHANNELS` times `width`, each rounded to a multiple of `CHANNEL_QUANTUM` (at least one)."""
+    def scale(channels: int) -> int:
+        return max(CHANNEL_QUANTUM, int(round(channels * width / CHANNEL_QUANTUM)) * CHANNEL_QUANTUM)
+    return tuple(tuple(scale(c) for c in widths) for widths in STAGE_CHANNELS)
 
 
 def conv_bn_leaky(in_channels: int, out_channels: int) -> nn.Sequential:
@@ -54,7 +66,7 @@ def stage(in_channels: int, widths: tuple[int, ...], dropout: float | None) -> n
 class Drow3(nn.Module):
     """DROW3 over cutouts [N, T, L]; `forward` returns class logits [N, 4] and votes [N, 2]."""
 
-    def __init__(self, fusion: str = "none", time_steps: int = 1, dropout: float = 0.25):
+    def __init__(self, fusion: str = "none", time_steps: int = 1, dropout: float = 0.25, width: float = 1.0):
         super().__init__()
         if fusion not in FUSIONS:
             raise DrowTrainError(f"fusion must be one of {list(FUSIONS)}, got {fusion!r}")
@@ -66,11 +78,14 @@ class Drow3(nn.Module):
             )
         if not 0.0 <= dropout < 1.0:
             raise DrowTrainError(f"dropout must be in [0, 1), got {dropout}")
+        if not 0.0 < width <= 4.0:
+            raise DrowTrainError(f"width must be in (0, 4], got {width}")
         self.fusion = fusion
         self.time_steps = time_steps
         self.dropout = dropout
+        self.width = float(width)
         first_in = time_steps if fusion == "early" else 1
-        (w1, w2, w3, w4) = STAGE_CHANNELS
+        (w1, w2, w3, w4) = scaled_channels(self.width)
         self.stage1 = stage(first_in, w1, dropout)
         self.stage2 = stage(w1[-1], w2, dropout)
         self.stage3 = stage(w2[-1], w3, dropout)
@@ -122,10 +137,12 @@ def parameter_count(network: nn.Module) -> int:
 
 
 def build(config: dict) -> Drow3:
-    """A network from a checkpoint's `network` config (`fusion`, `time_steps`, `dropout`)."""
-    return Drow3(config["fusion"], int(config["time_steps"]), float(config["dropout"]))
+    """A network from a checkpoint's `network` config (`fusion`, `time_steps`, `dropout`,
+    `width`: 1 in checkpoints from before it existed)."""
+    return Drow3(config["fusion"], int(config["time_steps"]), float(config["dropout"]), float(config.get("width", 1.0)))
 
 
 def network_config(network: Drow3) -> dict:
     """What `build` needs to recreate `network`."""
-    return {"fusion": network.fusion, "time_steps": network.time_steps, "dropout": network.dropout}
+    return {"fusion": network.fusion, "time_steps": network.time_steps, "dropout": network.dropout,
+            "width": network.width}

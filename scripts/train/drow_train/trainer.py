@@ -48,6 +48,7 @@ class TrainOptions:
     lr: float = 1e-3
     lr_final: float = 1e-6
     dropout: float = 0.25
+    width: float = 1.0
     target_noise: float = 0.05
     flip: bool = True
     fg_fraction: float = 0.0
@@ -172,8 +173,10 @@ def train(options: TrainOptions) -> dict:
                                  f"{options.init}'s {source_meta['cutout']}")
         if options.fusion and options.fusion != source_meta["fusion"]:
             raise DrowTrainError(f"--fusion {options.fusion}, but {options.init} has fusion {source_meta['fusion']}")
+        if options.width != 1.0 and options.width != network.width:
+            raise DrowTrainError(f"--width {options.width}, but {options.init} has width {network.width}")
     fusion = source_meta["fusion"] if source_meta else options.fusion or ("none" if time_steps == 1 else "late")
-    name = options.name or (f"{source_meta['name']}-tuned" if source_meta else default_name(fusion, time_steps))
+    name = options.name or (f"{source_meta['name']}-tuned" if source_meta else default_name(fusion, time_steps, options.width))
     steps = options.steps if options.steps is not None else default_steps(options, time_steps)
     batch = SMOKE_BATCH if options.smoke else options.batch
     if steps < 1 or batch < 2:
@@ -189,9 +192,9 @@ def train(options: TrainOptions) -> dict:
     adaptation = _read_adaptation(options.adaptation)
 
     if source_meta is None:
-        network = Drow3(fusion, time_steps, options.dropout)
+        network = Drow3(fusion, time_steps, options.dropout, options.width)
     network = network.to(device)
-    print(f"[train] {name}: fusion {fusion}, T={time_steps}, {parameter_count(network):,} parameters; "
+    print(f"[train] {name}: fusion {fusion}, T={time_steps}, width {network.width:g}, {parameter_count(network):,} parameters; "
           f"{len(pool):,} training cutouts {pool.class_counts()}, validation: {val_source}; "
           f"{steps} steps of {batch} on {device} ({threads} threads, {options.precision})", flush=True)
 
@@ -207,7 +210,8 @@ def train(options: TrainOptions) -> dict:
                 "seed": options.seed, "precision": options.precision}
     metrics = {"val": val_result["all"], "val_per_profile": val_result["per_profile"], "val_source": val_source}
     meta = build_metadata(name, fusion, train_set.cutout, voting,
-                          {"shards": train_set.sources, "class_counts": pool.class_counts()}, training, metrics)
+                          {"shards": train_set.sources, "class_counts": pool.class_counts()}, training, metrics,
+                          width=network.width)
     if source_meta:
         meta["adaptation"] = {"source": source_meta["name"], "source_file": os.path.basename(options.init),
                               "source_training": source_meta["training"], **adaptation}
