@@ -18,5 +18,6 @@ pub mod sim;
 pub mod soak;
 pub mod track;
 pub mod tune_gate;
+pub mod tune_inputs;
 pub mod tune_voting;
 pub mod view;

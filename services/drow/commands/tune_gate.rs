@@ -8,27 +8,18 @@
 //! model's: the one that saves the most work at the quality asked for.
 
 use anyhow::{bail, Context};
-use drow_core::dataset::load_sequences;
 use drow_core::gate::BeamGate;
-use drow_core::model::resolve_model_path;
-use drow_core::sensor::SensorProfile;
 use drow_io::onnx_props::edit_drow_metadata;
 use super::model_out::ModelOut;
+use super::tune_inputs::{predict, Loaded, TuneInputs};
 use drow_runtime::detector::Detector;
 use drow_runtime::model::DrowModel;
-use drow_runtime::runtime::{Device, RuntimeOptions};
-use drow_runtime::tune::{disambiguate_names, FrameCache, Objective, Score};
-use std::path::PathBuf;
-use std::time::Instant;
+use drow_runtime::tune::{Objective, Score};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Model file (.onnx) or the name of a shipped model.
-    #[arg(long, value_name = "M.onnx")]
-    model: String,
-    /// Validation sequences: prefixes or dataset directories.
-    #[arg(long, value_name = "PREFIX_OR_DIR", num_args = 1.., required = true)]
-    data: Vec<PathBuf>,
+    #[command(flatten)]
+    inputs: TuneInputs,
     /// Candidate depth steps that end a surface, metres.
     #[arg(long, value_name = "M", num_args = 1.., value_delimiter = ',', default_values_t = [0.05f32, 0.1, 0.2, 0.3])]
     steps: Vec<f32>,
@@ -46,14 +37,6 @@ pub struct Args {
     radius: f64,
     #[command(flatten)]
     write: ModelOut,
-    /// Threads: ONNX Runtime intra-op while predicting, and voting (0: all cores).
-    #[arg(long, default_value_t = 1)]
-    threads: usize,
-    #[arg(long, value_enum, default_value_t = Device::Cpu)]
-    device: Device,
-    /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
-    #[arg(long, value_name = "PROFILE")]
-    sensor: Option<String>,
 }
 
 /// One candidate's figures.
@@ -76,14 +59,9 @@ fn worst_loss(s: &Score, base: &Score) -> f64 {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.max_loss.is_finite() && args.max_loss >= 0.0, "--max-loss {}: need a non-negative number of AUC points", args.max_loss);
-    let model_path = resolve_model_path(&args.model);
+    let model_path = args.inputs.model_path();
     args.write.check()?;
-    let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
-    let mut sequences = load_sequences(&args.data, sensor.as_ref())?;
-    disambiguate_names(&mut sequences);
-    let threads = if args.threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { args.threads };
-    let opts = RuntimeOptions { threads, device: args.device, ..Default::default() };
-    let mut model = DrowModel::load(&model_path, &opts)?;
+    let Loaded { sequences, mut model, threads, opts } = args.inputs.load()?;
     let mut gates = Vec::new();
     for &stride in &args.strides {
         for &min_step_m in &args.steps {
@@ -97,12 +75,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut detector = Detector::new(model, None)?;
     let voting = detector.voting().clone();
 
-    let clock = Instant::now();
-    let cache = FrameCache::predict(&mut detector, &sequences)?;
+    let cache = predict("tune-gate", &mut detector, &sequences)?;
     if cache.is_empty() {
-        bail!("no labelled frames in {}", args.data.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+        bail!("no labelled frames in {}", args.inputs.data_names().join(", "));
     }
-    eprintln!("drow tune-gate: network on {} labelled frames of {} sequences in {:.1} s", cache.len(), sequences.len(), clock.elapsed().as_secs_f64());
     let base = cache.score(&voting, Objective::PerClassAndAgnostic, args.radius, threads)?;
     println!(
         "{:.1}% of the beams vote (foreground above the voting's min_thresh {}): what a gate that loses nothing must pass at least",
@@ -147,7 +123,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let gate = serde_json::to_value(&chosen.gate)?;
     let tuning = serde_json::json!({
-        "data": args.data.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "data": args.inputs.data_names(),
         "labelled_frames": cache.len(),
         "radius": args.radius,
         "max_loss_points": args.max_loss,

@@ -3,27 +3,21 @@
 //! model's `drow` metadata.
 
 use anyhow::Context;
-use drow_core::dataset::load_sequences;
-use drow_core::model::{resolve_model_path, METADATA_KEY};
-use drow_core::sensor::SensorProfile;
+use drow_core::model::METADATA_KEY;
 use drow_core::voting::VotingParams;
 use drow_io::onnx_props::{read_drow_metadata, rewrite_metadata};
 use super::model_out::ModelOut;
+use super::tune_inputs::{predict, Loaded, TuneInputs};
 use drow_runtime::detector::Detector;
 use drow_runtime::model::DrowModel;
-use drow_runtime::runtime::{Device, RuntimeOptions};
-use drow_runtime::tune::{disambiguate_names, tune, FrameCache, Objective, SearchOptions, Trial};
+use drow_runtime::tune::{tune, Objective, SearchOptions, Trial};
 use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Model file (.onnx) or the name of a shipped model.
-    #[arg(long, value_name = "M.onnx")]
-    model: String,
-    /// Validation sequences: prefixes or dataset directories.
-    #[arg(long, value_name = "PREFIX_OR_DIR", num_args = 1.., required = true)]
-    data: Vec<PathBuf>,
+    #[command(flatten)]
+    inputs: TuneInputs,
     /// Parameter sets to try after the model's own.
     #[arg(long, default_value_t = 200)]
     trials: usize,
@@ -46,40 +40,20 @@ pub struct Args {
     /// Start from these voting parameters (TOML) instead of the model's own.
     #[arg(long, value_name = "FILE")]
     voting: Option<PathBuf>,
-    /// Threads: ONNX Runtime intra-op while predicting, and voting per trial (0: all cores).
-    #[arg(long, default_value_t = 1)]
-    threads: usize,
-    #[arg(long, value_enum, default_value_t = Device::Cpu)]
-    device: Device,
-    /// Sensor profile for sequences without `.sensor.json` [default: sick-s300].
-    #[arg(long, value_name = "PROFILE")]
-    sensor: Option<String>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let model_path = resolve_model_path(&args.model);
+    let model_path = args.inputs.model_path();
     // Fail on unwritable targets before minutes of search.
     args.write.check()?;
-    let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
-    let mut sequences = load_sequences(&args.data, sensor.as_ref())?;
-    disambiguate_names(&mut sequences);
-    let threads = if args.threads == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { args.threads };
-    let opts = RuntimeOptions { threads, device: args.device, ..Default::default() };
-    let model = DrowModel::load(&model_path, &opts)?;
+    let Loaded { sequences, model, threads, opts } = args.inputs.load()?;
     let start_params = match &args.voting {
         Some(path) => VotingParams::load(path)?,
         None => model.meta().voting.clone(),
     };
     let mut detector = Detector::new(model, Some(start_params.clone()))?;
 
-    let clock = Instant::now();
-    let cache = FrameCache::predict(&mut detector, &sequences)?;
-    eprintln!(
-        "drow tune-voting: network on {} labelled frames of {} sequences in {:.1} s",
-        cache.len(),
-        sequences.len(),
-        clock.elapsed().as_secs_f64()
-    );
+    let cache = predict("tune-voting", &mut detector, &sequences)?;
     let search = SearchOptions {
         trials: args.trials,
         seed: args.seed,
@@ -112,7 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 
     let tuning = serde_json::json!({
-        "data": args.data.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "data": args.inputs.data_names(),
         "labelled_frames": cache.len(),
         "trials": outcome.trials,
         "seed": args.seed,
