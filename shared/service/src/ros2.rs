@@ -17,6 +17,7 @@ use drow_io::ros2_msgs::{
 use drow_io::recording::Look;
 use drow_ipc::contract::{DetectionRecord, FrameHeader, TrackedObject};
 use drow_ipc::transport::shutdown_requested;
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
 use ros2_client::dds::{Context, ContextOptions, Node, Publisher, Subscription};
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, QosProfile};
@@ -86,8 +87,11 @@ pub fn publisher<M: serde::Serialize>(node: &mut Node, topic: &str, package: &st
 const ODOM_WINDOW_S: f64 = 2.0;
 /// Silence after which the source says so (once, until scans come again).
 const SILENCE: Duration = Duration::from_secs(5);
-/// How often an idle source looks for new samples: a scan waits at most this long.
-const POLL: Duration = Duration::from_millis(1);
+/// The longest an idle source sleeps on its subscriptions' events before it looks at the
+/// shutdown flag and the silence again (a scan or odometry sample wakes it at once).
+const WAKE: Duration = Duration::from_millis(100);
+const SCANS: Token = Token(0);
+const ODOMETRY: Token = Token(1);
 
 /// Where a ROS 2 source takes the robot's pose from.
 #[derive(Clone, Debug, PartialEq)]
@@ -151,6 +155,9 @@ pub struct Ros2Source {
     seq: u64,
     last: Instant,
     said_silent: bool,
+    /// Woken by the subscriptions' DDS readers: an idle source sleeps instead of polling.
+    poll: Poll,
+    events: Events,
     /// Dropped last: its entities leave the node first.
     _node: Node,
 }
@@ -161,8 +168,8 @@ impl Ros2Source {
     pub fn open(topic: &str, odometry: &Ros2Odometry, rate_hz: f64) -> Result<Self> {
         let domain = domain_id()?;
         let mut node = node("drow_scan_ingest")?;
-        let scans = subscription::<LaserScan>(&mut node, topic, "sensor_msgs", "LaserScan", &sensor_qos())?;
-        let odom = match odometry {
+        let mut scans = subscription::<LaserScan>(&mut node, topic, "sensor_msgs", "LaserScan", &sensor_qos())?;
+        let mut odom = match odometry {
             Ros2Odometry::None => OdomSubscription::None,
             Ros2Odometry::Topic(t) => OdomSubscription::Topic(subscription(&mut node, t, "nav_msgs", "Odometry", &sensor_qos())?),
             Ros2Odometry::Tf { parent, child } => OdomSubscription::Tf {
@@ -171,6 +178,14 @@ impl Ros2Source {
                 child: child.clone(),
             },
         };
+        let poll = Poll::new().map_err(|e| Error::Invalid(format!("ROS 2 source on {topic}: no event poll: {e}")))?;
+        let register = |what: &str, r: std::io::Result<()>| r.map_err(|e| Error::Invalid(format!("ROS 2 source: cannot wait on {what}: {e}")));
+        register(topic, poll.registry().register(&mut scans, SCANS, Interest::READABLE))?;
+        match &mut odom {
+            OdomSubscription::None => {}
+            OdomSubscription::Topic(sub) => register("odometry", poll.registry().register(sub, ODOMETRY, Interest::READABLE))?,
+            OdomSubscription::Tf { sub, .. } => register("/tf", poll.registry().register(sub, ODOMETRY, Interest::READABLE))?,
+        }
         Ok(Ros2Source {
             topic: topic.to_string(),
             scans,
@@ -182,6 +197,8 @@ impl Ros2Source {
             seq: 0,
             last: Instant::now(),
             said_silent: false,
+            poll,
+            events: Events::with_capacity(8),
             _node: node,
         })
     }
@@ -259,7 +276,12 @@ impl ScanSource for Ros2Source {
                 );
                 self.said_silent = true;
             }
-            std::thread::sleep(POLL);
+            // Every sample already there was taken above, so an event means a new one.
+            match self.poll.poll(&mut self.events, Some(WAKE)) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(Error::Invalid(format!("ROS 2 source: waiting for scans on {}: {e}", self.topic))),
+            }
         }
     }
 
