@@ -35,6 +35,8 @@ def _load_voting_defaults() -> dict:
 
 VOTING_DEFAULTS = _load_voting_defaults()
 TRAINING_FIELDS = ("steps", "batch_size", "wall_s", "device", "seed", "precision")
+# The channel multiplier a model may have (`Drow3(width=...)`, metadata `width`): (0, MAX_WIDTH].
+MAX_WIDTH = 4.0
 
 
 def default_name(fusion: str, time_steps: int, width: float = 1.0) -> str:
@@ -150,8 +152,8 @@ def validate_metadata(meta: object, where: str) -> dict:
         raise DrowTrainError(f"{where}: metadata field 'quantization' is {meta['quantization']!r}")
     # `width` (the channel multiplier) is absent in models from before it existed: 1.
     width = meta.setdefault("width", 1.0)
-    if isinstance(width, bool) or not isinstance(width, (int, float)) or not 0.0 < width <= 4.0:
-        raise DrowTrainError(f"{where}: metadata field 'width' is {width!r}, need a number in (0, 4]")
+    if isinstance(width, bool) or not isinstance(width, (int, float)) or not 0.0 < width <= MAX_WIDTH:
+        raise DrowTrainError(f"{where}: metadata field 'width' is {width!r}, need a number in (0, {MAX_WIDTH:g}]")
     validate_cutout(meta["cutout"], f"{where}: metadata")
     meta["voting"] = validate_voting(meta["voting"], f"{where}: metadata 'voting'")
     return meta

@@ -25,6 +25,7 @@ import torch
 from torch import nn
 
 from . import DrowTrainError
+from .metadata import MAX_WIDTH
 
 FUSIONS = ("none", "early", "late")
 NUM_CLASSES = 4
@@ -78,8 +79,8 @@ class Drow3(nn.Module):
             )
         if not 0.0 <= dropout < 1.0:
             raise DrowTrainError(f"dropout must be in [0, 1), got {dropout}")
-        if not 0.0 < width <= 4.0:
-            raise DrowTrainError(f"width must be in (0, 4], got {width}")
+        if not 0.0 < width <= MAX_WIDTH:
+            raise DrowTrainError(f"width must be in (0, {MAX_WIDTH:g}], got {width}")
         self.fusion = fusion
         self.time_steps = time_steps
         self.dropout = dropout
