@@ -7,6 +7,10 @@
 
 Writes into --out: NAME.pt (checkpoint), NAME.onnx, NAME-int8.onnx, their
 NAME[-int8].parity-{input,probs,votes}.npy, and NAME.report.json.
+
+DR-SPAAM (Jia et al., IROS 2020) trains on whole-scan shards (`drow dataset export --time-steps 1
+--scan-history 5`), fp32 only for now:
+    .venv/bin/python scripts/train/train.py --shards runs/scans-t5 --out runs/dr-spaam --fg-fraction 0.5
 """
 
 import os
@@ -25,9 +29,10 @@ def parse_args(argv=None) -> TrainOptions:
     parser = cli.parser(__doc__)
     parser.add_argument("--shards", required=True, help="shard directory (manifest.json) to train on")
     parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument("--fusion", choices=["none", "early", "late"],
-                        help="temporal fusion (default: none for T=1, late for T>1)")
-    parser.add_argument("--name", help="model name (default: drow3-t1, drow3-ef-tT, drow3-lf-tT)")
+    parser.add_argument("--fusion", choices=["none", "early", "late", "spaam"],
+                        help="temporal fusion (default: none for T=1, late for T>1, spaam for whole-scan shards: "
+                             "DR-SPAAM's feature memory, `drow dataset export --scan-history T`)")
+    parser.add_argument("--name", help="model name (default: drow3-t1, drow3-ef-tT, drow3-lf-tT, dr-spaam-tT)")
     parser.add_argument("--steps", type=int, help=f"training steps (default on CPU: {CPU_STEPS[1]} at T=1, "
                                                   f"{CPU_STEPS_TEMPORAL} at T>1; on CUDA: {CUDA_STEPS})")
     parser.add_argument("--batch", type=int, default=DEFAULTS.batch, help="batch size (default: %(default)s)")

@@ -52,6 +52,13 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     let path = resolve_model_path(&args.model);
     let mut model = DrowModel::load(&path, &RuntimeOptions { threads: args.threads, device: args.device, ..Default::default() })?;
     args.gate.apply(&mut model)?;
+    // A DR-SPAAM model's memory must see every scan in order; replicas would each see every K-th.
+    anyhow::ensure!(
+        !model.has_memory() || shard.replicas == 1,
+        "{}: a DR-SPAAM model keeps a memory of every scan, so it runs as one inference worker, not {} replicas",
+        path.display(),
+        shard.replicas
+    );
     let node = StageNode::new(Stage::InferenceWorker, &args.stage.prefix, args.stage.transport()?)?;
     let mut input = node.input::<Cutouts>()?;
     let mut output = node.output::<Predictions>(768 * 6)?;

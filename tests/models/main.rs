@@ -13,3 +13,4 @@ mod errors;
 mod gate;
 mod parity;
 mod smoke;
+mod spaam;

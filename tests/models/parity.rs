@@ -36,11 +36,21 @@ pub fn check_parity(model: &Path) -> (f64, f64) {
     };
     let (input, probs_ref, votes_ref) = (read("input"), read("probs"), read("votes"));
     let (t, s) = (m.meta().cutout.time_steps, m.meta().cutout.samples);
-    let n = input.shape[0];
-    assert_eq!(input.shape, vec![n, t, s], "{}: parity input shape", model.display());
+    let data = input.to_f32();
+    // A memory model's (DR-SPAAM's) parity input is one scan sequence [1, H, N, S]: its scans
+    // run one call each, oldest first, and the last one's outputs are recorded.
+    let (n, scans) = if m.has_memory() {
+        assert!(input.shape.len() == 4 && input.shape[0] == 1 && input.shape[3] == s, "{}: parity input shape {:?}", model.display(), input.shape);
+        (input.shape[2], data.chunks_exact(input.shape[2] * s).collect::<Vec<_>>())
+    } else {
+        assert_eq!(input.shape, vec![input.shape[0], t, s], "{}: parity input shape", model.display());
+        (input.shape[0], vec![data.as_slice()])
+    };
     assert_eq!((probs_ref.shape.as_slice(), votes_ref.shape.as_slice()), ([n, 4].as_slice(), [n, 2].as_slice()));
     let (mut probs, mut votes) = (vec![0f32; n * 4], vec![0f32; n * 2]);
-    m.infer(&input.to_f32(), n, &mut probs, &mut votes).unwrap();
+    for scan in scans {
+        m.infer(scan, n, &mut probs, &mut votes).unwrap();
+    }
     let dev = (max_abs_diff(&probs, &probs_ref.data), max_abs_diff(&votes, &votes_ref.data));
     let (tol_probs, tol_votes) = match m.meta().quantization {
         None => (FP32_TOLERANCE, FP32_TOLERANCE),

@@ -33,6 +33,25 @@ def pick_parity_input(shards: Sequence[Shard], rng: np.random.Generator) -> np.n
     return pool.gather(np.asarray(rows))[0]
 
 
+def pick_parity_scan(shards: Sequence[Shard], rng: np.random.Generator) -> np.ndarray:
+    """One scan sequence [1, H, N, S] of the scan layout for DR-SPAAM's parity files: of the
+    shards of the first one's beam count, the one whose frame has the most foreground classes
+    (then the most foreground beams), so the equality test exercises every head output."""
+    candidates = [s for s in shards if s.count and s.classes.shape[1:] == shards[0].classes.shape[1:]]
+    if not candidates:
+        raise DrowTrainError("no scans to draw the parity sequence from")
+    best, key = None, None
+    for shard in candidates:
+        classes = np.asarray(shard.classes)
+        kinds = np.array([np.unique(row[row != 0]).size for row in classes])
+        foreground = (classes != 0).sum(axis=1)
+        row = int(np.lexsort((rng.random(classes.shape[0]), foreground, kinds))[-1])
+        if key is None or (kinds[row], foreground[row]) > key:
+            best, key = (shard, row), (kinds[row], foreground[row])
+    shard, row = best
+    return np.array(shard.cutouts[row][None], dtype=np.float32)
+
+
 def pick_calibration(shards: Sequence[Shard], count: int, rng: np.random.Generator) -> np.ndarray:
     """`count` training cutouts drawn uniformly, i.e. with the class mix of real scans."""
     pool = Pool(shards)

@@ -33,13 +33,25 @@ def torch_predictor(network, device: str = "cpu") -> Predictor:
 
 
 def onnx_predictor(path: str, threads: int | None = None) -> Predictor:
-    """ONNX Runtime (CPU) predictions of the exported graph."""
+    """ONNX Runtime (CPU) predictions of the exported graph. A graph with a `memory` input
+    (DR-SPAAM, `spaam.DrSpaamStep`) takes scan sequences [M, T, N, S] and runs them one scan at
+    a time, feeding its memory back, as the Rust runtime does."""
     import onnxruntime as ort
+
+    from .spaam import MEMORY_INPUTS, MEMORY_OUTPUT, run_steps
 
     options = ort.SessionOptions()
     if threads:
         options.intra_op_num_threads = threads
     session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
+    inputs = {i.name: i.shape for i in session.get_inputs()}
+    if "memory" in inputs:
+        _, channels, _, length = inputs["memory"]
+
+        def step(cutouts, memory, valid):
+            return session.run(["probs", "votes", MEMORY_OUTPUT], dict(zip(MEMORY_INPUTS, (cutouts, memory, valid))))
+
+        return lambda scans: run_steps(step, scans, (int(channels), int(length)))
 
     def predict(cutouts: np.ndarray):
         probs, votes = session.run(["probs", "votes"], {"cutouts": np.ascontiguousarray(cutouts, dtype=np.float32)})
@@ -48,11 +60,11 @@ def onnx_predictor(path: str, threads: int | None = None) -> Predictor:
     return predict
 
 
-def predict_all(predict: Predictor, cutouts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Predictions over an array of any size, in batches."""
+def predict_all(predict: Predictor, cutouts: np.ndarray, batch: int = EVAL_BATCH) -> tuple[np.ndarray, np.ndarray]:
+    """Predictions over an array of any size, in batches of `batch` rows."""
     probs, votes = [], []
-    for start in range(0, cutouts.shape[0], EVAL_BATCH):
-        p, v = predict(np.asarray(cutouts[start:start + EVAL_BATCH]))
+    for start in range(0, cutouts.shape[0], batch):
+        p, v = predict(np.asarray(cutouts[start:start + batch]))
         probs.append(p)
         votes.append(v)
     if not probs:
@@ -85,13 +97,15 @@ def score(probs: np.ndarray, votes: np.ndarray, classes: np.ndarray, offsets: np
     }
 
 
-def evaluate(predict: Predictor, shards: Sequence[Shard]) -> dict:
-    """`score` over all shards (`all`) and per sensor profile (`per_profile`)."""
+def evaluate(predict: Predictor, shards: Sequence[Shard], batch: int = EVAL_BATCH) -> dict:
+    """`score` over all shards (`all`) and per sensor profile (`per_profile`); rows of the
+    scan layout are scored per beam (`batch`: rows per prediction call)."""
     columns: dict[str, list[list[np.ndarray]]] = {}  # profile -> [probs, votes, classes, offsets] parts
     for shard in shards:
-        probs, votes = predict_all(predict, shard.cutouts)
+        probs, votes = predict_all(predict, shard.cutouts, batch)
         parts = columns.setdefault(shard.profile, [[], [], [], []])
-        for part, values in zip(parts, (probs, votes, np.asarray(shard.classes), np.asarray(shard.offsets))):
+        truth = (np.asarray(shard.classes).reshape(-1), np.asarray(shard.offsets).reshape(-1, 2))
+        for part, values in zip(parts, (probs, votes) + truth):
             part.append(values)
     per_profile = {profile: [np.concatenate(part) for part in parts] for profile, parts in columns.items()}
     everything = [np.concatenate([arrays[i] for arrays in per_profile.values()]) if per_profile else empty

@@ -1,5 +1,5 @@
-"""Synthetic `drow-shards/1` directories for tests and dry runs, before or without a real
-`drow dataset export`. Cutouts are random but learnable: background is a rough surface,
+"""Synthetic `drow-shards/1` (and `drow-scan-shards/1`) directories for tests and dry runs,
+before or without a real `drow dataset export`. Cutouts are random but learnable: background is a rough surface,
 an object is a dip (legs, wheels) whose width depends on its class, centred at the sample
 its dx points to, so a smoke run shows the loss falling and the metrics mean something.
 """
@@ -12,7 +12,7 @@ import os
 
 import numpy as np
 
-from .shards import CLASSES, FORMAT
+from .shards import CLASSES, FORMAT, SCAN_FORMAT
 
 CLASS_FREQUENCIES = (0.82, 0.05, 0.05, 0.08)
 # Half-width of the dip in samples per class (wheelchair > walker > person).
@@ -69,19 +69,49 @@ def write_fake_shards(
     """Writes a shard directory; `shards` lists (count, split, profile). Returns `root`."""
     os.makedirs(root, exist_ok=True)
     rng = np.random.default_rng(seed)
+    return _write(root, FORMAT, cutout_config(time_steps, samples, variant, odometry), shards,
+                  lambda count: fake_cutouts(count, time_steps, samples, rng), lambda count: math.ceil(count / 450))
+
+
+def write_fake_scan_shards(
+    root: str,
+    scan_history: int = 3,
+    shards: tuple[tuple[int, str | None, str], ...] = ((6, "train", "sick-s300"), (3, "val", "sick-s300")),
+    beams: int = 60,
+    samples: int = 48,
+    seed: int = 0,
+) -> str:
+    """Writes a scan-layout directory (DR-SPAAM's, `drow dataset export --scan-history`);
+    `shards` lists (scans, split, profile), each scan `beams` of `fake_cutouts`. Returns `root`."""
+    rng = np.random.default_rng(seed)
+
+    def scans(count: int):
+        parts = [fake_cutouts(beams, scan_history, samples, rng) for _ in range(count)]
+        return (np.stack([p[0].transpose(1, 0, 2) for p in parts]), np.stack([p[1] for p in parts]),
+                np.stack([p[2] for p in parts]))
+
+    return _write(root, SCAN_FORMAT, cutout_config(1, samples), shards, scans, lambda count: count,
+                  {"scan_history": scan_history}, {"beams": beams})
+
+
+def _write(root: str, format_tag: str, cutout: dict, shards, make, frames, extra: dict | None = None,
+           entry_extra: dict | None = None) -> str:
+    """The shard files `make(count)` returns and the manifest."""
+    os.makedirs(root, exist_ok=True)
     entries, totals, sources = [], np.zeros(len(CLASSES), np.int64), []
     for index, (count, split, profile) in enumerate(shards):
         name = f"shard-{index:05d}"
-        cutouts, classes, offsets = fake_cutouts(count, time_steps, samples, rng)
+        cutouts, classes, offsets = make(count)
         files = {kind: f"{name}.{kind}.npy" for kind in ("cutouts", "classes", "offsets")}
         for kind, array in (("cutouts", cutouts), ("classes", classes), ("offsets", offsets)):
             np.save(os.path.join(root, files[kind]), array)
-        entries.append({"name": name, **files, "count": count, "profile": profile, "split": split})
-        totals += np.bincount(classes, minlength=len(CLASSES))
-        sources.append({"sequence": f"fake-{index}", "profile": profile, "frames": math.ceil(count / 450)})
+        entries.append({"name": name, **files, "count": count, **(entry_extra or {}), "profile": profile, "split": split})
+        totals += np.bincount(classes.reshape(-1), minlength=len(CLASSES))
+        sources.append({"sequence": f"fake-{index}", "profile": profile, "frames": frames(count)})
     manifest = {
-        "format": FORMAT,
-        "cutout": cutout_config(time_steps, samples, variant, odometry),
+        "format": format_tag,
+        **(extra or {}),
+        "cutout": cutout,
         "classes": list(CLASSES),
         "shards": entries,
         "class_counts": totals.tolist(),

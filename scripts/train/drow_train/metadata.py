@@ -15,6 +15,10 @@ from .shards import CLASSES, validate_cutout
 
 FORMAT = "drow-model/1"
 ARCHITECTURE = "drow3"
+# The architecture of each fusion: DR-SPAAM's memory network is the successor of DROW3.
+ARCHITECTURES = {"none": ARCHITECTURE, "early": ARCHITECTURE, "late": ARCHITECTURE, "spaam": "dr-spaam"}
+# What the runtime needs of a DR-SPAAM model's memory (`spaam.memory_metadata`), and its kinds.
+MEMORY_FIELDS = {"channels": int, "samples": int, "window": int, "alpha": float, "embedding": int, "time_steps": int}
 METADATA_KEY = "drow"
 QUANTIZATIONS = (None, "int8-qdq")
 
@@ -42,8 +46,10 @@ MAX_WIDTH = 4.0
 def default_name(fusion: str, time_steps: int, width: float = 1.0) -> str:
     """`drow3-t1`, `drow3-ef-t5`, `drow3-lf-t5`: architecture, fusion, scans; a narrower or
     wider network says its width in per cent (`drow3-lf-t5-w50`)."""
-    tag = {"none": "", "early": "ef-", "late": "lf-"}[fusion]
     suffix = "" if width == 1.0 else f"-w{round(100 * width)}"
+    if fusion == "spaam":
+        return f"dr-spaam-t{time_steps}{suffix}"
+    tag = {"none": "", "early": "ef-", "late": "lf-"}[fusion]
     return f"drow3-{tag}t{time_steps}{suffix}"
 
 
@@ -112,16 +118,17 @@ def build_metadata(
     metrics: dict,
     quantization: str | None = None,
     width: float = 1.0,
+    memory: dict | None = None,
 ) -> dict:
-    """The `drow-model/1` object, fields in the contract's order."""
+    """The `drow-model/1` object, fields in the contract's order (`memory`: DR-SPAAM's)."""
     if quantization not in QUANTIZATIONS:
         raise DrowTrainError(f"quantization must be one of {QUANTIZATIONS}, got {quantization!r}")
     missing = [key for key in TRAINING_FIELDS if key not in training]
     if missing:
         raise DrowTrainError(f"training record lacks {missing}")
-    return {
+    meta = {
         "format": FORMAT,
-        "architecture": ARCHITECTURE,
+        "architecture": ARCHITECTURES[fusion],
         "name": name,
         "classes": list(CLASSES),
         "cutout": dict(cutout),
@@ -133,21 +140,25 @@ def build_metadata(
         "training": {key: training[key] for key in TRAINING_FIELDS},
         "metrics": metrics,
     }
+    if memory is not None:
+        meta["memory"] = dict(memory)
+    return meta
 
 
 def validate_metadata(meta: object, where: str) -> dict:
     """Checks a parsed `drow` metadata object against the contract."""
     if not isinstance(meta, dict):
         raise DrowTrainError(f"{where}: metadata 'drow' must be a JSON object")
-    expected = {"format": FORMAT, "architecture": ARCHITECTURE, "classes": CLASSES}
+    if meta.get("fusion") not in ARCHITECTURES:
+        raise DrowTrainError(f"{where}: metadata field 'fusion' is {meta.get('fusion')!r}, need one of {list(ARCHITECTURES)}")
+    expected = {"format": FORMAT, "architecture": ARCHITECTURES[meta["fusion"]], "classes": CLASSES}
     for key, value in expected.items():
         if meta.get(key) != value:
             raise DrowTrainError(f"{where}: metadata field '{key}' must be {value!r}, got {meta.get(key)!r}")
-    for key in ("name", "fusion", "cutout", "voting", "quantization", "trained_on", "training", "metrics"):
+    for key in ("name", "cutout", "voting", "quantization", "trained_on", "training", "metrics"):
         if key not in meta:
             raise DrowTrainError(f"{where}: metadata field '{key}' is missing")
-    if meta["fusion"] not in ("none", "early", "late"):
-        raise DrowTrainError(f"{where}: metadata field 'fusion' is {meta['fusion']!r}")
+    _validate_memory(meta, where)
     if meta["quantization"] not in QUANTIZATIONS:
         raise DrowTrainError(f"{where}: metadata field 'quantization' is {meta['quantization']!r}")
     # `width` (the channel multiplier) is absent in models from before it existed: 1.
@@ -157,6 +168,22 @@ def validate_metadata(meta: object, where: str) -> dict:
     validate_cutout(meta["cutout"], f"{where}: metadata")
     meta["voting"] = validate_voting(meta["voting"], f"{where}: metadata 'voting'")
     return meta
+
+
+def _validate_memory(meta: dict, where: str) -> None:
+    """A DR-SPAAM model has a `memory` object of `MEMORY_FIELDS`, positive; others have none."""
+    memory = meta.get("memory")
+    if meta["fusion"] != "spaam":
+        if memory is not None:
+            raise DrowTrainError(f"{where}: metadata field 'memory' belongs to DR-SPAAM models, not fusion {meta['fusion']!r}")
+        return
+    if not isinstance(memory, dict):
+        raise DrowTrainError(f"{where}: a DR-SPAAM model needs the metadata field 'memory' (an object)")
+    for key, kind in MEMORY_FIELDS.items():
+        value = memory.get(key)
+        ok = not isinstance(value, bool) and isinstance(value, (int, float) if kind is float else int)
+        if not ok or not value > 0:
+            raise DrowTrainError(f"{where}: metadata field 'memory.{key}' is {value!r}, need a positive {kind.__name__}")
 
 
 def set_metadata(model: onnx.ModelProto, meta: dict) -> None:

@@ -137,13 +137,21 @@ def parameter_count(network: nn.Module) -> int:
     return sum(p.numel() for p in network.parameters() if p.requires_grad)
 
 
-def build(config: dict) -> Drow3:
+def build(config: dict) -> nn.Module:
     """A network from a checkpoint's `network` config (`fusion`, `time_steps`, `dropout`,
-    `width`: 1 in checkpoints from before it existed)."""
+    `width`: 1 in checkpoints from before it existed; DR-SPAAM's in `spaam.build`)."""
+    if config["fusion"] == "spaam":
+        from . import spaam
+
+        return spaam.build(config)
     return Drow3(config["fusion"], int(config["time_steps"]), float(config["dropout"]), float(config.get("width", 1.0)))
 
 
-def network_config(network: Drow3) -> dict:
+def network_config(network: nn.Module) -> dict:
     """What `build` needs to recreate `network`."""
+    if network.fusion == "spaam":
+        from . import spaam
+
+        return spaam.network_config(network)
     return {"fusion": network.fusion, "time_steps": network.time_steps, "dropout": network.dropout,
             "width": network.width}

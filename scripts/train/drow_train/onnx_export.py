@@ -1,9 +1,11 @@
 """ONNX export of a trained DROW3 network (paper, "Network Architecture") for the Rust
 runtime: input `cutouts` float32 [N, T, L], outputs `probs` [N, 4] (softmax in the graph)
-and `votes` [N, 2], the `drow` metadata, and parity files beside the model.
+and `votes` [N, 2], the `drow` metadata, and parity files beside the model. A DR-SPAAM
+network exports its one-scan step instead (`spaam.DrSpaamStep`: `memory` in and out).
 
-Parity files `NAME.parity-{input,probs,votes}.npy` hold 64 cutouts and the PyTorch eval-mode
-outputs on them; the Rust runtime's equality test reads them (1e-4 for fp32).
+Parity files `NAME.parity-{input,probs,votes}.npy` hold 64 cutouts (DR-SPAAM: one scan
+sequence [1, H, N, S], its last scan's outputs) and the PyTorch eval-mode outputs on them;
+the Rust runtime's equality test reads them (1e-4 for fp32).
 """
 
 from __future__ import annotations
@@ -67,22 +69,34 @@ def export_fp32(network, meta: dict, model_path: str, parity_input: np.ndarray) 
     files and checks ONNX Runtime against PyTorch; returns the max parity deviations."""
     import torch
 
+    from . import spaam
+    from .evaluate import torch_predictor
     from .model import Drow3Inference
 
     # The exporter warns about every torchvision op it cannot register; DROW uses none.
     logging.getLogger("torch.onnx._internal.exporter._registration").setLevel(logging.ERROR)
     cpu_network = copy.deepcopy(network).cpu().eval()
-    graph = Drow3Inference(cpu_network).eval()
-    example = torch.from_numpy(np.ascontiguousarray(parity_input[:8], dtype=np.float32))
+    beams = torch.export.Dim("N")
+    if cpu_network.fusion == spaam.FUSION:
+        # One scan per call, the memory in and out (`spaam.DrSpaamStep`).
+        graph = spaam.DrSpaamStep(cpu_network).eval()
+        example = graph.example_inputs(parity_input.shape[2])
+        names = (list(spaam.MEMORY_INPUTS), list(OUTPUT_NAMES) + [spaam.MEMORY_OUTPUT])
+        dynamic = {"cutouts": {0: beams}, "memory": {0: beams}, "valid": None}
+    else:
+        graph = Drow3Inference(cpu_network).eval()
+        example = (torch.from_numpy(np.ascontiguousarray(parity_input[:8], dtype=np.float32)),)
+        names = ([INPUT_NAME], list(OUTPUT_NAMES))
+        dynamic = {"cutouts": {0: beams}}
     program = torch.onnx.export(
         graph,
-        (example,),
-        input_names=[INPUT_NAME],
-        output_names=list(OUTPUT_NAMES),
+        example,
+        input_names=names[0],
+        output_names=names[1],
         opset_version=OPSET,
         dynamo=True,
         external_data=False,
-        dynamic_shapes={"cutouts": {0: torch.export.Dim("N")}},
+        dynamic_shapes=dynamic,
         verbose=False,
     )
     proto = program.model_proto
@@ -92,9 +106,8 @@ def export_fp32(network, meta: dict, model_path: str, parity_input: np.ndarray) 
     os.makedirs(os.path.dirname(os.path.abspath(model_path)), exist_ok=True)
     onnx.save(proto, model_path)
 
-    with torch.no_grad():
-        probs, votes = graph(torch.from_numpy(np.ascontiguousarray(parity_input, dtype=np.float32)))
-    write_parity(model_path, parity_input, probs.numpy(), votes.numpy())
+    probs, votes = torch_predictor(cpu_network)(parity_input)
+    write_parity(model_path, parity_input, probs, votes)
     deviation = parity_deviation(model_path)
     worst = max(deviation.values())
     if worst > FP32_TOLERANCE:

@@ -6,6 +6,12 @@ A shard directory holds `manifest.json` and, per shard, three `.npy` arrays:
 float32 (M, 2), the window-frame (dx, dy) of the object centre in metres. Everything is
 validated on load, so a malformed export fails here with the file and field named, not as
 NaN losses an hour into training.
+
+The scan layout (`drow-scan-shards/1`, `drow dataset export --scan-history H`, for DR-SPAAM)
+holds whole scans instead of single beams: per labelled frame, `cutouts` (M, H, N, samples)
+(the T=1 cutouts of every beam of the frame and its H - 1 predecessors, oldest first),
+`classes` (M, N) and `offsets` (M, N, 2) of the frame's beams; the manifest's
+`scan_history` is H and every shard says its beam count N.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import numpy as np
 from . import DrowTrainError
 
 FORMAT = "drow-shards/1"
+SCAN_FORMAT = "drow-scan-shards/1"
 CLASSES = ["background", "wheelchair", "walker", "person"]
 SPLITS = ("train", "val", "test", None)
 CUTOUT_FIELDS = {
@@ -65,6 +72,8 @@ class ShardSet:
     shards: list[Shard]
     class_counts: list[int]
     sources: list[dict] = field(default_factory=list)
+    # H of the scan layout (whole scans for DR-SPAAM); 0 for single-beam shards.
+    scan_history: int = 0
 
     @property
     def time_steps(self) -> int:
@@ -149,26 +158,35 @@ def _check_array(path: str, array: np.ndarray, dtype: str, shape: tuple, accept_
         raise _fail(path, f"expected {dtype} {shape}, got {array.dtype} {tuple(array.shape)}")
 
 
-def _check_values(root: str, files: tuple, cutouts: np.ndarray, classes: np.ndarray, offsets: np.ndarray):
+def _check_values(root: str, files: tuple, cutouts: np.ndarray, classes: np.ndarray, offsets: np.ndarray,
+                  scans: bool = False):
+    """NaN, infinite, out-of-range values and unknown classes, naming the first bad row (and, in
+    the scan layout, its beam)."""
     cutouts_path, classes_path, offsets_path = (os.path.join(root, name) for name in files)
-    for start in range(0, classes.shape[0], _CHECK_CHUNK):
-        stop = start + _CHECK_CHUNK
+    # Rows per chunk: about `_CHECK_CHUNK` cutouts, however many a row holds (a scan: H x N).
+    rows = max(1, _CHECK_CHUNK // max(1, int(np.prod(cutouts.shape[1:-1]))))
+    beam_axis = (2, 1, 1) if scans else (None, None, None)  # of cutouts, classes, offsets
+
+    def where(start: int, mask: np.ndarray, axis: int | None) -> str:
+        first = np.argwhere(mask)[0]
+        return f"row {start + int(first[0])}" + ("" if axis is None else f" beam {int(first[axis])}")
+
+    for start in range(0, classes.shape[0], rows):
+        stop = start + rows
         block = np.asarray(cutouts[start:stop])
         if not np.isfinite(block).all():
-            row = start + int(np.argwhere(~np.isfinite(block))[0][0])
-            raise _fail(cutouts_path, f"row {row}: cutout value is NaN or infinite")
+            raise _fail(cutouts_path, f"{where(start, ~np.isfinite(block), beam_axis[0])}: cutout value is NaN or infinite")
         if np.abs(block).max(initial=0.0) > 1.0 + _RANGE_SLACK:
-            row = start + int(np.argwhere(np.abs(block) > 1.0 + _RANGE_SLACK)[0][0])
-            raise _fail(cutouts_path, f"row {row}: cutout value outside [-1, 1] (not depth-normalised?)")
+            at = where(start, np.abs(block) > 1.0 + _RANGE_SLACK, beam_axis[0])
+            raise _fail(cutouts_path, f"{at}: cutout value outside [-1, 1] (not depth-normalised?)")
         labels = np.asarray(classes[start:stop])
         bad = (labels < 0) | (labels >= len(CLASSES))
         if bad.any():
-            row = start + int(np.argmax(bad))
-            raise _fail(classes_path, f"row {row}: class {int(labels[row - start])} not in 0..{len(CLASSES) - 1}")
+            value = int(labels[tuple(np.argwhere(bad)[0])])
+            raise _fail(classes_path, f"{where(start, bad, beam_axis[1])}: class {value} not in 0..{len(CLASSES) - 1}")
         votes = np.asarray(offsets[start:stop])
         if not np.isfinite(votes).all():
-            row = start + int(np.argwhere(~np.isfinite(votes))[0][0])
-            raise _fail(offsets_path, f"row {row}: offset is NaN or infinite")
+            raise _fail(offsets_path, f"{where(start, ~np.isfinite(votes), beam_axis[2])}: offset is NaN or infinite")
 
 
 def load_shards(root: str, check_values: bool = True) -> ShardSet:
@@ -176,8 +194,13 @@ def load_shards(root: str, check_values: bool = True) -> ShardSet:
     root = os.path.abspath(root)
     manifest = _read_manifest(root)
     where = os.path.join(root, "manifest.json")
-    if manifest.get("format") != FORMAT:
-        raise _fail(where, f"field 'format' must be {FORMAT!r}, got {manifest.get('format')!r}")
+    if manifest.get("format") not in (FORMAT, SCAN_FORMAT):
+        raise _fail(where, f"field 'format' must be {FORMAT!r} or {SCAN_FORMAT!r}, got {manifest.get('format')!r}")
+    history = 0
+    if manifest["format"] == SCAN_FORMAT:
+        history = manifest.get("scan_history")
+        if not isinstance(history, int) or isinstance(history, bool) or history < 1:
+            raise _fail(where, f"field 'scan_history' must be a positive integer, got {history!r}")
     if manifest.get("classes") != CLASSES:
         raise _fail(where, f"field 'classes' must be {CLASSES}, got {manifest.get('classes')!r}")
     cutout = validate_cutout(manifest.get("cutout"), where)
@@ -185,6 +208,8 @@ def load_shards(root: str, check_values: bool = True) -> ShardSet:
     if not isinstance(entries, list) or not entries:
         raise _fail(where, "field 'shards' must be a non-empty list")
     steps, samples = int(cutout["time_steps"]), int(cutout["samples"])
+    if history and steps != 1:
+        raise _fail(where, f"the scan layout holds each scan's own T=1 cutouts, but 'cutout.time_steps' is {steps}")
     shards, seen, totals = [], set(), np.zeros(len(CLASSES), dtype=np.int64)
     for index, entry in enumerate(entries):
         if not isinstance(entry, dict):
@@ -206,12 +231,19 @@ def load_shards(root: str, check_values: bool = True) -> ShardSet:
         classes = _load_array(root, name, entry, "classes")
         offsets = _load_array(root, name, entry, "offsets")
         files = (entry["cutouts"], entry["classes"], entry["offsets"])
-        _check_array(os.path.join(root, files[0]), cutouts, "float32", (count, steps, samples))
-        _check_array(os.path.join(root, files[1]), classes, "int64", (count,), accept_ints=True)
-        _check_array(os.path.join(root, files[2]), offsets, "float32", (count, 2))
+        beams = ()
+        if history:
+            beams = entry.get("beams")
+            if not isinstance(beams, int) or isinstance(beams, bool) or beams < 1:
+                raise _fail(where, f"shard '{name}' field 'beams' must be a positive integer")
+            beams = (beams,)
+        cutouts_shape = (count, history) + beams + (samples,) if history else (count, steps, samples)
+        _check_array(os.path.join(root, files[0]), cutouts, "float32", cutouts_shape)
+        _check_array(os.path.join(root, files[1]), classes, "int64", (count,) + beams, accept_ints=True)
+        _check_array(os.path.join(root, files[2]), offsets, "float32", (count,) + beams + (2,))
         if check_values:
-            _check_values(root, files, cutouts, classes, offsets)
-        totals += np.bincount(np.asarray(classes, dtype=np.int64), minlength=len(CLASSES))
+            _check_values(root, files, cutouts, classes, offsets, scans=bool(history))
+        totals += np.bincount(np.asarray(classes, dtype=np.int64).reshape(-1), minlength=len(CLASSES))
         shards.append(Shard(name, profile, split, cutouts, classes, offsets))
     counts = manifest.get("class_counts")
     if counts is not None and check_values and list(map(int, counts)) != totals.tolist():
@@ -219,7 +251,7 @@ def load_shards(root: str, check_values: bool = True) -> ShardSet:
     sources = manifest.get("sources") or []
     if not isinstance(sources, list):
         raise _fail(where, "field 'sources' must be a list")
-    return ShardSet(root, cutout, shards, totals.tolist(), sources)
+    return ShardSet(root, cutout, shards, totals.tolist(), sources, history)
 
 
 def same_cutout(a: dict, b: dict) -> bool:
@@ -298,6 +330,9 @@ def split_data(train_set: ShardSet, val_set: ShardSet | None, val_fraction: floa
     if val_set is not None:
         if not same_cutout(val_set.cutout, train_set.cutout):
             raise DrowTrainError(f"{val_set.root}: cutout parameters differ from {train_set.root}")
+        if val_set.scan_history != train_set.scan_history:
+            raise DrowTrainError(f"{val_set.root}: scan history {val_set.scan_history} differs from "
+                                 f"{train_set.root}'s {train_set.scan_history} (0: single-beam shards)")
         val = val_set.with_splits(("val",)) or val_set.with_splits(("train", "val", None))
         return train, val, f"--val-shards {val_set.root}"
     val = train_set.with_splits(("val",))

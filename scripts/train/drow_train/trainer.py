@@ -16,11 +16,12 @@ import torch
 import torch.nn.functional as F
 
 from . import DrowTrainError, artifacts, evaluate
-from .augment import augment_batch
+from .augment import add_target_noise, augment_batch
 from .init_weights import freeze_batchnorm, load_source
 from .metadata import build_metadata, default_name, load_voting, read_json_object
+from . import spaam
 from .model import MIN_SAMPLES, Drow3, network_config, parameter_count
-from .shards import Pool, load_shards, same_cutout, split_data, subsampled, truncated
+from .shards import CLASSES, Pool, Shard, load_shards, same_cutout, split_data, subsampled, truncated
 
 CHECKPOINT_FORMAT = "drow-checkpoint/1"
 # Default run lengths: about ten minutes on a 2-core CPU (0.4 s per batch of 256 at T=1,
@@ -28,8 +29,11 @@ CHECKPOINT_FORMAT = "drow-checkpoint/1"
 CPU_STEPS = {1: 1500}
 CPU_STEPS_TEMPORAL = 500
 CUDA_STEPS = 20000
-# Smoke runs: a handful of steps on a few hundred cutouts, export included.
+# Smoke runs: a handful of steps on a few hundred cutouts (or a few scans), export included.
 SMOKE_STEPS, SMOKE_BATCH, SMOKE_ROWS, SMOKE_CALIBRATION = 4, 32, 256, 64
+SMOKE_SCANS = 4
+# Scans per prediction call when evaluating the scan layout (each is H x N cutouts).
+EVAL_SCANS = 4
 
 
 @dataclass
@@ -159,13 +163,30 @@ def train(options: TrainOptions) -> dict:
     if options.smoke:
         train_shards = [truncated(s, SMOKE_ROWS) for s in train_shards]
         val_shards = [truncated(s, SMOKE_ROWS) for s in val_shards]
-    pool = Pool(train_shards)
+    scans = train_set.scan_history > 0
+    if scans:
+        # `--val-max` counts cutouts; a scan row holds one per beam.
+        beams = int(train_shards[0].classes.shape[1])
+        val_shards = subsampled(val_shards, -(-options.val_max // beams) if options.val_max > 0 else 0)
+        if options.smoke:
+            train_shards = [truncated(s, SMOKE_SCANS) for s in train_shards]
+            val_shards = [truncated(s, SMOKE_SCANS) for s in val_shards]
+        pool = ScanPool(train_shards)
+    else:
+        pool = Pool(train_shards)
     if len(pool) == 0:
         raise DrowTrainError(f"{options.shards}: the training shards hold no cutouts")
-    time_steps = train_set.time_steps
+    time_steps = train_set.scan_history or train_set.time_steps
     if train_set.samples < MIN_SAMPLES:
         raise DrowTrainError(f"{options.shards}: cutouts of {train_set.samples} samples; the DROW3 network needs at least {MIN_SAMPLES}")
     source_meta = None
+    if scans and options.init:
+        raise DrowTrainError("--init: fine-tuning a DR-SPAAM model is not built yet; train it from scratch")
+    if scans and options.fusion not in (None, spaam.FUSION):
+        raise DrowTrainError(f"{options.shards}: whole-scan shards train DR-SPAAM (--fusion spaam), not --fusion {options.fusion}")
+    if not scans and options.fusion == spaam.FUSION:
+        raise DrowTrainError(f"{options.shards}: --fusion spaam trains on whole scans: export the shards with "
+                             "`drow dataset export --scan-history T`")
     if options.init:
         network, source_meta = load_source(options.init, options.dropout)
         if not same_cutout(train_set.cutout, source_meta["cutout"]):
@@ -175,7 +196,8 @@ def train(options: TrainOptions) -> dict:
             raise DrowTrainError(f"--fusion {options.fusion}, but {options.init} has fusion {source_meta['fusion']}")
         if options.width != 1.0 and options.width != network.width:
             raise DrowTrainError(f"--width {options.width}, but {options.init} has width {network.width}")
-    fusion = source_meta["fusion"] if source_meta else options.fusion or ("none" if time_steps == 1 else "late")
+    fusion = source_meta["fusion"] if source_meta else options.fusion or (
+        spaam.FUSION if scans else "none" if time_steps == 1 else "late")
     name = options.name or (f"{source_meta['name']}-tuned" if source_meta else default_name(fusion, time_steps, options.width))
     steps = options.steps if options.steps is not None else default_steps(options, time_steps)
     batch = SMOKE_BATCH if options.smoke else options.batch
@@ -191,16 +213,25 @@ def train(options: TrainOptions) -> dict:
         raise DrowTrainError("--adaptation records a fine-tuning: it needs --init")
     adaptation = _read_adaptation(options.adaptation)
 
-    if source_meta is None:
+    if scans and options.int8:
+        print("[train] DR-SPAAM: no int8 model (its calibration needs the memory input; not built yet), fp32 only",
+              flush=True)
+        options.int8 = False
+    if scans:
+        network = spaam.DrSpaam(time_steps, options.dropout, options.width, train_set.samples)
+    elif source_meta is None:
         network = Drow3(fusion, time_steps, options.dropout, options.width)
     network = network.to(device)
+    unit = "scans" if scans else "cutouts"
     print(f"[train] {name}: fusion {fusion}, T={time_steps}, width {network.width:g}, {parameter_count(network):,} parameters; "
-          f"{len(pool):,} training cutouts {pool.class_counts()}, validation: {val_source}; "
+          f"{len(pool):,} training {unit} {pool.class_counts()}, validation: {val_source}; "
           f"{steps} steps of {batch} on {device} ({threads} threads, {options.precision})", flush=True)
 
-    history, train_wall = _train_loop(network, pool, options, steps, batch, device, rng)
+    draw = (scan_batches if scans else cutout_batches)(pool, options, batch, rng, network)
+    history, train_wall = _train_loop(network, draw, options, steps, device)
 
-    val_result = evaluate.evaluate(evaluate.torch_predictor(network, device), val_shards)
+    val_result = evaluate.evaluate(evaluate.torch_predictor(network, device), val_shards,
+                                   EVAL_SCANS if scans else evaluate.EVAL_BATCH)
     print(f"[val] {evaluate.summary(val_result)}", flush=True)
     for profile, result in val_result["per_profile"].items():
         if len(val_result["per_profile"]) > 1:
@@ -211,13 +242,13 @@ def train(options: TrainOptions) -> dict:
     metrics = {"val": val_result["all"], "val_per_profile": val_result["per_profile"], "val_source": val_source}
     meta = build_metadata(name, fusion, train_set.cutout, voting,
                           {"shards": train_set.sources, "class_counts": pool.class_counts()}, training, metrics,
-                          width=network.width)
+                          width=network.width, memory=spaam.memory_metadata(network) if scans else None)
     if source_meta:
         meta["adaptation"] = {"source": source_meta["name"], "source_file": os.path.basename(options.init),
                               "source_training": source_meta["training"], **adaptation}
 
     os.makedirs(options.out, exist_ok=True)
-    parity_input = artifacts.pick_parity_input(val_shards or train_shards, rng)
+    parity_input = (artifacts.pick_parity_scan if scans else artifacts.pick_parity_input)(val_shards or train_shards, rng)
     calibration_count = SMOKE_CALIBRATION if options.smoke else options.calibration
     calibration = artifacts.pick_calibration(train_shards, calibration_count, rng) if options.int8 else None
     checkpoint_path = os.path.join(options.out, f"{name}.pt")
@@ -252,11 +283,72 @@ def _read_adaptation(path: str | None) -> dict:
     return read_json_object(path, "adaptation record", "the adaptation record must be a JSON object")
 
 
-def _train_loop(network, pool: Pool, options: TrainOptions, steps: int, batch: int, device: str,
-                rng: np.random.Generator):
-    optimiser = torch.optim.Adam(network.parameters(), lr=options.lr)
-    generator = torch.Generator().manual_seed(options.seed)
+def cutout_batches(pool: Pool, options: TrainOptions, batch: int, rng: np.random.Generator, network):
+    """`draw()` of single-beam shards: (network inputs, classes, offsets) of a batch of
+    cutouts, flipped and noised (`augment`)."""
     foreground = np.flatnonzero(pool.classes != 0)
+    generator = torch.Generator().manual_seed(options.seed)
+
+    def draw():
+        cutouts, classes, offsets = pool.gather(sample_rows(rng, pool.classes, foreground, batch, options.fg_fraction))
+        cutouts, offsets = augment_batch(torch.from_numpy(cutouts), torch.from_numpy(offsets), options.flip,
+                                         options.target_noise, generator)
+        return (cutouts,), classes, offsets
+
+    return draw
+
+
+class ScanPool:
+    """The scan sequences of several scan-layout shards, for drawing training crops."""
+
+    def __init__(self, shards):
+        self.shards = [s for s in shards if s.count]
+        self.starts = np.concatenate([[0], np.cumsum([s.count for s in self.shards])]).astype(np.int64)
+
+    def __len__(self) -> int:
+        return int(self.starts[-1])
+
+    def class_counts(self) -> list[int]:
+        """Beams per class over all scans."""
+        counts = np.zeros(len(CLASSES), np.int64)
+        for shard in self.shards:
+            counts += np.bincount(np.asarray(shard.classes, dtype=np.int64).reshape(-1), minlength=counts.size)
+        return counts.tolist()
+
+    def row(self, index: int) -> tuple[Shard, int]:
+        """The shard and local row of global row `index`."""
+        owner = int(np.searchsorted(self.starts, index, side="right") - 1)
+        return self.shards[owner], index - int(self.starts[owner])
+
+
+def scan_batches(pool: ScanPool, options: TrainOptions, batch: int, rng: np.random.Generator, network):
+    """`draw()` of scan-layout shards: `batch // spaam.CROP` crops of `spaam.CROP` target beams
+    with their context (`spaam.crop_batch`), each a random scan sequence, flipped half the time;
+    `--fg-fraction` of the crops placed on a foreground beam."""
+    crops = max(1, batch // spaam.CROP)
+    context = spaam.margin(network.time_steps, network.window)
+    generator = torch.Generator().manual_seed(options.seed)
+
+    def draw():
+        parts = []
+        for _ in range(crops):
+            shard, row = pool.row(int(rng.integers(len(pool))))
+            sample = (np.asarray(shard.cutouts[row]), np.asarray(shard.classes[row], np.int64),
+                      np.asarray(shard.offsets[row]))
+            if options.flip and rng.random() < 0.5:
+                sample = spaam.flip_scans(*sample)
+            parts.append(spaam.crop_batch(*sample, rng, spaam.CROP, context, rng.random() < options.fg_fraction))
+        cutouts, targets, classes, offsets = (np.stack([np.ascontiguousarray(p[k]) for p in parts]) for k in range(4))
+        offsets = torch.from_numpy(offsets.reshape(-1, 2).astype(np.float32))
+        offsets = add_target_noise(offsets, options.target_noise, generator)
+        return (torch.from_numpy(cutouts), torch.from_numpy(targets)), classes.reshape(-1), offsets
+
+    return draw
+
+
+def _train_loop(network, draw, options: TrainOptions, steps: int, device: str):
+    """`steps` optimiser steps on the batches `draw()` returns (network inputs, classes, offsets)."""
+    optimiser = torch.optim.Adam(network.parameters(), lr=options.lr)
     log_every = max(1, min(options.log_every, steps))
     history, window = [], []
     # bf16 autocast with channels-last activations: the layout oneDNN's AMX / AVX-512 BF16
@@ -271,12 +363,10 @@ def _train_loop(network, pool: Pool, options: TrainOptions, steps: int, batch: i
     for step in range(steps):
         for group in optimiser.param_groups:
             group["lr"] = learning_rate(step, steps, options.lr, options.lr_final)
-        cutouts, classes, offsets = pool.gather(sample_rows(rng, pool.classes, foreground, batch, options.fg_fraction))
-        cutouts, offsets = augment_batch(torch.from_numpy(cutouts), torch.from_numpy(offsets), options.flip,
-                                         options.target_noise, generator)
+        inputs, classes, offsets = draw()
         classes = torch.from_numpy(classes).to(device)
         with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=bf16):
-            logits, votes = network(cutouts.to(device))
+            logits, votes = network(*(tensor.to(device) for tensor in inputs))
         loss, cross_entropy, vote_error = drow_loss(logits.float(), votes.float(), classes, offsets.to(device))
         if not torch.isfinite(loss):
             raise DrowTrainError(f"step {step}: loss is {loss.item()} (learning rate {options.lr} too high?)")

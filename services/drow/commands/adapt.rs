@@ -160,6 +160,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(q) = &meta.quantization {
         bail!("{}: a {q} model has no trainable weights; adapt its fp32 model ({}.onnx) instead", model_path.display(), meta.name);
     }
+    if source.has_memory() {
+        bail!("{}: adapting a DR-SPAAM model (its pseudo-labels are single beams, it trains on whole scans) is not built yet", model_path.display());
+    }
     let python = args.python.clone().or_else(|| std::env::var_os("DROW_PYTHON").map(PathBuf::from)).unwrap_or_else(|| checkout().join(".venv/bin/python"));
     let trainer = checkout().join("scripts/train/train.py");
     if !python.exists() || !trainer.exists() {

@@ -62,6 +62,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let model_path = args.inputs.model_path();
     args.write.check()?;
     let Loaded { sequences, mut model, threads, opts } = args.inputs.load()?;
+    anyhow::ensure!(!model.has_memory(), "{}: a DR-SPAAM model keeps every beam's memory, so it runs without a beam gate: nothing to tune", model_path.display());
     let mut gates = Vec::new();
     for &stride in &args.strides {
         for &min_step_m in &args.steps {

@@ -6,6 +6,12 @@
 //! Contract: input `cutouts` float32 `[N, T, samples]`; outputs `probs` float32 `[N, 4]`
 //! (softmax over background, wheelchair, walker, person) and `votes` float32 `[N, 2]`
 //! (window-frame offset of the object centre, metres). Paper: "Network Architecture".
+//!
+//! A DR-SPAAM model (fusion `spaam`, Jia et al. IROS 2020) runs one scan per call and carries
+//! its temporal context in a per-beam feature memory ([`MemorySpec`]): inputs `cutouts`
+//! `[N, 1, samples]`, `memory` `[N, channels, 1, memory samples]` and `valid` `[1]` (0 for the
+//! first scan, which has no memory yet), outputs `probs`, `votes` and `memory_out`, the next
+//! scan's `memory`.
 
 use crate::cutout::CutoutParams;
 use crate::dataset::Class;
@@ -22,6 +28,11 @@ pub const METADATA_FORMAT: &str = "drow-model/1";
 /// Output names.
 pub const OUTPUT_PROBS: &str = "probs";
 pub const OUTPUT_VOTES: &str = "votes";
+/// A DR-SPAAM model's memory input and output, and its flag input.
+pub const INPUT_CUTOUTS: &str = "cutouts";
+pub const INPUT_MEMORY: &str = "memory";
+pub const INPUT_MEMORY_VALID: &str = "valid";
+pub const OUTPUT_MEMORY: &str = "memory_out";
 const CLASSES: [&str; 4] = ["background", "wheelchair", "walker", "person"];
 
 /// Temporal fusion of the network (paper: "Temporal fusion").
@@ -34,6 +45,43 @@ pub enum Fusion {
     Early,
     /// Stages 1-2 shared over time (tied weights), summed before stage 3.
     Late,
+    /// DR-SPAAM: one scan per call, the past in a per-beam feature memory fused by spatial
+    /// attention ([`MemorySpec`]).
+    Spaam,
+}
+
+impl Fusion {
+    /// The metadata's name of the fusion.
+    pub fn name(self) -> &'static str {
+        match self {
+            Fusion::None => "none",
+            Fusion::Early => "early",
+            Fusion::Late => "late",
+            Fusion::Spaam => "spaam",
+        }
+    }
+}
+
+/// A DR-SPAAM model's memory: `channels x 1 x samples` floats per beam, which the runtime
+/// keeps from one scan to the next; the rest says how the network was made.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MemorySpec {
+    pub channels: usize,
+    pub samples: usize,
+    /// Beams around each beam its attention looks at in the previous scan's memory.
+    pub window: usize,
+    /// The new features' share of the memory.
+    pub alpha: f64,
+    pub embedding: usize,
+    /// Scans per training sequence.
+    pub time_steps: usize,
+}
+
+impl MemorySpec {
+    /// Floats of memory per beam.
+    pub fn per_beam(&self) -> usize {
+        self.channels * self.samples
+    }
 }
 
 /// Everything the model file says about itself.
@@ -68,6 +116,9 @@ pub struct ModelMeta {
     /// and what was mined from them; absent in models trained on the simulator alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptation: Option<serde_json::Value>,
+    /// The memory of a DR-SPAAM model (fusion `spaam`); absent in every other.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub memory: Option<MemorySpec>,
 }
 
 /// Per-class operating thresholds on a detection's class probability (`probs[class]`, the score
@@ -144,8 +195,19 @@ impl ModelMeta {
         if let Some(g) = &meta.gate {
             g.validate(&meta.cutout).map_err(|e| Error::format(path, e))?;
         }
-        if meta.fusion == Fusion::None && meta.cutout.time_steps != 1 {
-            return Err(Error::format(path, format!("fusion 'none' with time_steps = {}", meta.cutout.time_steps)));
+        if matches!(meta.fusion, Fusion::None | Fusion::Spaam) && meta.cutout.time_steps != 1 {
+            return Err(Error::format(path, format!("fusion '{}' with time_steps = {} (it takes one scan per call)", meta.fusion.name(), meta.cutout.time_steps)));
+        }
+        match (&meta.memory, meta.fusion) {
+            (None, Fusion::Spaam) => return Err(Error::format(path, "a DR-SPAAM model (fusion 'spaam') needs the metadata's 'memory'")),
+            (Some(_), f) if f != Fusion::Spaam => return Err(Error::format(path, format!("metadata 'memory' belongs to DR-SPAAM models, not fusion '{}'", f.name()))),
+            (Some(m), _) if m.channels == 0 || m.samples == 0 || m.window % 2 == 0 || !(m.alpha > 0.0 && m.alpha <= 1.0) => {
+                return Err(Error::format(path, format!("metadata 'memory' {m:?}: need channels and samples >= 1, an odd window, alpha in (0, 1]")))
+            }
+            _ => {}
+        }
+        if meta.memory.is_some() && meta.gate.is_some() {
+            return Err(Error::format(path, "a DR-SPAAM model keeps every beam's memory, so it cannot have a beam gate"));
         }
         Ok(meta)
     }
@@ -204,6 +266,25 @@ mod tests {
         assert!(e.contains("fusion 'none'"), "{e}");
         let e = ModelMeta::from_json("{}", p).unwrap_err().to_string();
         assert!(e.contains("m.onnx") && e.contains("not a valid DROW model"), "{e}");
+    }
+
+    #[test]
+    fn a_dr_spaam_model_needs_its_memory_and_nothing_else_has_one() {
+        let p = Path::new("m.onnx");
+        let memory = r#""memory":{"channels":256,"samples":12,"window":7,"alpha":0.5,"embedding":128,"time_steps":5}"#;
+        let with = |json: String, extra: &str| json.strip_suffix('}').unwrap().to_string() + "," + extra + "}";
+        let m = ModelMeta::from_json(&with(meta_json(1, "spaam"), memory), p).unwrap();
+        assert_eq!(m.fusion, Fusion::Spaam);
+        assert_eq!(m.memory.as_ref().map(MemorySpec::per_beam), Some(256 * 12));
+        let e = ModelMeta::from_json(&meta_json(1, "spaam"), p).unwrap_err().to_string();
+        assert!(e.contains("needs the metadata's 'memory'"), "{e}");
+        let e = ModelMeta::from_json(&with(meta_json(1, "none"), memory), p).unwrap_err().to_string();
+        assert!(e.contains("not fusion 'none'"), "{e}");
+        let e = ModelMeta::from_json(&with(meta_json(5, "spaam"), memory), p).unwrap_err().to_string();
+        assert!(e.contains("fusion 'spaam' with time_steps = 5"), "{e}");
+        let even = memory.replace("\"window\":7", "\"window\":6");
+        let e = ModelMeta::from_json(&with(meta_json(1, "spaam"), &even), p).unwrap_err().to_string();
+        assert!(e.contains("an odd window"), "{e}");
     }
 
     #[test]

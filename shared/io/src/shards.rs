@@ -9,9 +9,14 @@
 //! `hard_negative_fraction` > 0 that share of the drawn background comes from leg-sized blobs
 //! (see [`leg_sized_blobs`]): the chair legs, posts and stands a detector confuses with legs,
 //! which uniform draws pick only in proportion to the beams they cover.
+//!
+//! [`export_scans`] writes the other layout, whole scans for DR-SPAAM (format
+//! `drow-scan-shards/1`, a [`ScanManifest`]): per labelled frame the `T = 1` cutouts of every
+//! beam of it and its predecessors, `(M, history, N, samples)`, with classes `(M, N)` and
+//! offsets `(M, N, 2)` of all its beams.
 
 use crate::npy;
-use drow_core::cutout::{CutoutBuilder, CutoutParams};
+use drow_core::cutout::{CutoutBuilder, CutoutParams, Odometry};
 use drow_core::dataset::{split_of, Class, Sequence};
 use drow_core::error::{Error, Result};
 use drow_core::sensor::{is_no_return, SensorProfile};
@@ -24,6 +29,9 @@ use std::path::Path;
 
 /// Format tag of the manifest.
 pub const FORMAT: &str = "drow-shards/1";
+
+/// Format tag of the whole-scan manifest ([`export_scans`]).
+pub const SCAN_FORMAT: &str = "drow-scan-shards/1";
 
 /// What to export.
 #[derive(Clone, Debug)]
@@ -74,6 +82,36 @@ pub struct Manifest {
     pub sources: Vec<SourceEntry>,
 }
 
+/// One whole-scan shard's entry in the [`ScanManifest`].
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ScanShardEntry {
+    pub name: String,
+    pub cutouts: String,
+    pub classes: String,
+    pub offsets: String,
+    /// Samples (labelled frames).
+    pub count: usize,
+    /// Beams per scan (N).
+    pub beams: usize,
+    pub profile: String,
+    pub split: Option<String>,
+}
+
+/// `manifest.json` of a whole-scan export (format [`SCAN_FORMAT`]).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ScanManifest {
+    pub format: String,
+    /// The `T = 1` cutout parameters of every scan.
+    pub cutout: CutoutParams,
+    /// Scans per sample, oldest first, the labelled one last.
+    pub scan_history: usize,
+    pub classes: Vec<String>,
+    pub shards: Vec<ScanShardEntry>,
+    /// Over all beams of the labelled frames.
+    pub class_counts: [usize; 4],
+    pub sources: Vec<SourceEntry>,
+}
+
 /// Widest blob (m) that counts as leg-sized: a leg, a post, a chair leg; not a person's pair.
 const BLOB_MAX_WIDTH_M: f64 = 0.3;
 /// Range step (m) that separates two blobs, and by which a blob stands in front of its neighbours.
@@ -108,48 +146,133 @@ pub fn leg_sized_blobs(sensor: &SensorProfile, ranges: &[f32]) -> Vec<bool> {
     out
 }
 
-/// Samples of one (split, profile) group waiting to fill a shard.
+/// The samples that share shard files: one split and sensor profile (and, for whole scans,
+/// one beam count).
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+struct Group {
+    split: Option<String>,
+    profile: String,
+    /// Beams per sample: `None` in the single-beam layout (one class per sample), `Some(N)`
+    /// for whole scans (N classes per sample).
+    beams: Option<usize>,
+}
+
+/// Samples of one group waiting to fill a shard.
 #[derive(Default)]
 struct Pending {
+    count: usize,
     cutouts: Vec<f32>,
     classes: Vec<i64>,
     offsets: Vec<f32>,
 }
 
-struct Writer<'a> {
-    dir: &'a Path,
-    per_sample: usize,
-    shard_size: usize,
-    shards: Vec<ShardEntry>,
+/// A shard on disk.
+struct Written {
+    name: String,
+    /// The cutouts, classes and offsets files.
+    files: [String; 3],
+    count: usize,
+    group: Group,
 }
 
-impl Writer<'_> {
-    fn flush(&mut self, key: &(Option<String>, String), p: &mut Pending, t: usize, s: usize) -> Result<()> {
-        let count = p.classes.len();
-        if count == 0 {
+/// Buffers samples per [`Group`] and writes a shard whenever one holds `shard_size`.
+///
+/// A sample's cutouts are `(steps, samples)` in the single-beam layout and
+/// `(steps, N, samples)` for whole scans, so a shard holds cutouts `(M, steps[, N], samples)`,
+/// classes `(M[, N])` and offsets `(M[, N], 2)`.
+struct Writer<'a> {
+    dir: &'a Path,
+    /// Scans per sample: `T` of the cutouts, or the scan history.
+    steps: usize,
+    samples: usize,
+    shard_size: usize,
+    pending: BTreeMap<Group, Pending>,
+    shards: Vec<Written>,
+}
+
+impl<'a> Writer<'a> {
+    /// Checks `shard_size` and creates `dir`.
+    fn new(dir: &'a Path, steps: usize, samples: usize, shard_size: usize) -> Result<Self> {
+        if shard_size == 0 {
+            return Err(Error::Invalid("shard size must be at least 1".into()));
+        }
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        Ok(Writer { dir, steps, samples, shard_size, pending: BTreeMap::new(), shards: Vec::new() })
+    }
+
+    /// Shape of one sample's cutouts in `group`'s shards.
+    fn sample_shape(&self, group: &Group) -> Vec<usize> {
+        match group.beams {
+            None => vec![self.steps, self.samples],
+            Some(n) => vec![self.steps, n, self.samples],
+        }
+    }
+
+    fn write(&mut self, group: &Group, p: Pending) -> Result<()> {
+        if p.count == 0 {
             return Ok(());
         }
         let name = format!("shard-{:05}", self.shards.len());
         let files = [format!("{name}.cutouts.npy"), format!("{name}.classes.npy"), format!("{name}.offsets.npy")];
-        npy::write(self.dir.join(&files[0]), &[count, t, s], &p.cutouts)?;
-        npy::write(self.dir.join(&files[1]), &[count], &p.classes)?;
-        npy::write(self.dir.join(&files[2]), &[count, 2], &p.offsets)?;
-        let [cutouts, classes, offsets] = files;
-        self.shards.push(ShardEntry { name, cutouts, classes, offsets, count, profile: key.1.clone(), split: key.0.clone() });
-        *p = Pending::default();
+        let shape = |tail: &[usize]| [&[p.count], group.beams.as_slice(), tail].concat();
+        npy::write(self.dir.join(&files[0]), &[&[p.count][..], &self.sample_shape(group)].concat(), &p.cutouts)?;
+        npy::write(self.dir.join(&files[1]), &shape(&[]), &p.classes)?;
+        npy::write(self.dir.join(&files[2]), &shape(&[2]), &p.offsets)?;
+        self.shards.push(Written { name, files, count: p.count, group: group.clone() });
         Ok(())
     }
 
-    fn push(&mut self, key: &(Option<String>, String), p: &mut Pending, sample: (&[f32], Class, [f32; 2]), t: usize, s: usize) -> Result<()> {
-        debug_assert_eq!(sample.0.len(), self.per_sample);
-        p.cutouts.extend_from_slice(sample.0);
-        p.classes.push(sample.1 as i64);
-        p.offsets.extend_from_slice(&sample.2);
-        if p.classes.len() >= self.shard_size {
-            self.flush(key, p, t, s)?;
+    /// Adds one sample: its cutouts and its one (or, for whole scans, N) classes and offsets.
+    fn push(&mut self, group: &Group, cutouts: &[f32], classes: &[Class], offsets: &[[f32; 2]]) -> Result<()> {
+        debug_assert_eq!(cutouts.len(), self.sample_shape(group).iter().product::<usize>());
+        debug_assert!(classes.len() == group.beams.unwrap_or(1) && offsets.len() == classes.len());
+        if !self.pending.contains_key(group) {
+            self.pending.insert(group.clone(), Pending::default());
+        }
+        let p = self.pending.get_mut(group).expect("inserted above");
+        p.count += 1;
+        p.cutouts.extend_from_slice(cutouts);
+        p.classes.extend(classes.iter().map(|&c| c as i64));
+        p.offsets.extend(offsets.iter().flatten());
+        if p.count >= self.shard_size {
+            let p = std::mem::take(p);
+            self.write(group, p)?;
         }
         Ok(())
     }
+
+    /// Writes what is left of every group (in group order); the shards, or the error of an
+    /// export without a labelled frame.
+    fn finish(mut self) -> Result<Vec<Written>> {
+        for (group, p) in std::mem::take(&mut self.pending) {
+            self.write(&group, p)?;
+        }
+        if self.shards.is_empty() {
+            return Err(Error::Invalid("no labelled frame in the given data: nothing to export".into()));
+        }
+        Ok(self.shards)
+    }
+}
+
+/// The cutout builder for `sensor`'s geometry, made on first use (one per beam count and field
+/// of view).
+fn builder_for<'b>(builders: &'b mut BTreeMap<(usize, u64), CutoutBuilder>, params: &CutoutParams, sensor: &SensorProfile) -> Result<&'b mut CutoutBuilder> {
+    Ok(match builders.entry((sensor.n_beams, sensor.fov_deg.to_bits())) {
+        std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+        std::collections::btree_map::Entry::Vacant(e) => e.insert(CutoutBuilder::new(params, sensor)?),
+    })
+}
+
+/// The class names, in class-index order.
+fn class_names() -> Vec<String> {
+    Class::ALL.iter().map(|c| c.name().to_string()).collect()
+}
+
+/// Writes `manifest` to `out_dir/manifest.json` (pretty, with a trailing newline).
+fn write_manifest(out_dir: &Path, manifest: &impl Serialize) -> Result<()> {
+    let path = out_dir.join("manifest.json");
+    let text = serde_json::to_string_pretty(manifest).expect("manifest serialises");
+    std::fs::write(&path, text + "\n").map_err(|e| Error::io(&path, e))
 }
 
 /// Exports the labelled frames of `sequences` into `out_dir` and returns the manifest.
@@ -168,17 +291,12 @@ pub fn export_masked(sequences: &[Sequence], masks: &[Option<&BackgroundMask>], 
         return Err(Error::Invalid(format!("{} background masks for {} sequences", masks.len(), sequences.len())));
     }
     opts.cutout.validate()?;
-    if opts.shard_size == 0 {
-        return Err(Error::Invalid("shard size must be at least 1".into()));
-    }
     if !(0.0..=1.0).contains(&opts.hard_negative_fraction) {
         return Err(Error::Invalid(format!("hard-negative fraction {} is not in [0, 1]", opts.hard_negative_fraction)));
     }
-    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let (t, s) = (opts.cutout.time_steps, opts.cutout.samples);
     let per_sample = t * s;
-    let mut writer = Writer { dir: out_dir, per_sample, shard_size: opts.shard_size, shards: Vec::new() };
-    let mut pending: BTreeMap<(Option<String>, String), Pending> = BTreeMap::new();
+    let mut writer = Writer::new(out_dir, t, s, opts.shard_size)?;
     let mut counts = [0usize; 4];
     let mut hard_negatives = 0;
     let mut sources = Vec::new();
@@ -187,11 +305,8 @@ pub fn export_masked(sequences: &[Sequence], masks: &[Option<&BackgroundMask>], 
 
     for (k, seq) in sequences.iter().enumerate() {
         let split = split_of(&seq.prefix).map(str::to_string);
-        let key = (split.clone(), seq.sensor.name.clone());
-        let builder = match builders.entry((seq.sensor.n_beams, seq.sensor.fov_deg.to_bits())) {
-            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::btree_map::Entry::Vacant(e) => e.insert(CutoutBuilder::new(&opts.cutout, &seq.sensor)?),
-        };
+        let group = Group { split: split.clone(), profile: seq.sensor.name.clone(), beams: None };
+        let builder = builder_for(&mut builders, &opts.cutout, &seq.sensor)?;
         frame.resize(builder.output_len(), 0.0);
         let rows = seq.labelled_rows();
         for &row in &rows {
@@ -226,33 +341,110 @@ pub fn export_masked(sequences: &[Sequence], masks: &[Option<&BackgroundMask>], 
                 _ => chosen.extend_from_slice(&background),
             }
             chosen.sort_unstable();
-            let p = pending.entry(key.clone()).or_default();
             for i in chosen {
                 let c = targets.classes[i];
                 counts[c.index()] += 1;
-                writer.push(&key, p, (&frame[i * per_sample..(i + 1) * per_sample], c, targets.offsets[i]), t, s)?;
+                writer.push(&group, &frame[i * per_sample..(i + 1) * per_sample], &[c], &targets.offsets[i..=i])?;
             }
         }
         sources.push(SourceEntry { sequence: seq.name.clone(), profile: seq.sensor.name.clone(), split, frames: rows.len() });
     }
-    for (key, p) in pending.iter_mut() {
-        writer.flush(key, p, t, s)?;
-    }
-    if writer.shards.is_empty() {
-        return Err(Error::Invalid("no labelled frame in the given data: nothing to export".into()));
-    }
+    let shards = writer
+        .finish()?
+        .into_iter()
+        .map(|w| {
+            let [cutouts, classes, offsets] = w.files;
+            ShardEntry { name: w.name, cutouts, classes, offsets, count: w.count, profile: w.group.profile, split: w.group.split }
+        })
+        .collect();
     let manifest = Manifest {
         format: FORMAT.into(),
         cutout: opts.cutout.clone(),
-        classes: Class::ALL.iter().map(|c| c.name().to_string()).collect(),
-        shards: writer.shards,
+        classes: class_names(),
+        shards,
         class_counts: counts,
         hard_negatives,
         sources,
     };
-    let path = out_dir.join("manifest.json");
-    let text = serde_json::to_string_pretty(&manifest).expect("manifest serialises");
-    std::fs::write(&path, text + "\n").map_err(|e| Error::io(&path, e))?;
+    write_manifest(out_dir, &manifest)?;
+    Ok(manifest)
+}
+
+/// Exports whole scans for DR-SPAAM training into `out_dir` and returns the manifest (format
+/// [`SCAN_FORMAT`]).
+///
+/// One sample per labelled row `r` of every sequence: the `T = 1` cutouts of every beam of rows
+/// `r - history + 1 ..= r`, oldest first (rows before 0 repeat row 0), each cut from its own
+/// scan alone, with the classes and vote offsets of all beams of row `r` (background included).
+/// Per shard: `NAME.cutouts.npy` float32 `(M, history, N, samples)`, `NAME.classes.npy` int64
+/// `(M, N)`, `NAME.offsets.npy` float32 `(M, N, 2)`; shards are grouped by split, sensor
+/// profile and beam count.
+pub fn export_scans(sequences: &[Sequence], cutout: &CutoutParams, history: usize, shard_size: usize, out_dir: &Path) -> Result<ScanManifest> {
+    cutout.validate()?;
+    let why = "the scan layout stacks each scan's own T=1 cutouts; the memory carries time";
+    if cutout.time_steps != 1 {
+        return Err(Error::Invalid(format!("cutout time_steps = {} (need 1: {why})", cutout.time_steps)));
+    }
+    match cutout.odometry {
+        Odometry::None => {}
+        Odometry::Rotation => return Err(Error::Invalid(format!("cutout odometry = rotation (need none: {why})"))),
+    }
+    if history == 0 {
+        return Err(Error::Invalid("scan history must be at least 1".into()));
+    }
+    let mut writer = Writer::new(out_dir, history, cutout.samples, shard_size)?;
+    let mut counts = [0usize; 4];
+    let mut sources = Vec::new();
+    let mut builders: BTreeMap<(usize, u64), CutoutBuilder> = BTreeMap::new();
+    let mut sample = Vec::new();
+    for seq in sequences {
+        let split = split_of(&seq.prefix).map(str::to_string);
+        let n = seq.sensor.n_beams;
+        let group = Group { split: split.clone(), profile: seq.sensor.name.clone(), beams: Some(n) };
+        let builder = builder_for(&mut builders, cutout, &seq.sensor)?;
+        let per_scan = builder.output_len();
+        // Each row's cutouts are cut once, however many histories hold it.
+        let mut cut: BTreeMap<usize, Vec<f32>> = BTreeMap::new();
+        let rows = seq.labelled_rows();
+        for &row in &rows {
+            let oldest = (row + 1).saturating_sub(history);
+            cut.retain(|&r, _| r >= oldest);
+            sample.clear();
+            for k in 0..history {
+                let r = (row + 1 + k).saturating_sub(history);
+                if let std::collections::btree_map::Entry::Vacant(e) = cut.entry(r) {
+                    let mut buf = vec![0.0; per_scan];
+                    builder.sequence_row_into(seq, r, &mut buf)?;
+                    e.insert(buf);
+                }
+                sample.extend_from_slice(&cut[&r]);
+            }
+            let labels = seq.labels_at(row).expect("labelled row has labels");
+            let targets = vote_targets(&seq.sensor, &seq.scans[row].ranges, labels)?;
+            targets.classes.iter().for_each(|c| counts[c.index()] += 1);
+            writer.push(&group, &sample, &targets.classes, &targets.offsets)?;
+        }
+        sources.push(SourceEntry { sequence: seq.name.clone(), profile: seq.sensor.name.clone(), split, frames: rows.len() });
+    }
+    let shards = writer
+        .finish()?
+        .into_iter()
+        .map(|w| {
+            let [cutouts, classes, offsets] = w.files;
+            let beams = w.group.beams.expect("scan groups have a beam count");
+            ScanShardEntry { name: w.name, cutouts, classes, offsets, count: w.count, beams, profile: w.group.profile, split: w.group.split }
+        })
+        .collect();
+    let manifest = ScanManifest {
+        format: SCAN_FORMAT.into(),
+        cutout: cutout.clone(),
+        scan_history: history,
+        classes: class_names(),
+        shards,
+        class_counts: counts,
+        sources,
+    };
+    write_manifest(out_dir, &manifest)?;
     Ok(manifest)
 }
 
@@ -361,5 +553,106 @@ mod tests {
         let bad = ExportOptions { hard_negative_fraction: 1.5, ..uniform };
         let e = export(&[seq], &bad, &dir.path().join("bad")).unwrap_err().to_string();
         assert!(e.contains("hard-negative fraction 1.5"), "{e}");
+    }
+
+    /// The T=1 cutouts of every beam of `row`, from a builder of its own.
+    fn scan_cutouts(seq: &Sequence, row: usize) -> Vec<f64> {
+        drow_core::cutout::sequence_cutouts(seq, row, &CutoutParams::default()).unwrap().into_iter().map(f64::from).collect()
+    }
+
+    /// Different ranges in every scan, so that a history in the wrong order shows.
+    fn moving_sequence(dir: &Path) -> Sequence {
+        let mut seq = sequence(dir);
+        for (k, scan) in seq.scans.iter_mut().enumerate() {
+            scan.ranges.iter_mut().enumerate().for_each(|(i, r)| *r = 2.5 + ((i + 7 * k) % 9) as f32 * 0.15);
+        }
+        seq
+    }
+
+    #[test]
+    fn scan_export_writes_whole_scans_and_their_manifest() {
+        let dir = tempfile::tempdir().unwrap();
+        let seq = moving_sequence(dir.path());
+        let out = dir.path().join("out");
+        let m = export_scans(std::slice::from_ref(&seq), &CutoutParams::default(), 3, 1, &out).unwrap();
+        assert_eq!((m.format.as_str(), m.scan_history, m.cutout.time_steps), (SCAN_FORMAT, 3, 1));
+        assert_eq!(m.classes, vec!["background", "wheelchair", "walker", "person"]);
+        // Rows 2 and 3 are labelled; one frame per shard.
+        assert_eq!(m.shards.len(), 2);
+        assert!(m.shards.iter().all(|s| s.count == 1 && s.beams == 60 && s.split.as_deref() == Some("train") && s.profile == seq.sensor.name));
+        assert_eq!((m.sources.len(), m.sources[0].frames), (1, 2));
+        let mut want = [0usize; 4];
+        for row in [2, 3] {
+            vote_targets(&seq.sensor, &seq.scans[row].ranges, seq.labels_at(row).unwrap()).unwrap().classes.iter().for_each(|c| want[c.index()] += 1);
+        }
+        assert_eq!(m.class_counts, want);
+        assert_eq!(m.class_counts.iter().sum::<usize>(), 2 * 60);
+        let a = npy::read(out.join(&m.shards[0].cutouts)).unwrap();
+        assert_eq!((a.shape, a.descr.as_str()), (vec![1, 3, 60, 48], "<f4"));
+        let c = npy::read(out.join(&m.shards[0].classes)).unwrap();
+        assert_eq!((c.shape, c.descr.as_str()), (vec![1, 60], "<i8"));
+        let targets = vote_targets(&seq.sensor, &seq.scans[2].ranges, seq.labels_at(2).unwrap()).unwrap();
+        assert_eq!(c.data, targets.classes.iter().map(|&k| k as i64 as f64).collect::<Vec<_>>());
+        let o = npy::read(out.join(&m.shards[0].offsets)).unwrap();
+        assert_eq!((o.shape, o.descr.as_str()), (vec![1, 60, 2], "<f4"));
+        assert_eq!(o.data, targets.offsets.iter().flatten().map(|&v| v as f64).collect::<Vec<_>>());
+        let text = std::fs::read_to_string(out.join("manifest.json")).unwrap();
+        assert!(text.ends_with("}\n") && text.contains("\"format\": \"drow-scan-shards/1\"") && text.contains("\"scan_history\": 3"), "{text}");
+        assert!(text.contains("\"beams\": 60"), "{text}");
+        // Both frames in one shard with a larger shard size.
+        let m = export_scans(std::slice::from_ref(&seq), &CutoutParams::default(), 3, 256, &dir.path().join("one")).unwrap();
+        assert_eq!(m.shards.iter().map(|s| s.count).collect::<Vec<_>>(), vec![2]);
+    }
+
+    #[test]
+    fn scan_history_is_oldest_first() {
+        let dir = tempfile::tempdir().unwrap();
+        let seq = moving_sequence(dir.path());
+        let out = dir.path().join("out");
+        let m = export_scans(std::slice::from_ref(&seq), &CutoutParams::default(), 3, 1, &out).unwrap();
+        // Labelled row 2 with history 3: rows 0, 1, 2; then row 3: rows 1, 2, 3.
+        let rows: Vec<Vec<f64>> = (0..4).map(|r| scan_cutouts(&seq, r)).collect();
+        assert_ne!(rows[0], rows[1]);
+        for (shard, newest) in m.shards.iter().zip([2, 3]) {
+            let a = npy::read(out.join(&shard.cutouts)).unwrap();
+            assert_eq!(a.data, [&rows[newest - 2][..], &rows[newest - 1], &rows[newest]].concat(), "row {newest}");
+        }
+    }
+
+    #[test]
+    fn scan_history_repeats_row_0_before_the_start() {
+        let dir = tempfile::tempdir().unwrap();
+        let seq = moving_sequence(dir.path());
+        let out = dir.path().join("out");
+        // Labelled row 2 with history 5: rows 0, 0, 0, 1, 2.
+        let m = export_scans(std::slice::from_ref(&seq), &CutoutParams::default(), 5, 1, &out).unwrap();
+        let a = npy::read(out.join(&m.shards[0].cutouts)).unwrap();
+        assert_eq!(a.shape, vec![1, 5, 60, 48]);
+        let r: Vec<Vec<f64>> = (0..3).map(|k| scan_cutouts(&seq, k)).collect();
+        assert_eq!(a.data, [&r[0][..], &r[0], &r[0], &r[1], &r[2]].concat());
+        // History 1: the labelled scan alone.
+        let m = export_scans(std::slice::from_ref(&seq), &CutoutParams::default(), 1, 1, &dir.path().join("h1")).unwrap();
+        assert_eq!(npy::read(dir.path().join("h1").join(&m.shards[0].cutouts)).unwrap().data, r[2]);
+    }
+
+    #[test]
+    fn scan_export_refuses_temporal_cutouts_odometry_and_empty_settings() {
+        let dir = tempfile::tempdir().unwrap();
+        let seq = sequence(dir.path());
+        let out = dir.path().join("out");
+        let scans = |cutout: &CutoutParams, history, shard_size| export_scans(std::slice::from_ref(&seq), cutout, history, shard_size, &out).unwrap_err().to_string();
+        let e = scans(&CutoutParams::temporal(5, Odometry::None), 5, 10);
+        assert!(e.contains("time_steps = 5") && e.contains("the memory carries time"), "{e}");
+        let e = scans(&CutoutParams::temporal(1, Odometry::Rotation), 5, 10);
+        assert!(e.contains("odometry = rotation (need none") && e.contains("the memory carries time"), "{e}");
+        let e = scans(&CutoutParams::default(), 0, 10);
+        assert!(e.contains("scan history must be at least 1"), "{e}");
+        let e = scans(&CutoutParams::default(), 5, 0);
+        assert!(e.contains("shard size must be at least 1"), "{e}");
+        assert!(!out.exists(), "refused before writing anything");
+        let mut unlabelled = seq.clone();
+        unlabelled.labels.clear();
+        let e = export_scans(&[unlabelled], &CutoutParams::default(), 5, 10, &out).unwrap_err().to_string();
+        assert!(e.contains("no labelled frame"), "{e}");
     }
 }

@@ -24,6 +24,9 @@ pub struct Detector {
     probs: Vec<f32>,
     votes: Vec<f32>,
     xy: Vec<[f64; 2]>,
+    /// A memory model's (DR-SPAAM's) place: the sequence (name, scans) and the next row its
+    /// memory has not seen yet.
+    fed: Option<((String, usize), usize)>,
 }
 
 impl Detector {
@@ -33,7 +36,7 @@ impl Detector {
     pub fn new(model: DrowModel, voting: Option<VotingParams>) -> Result<Self> {
         let stride = model.gate().map_or(1, |g| g.stride);
         let params = voting.unwrap_or_else(|| model.meta().voting.clone()).for_stride(stride);
-        Ok(Detector { voter: Voter::new(params)?, static_scene: None, model, cutouts: Vec::new(), probs: Vec::new(), votes: Vec::new(), xy: Vec::new() })
+        Ok(Detector { voter: Voter::new(params)?, static_scene: None, model, cutouts: Vec::new(), probs: Vec::new(), votes: Vec::new(), xy: Vec::new(), fed: None })
     }
 
     /// Adds static-scene suppression ([`drow_core::voting::static_scene`]) after the voting.
@@ -56,19 +59,39 @@ impl Detector {
         CutoutBuilder::new(&self.model.meta().cutout, &seq.sensor)
     }
 
-    /// The network's outputs for csv row `row` of `seq`.
+    /// The network's outputs for csv row `row` of `seq`. A memory model (DR-SPAAM) sees every
+    /// scan of the sequence up to `row`, in order, as it would live: the rows since the last
+    /// call (or from the sequence's start, for another sequence or an earlier row) run first.
     pub fn predict_row(&mut self, builder: &mut CutoutBuilder, seq: &Sequence, row: usize, out: &mut Prediction) -> Result<()> {
-        let n = seq.sensor.n_beams;
-        self.cutouts.resize(builder.output_len(), 0.0);
-        builder.sequence_row_into(seq, row, &mut self.cutouts)?;
-        self.probs.resize(n * 4, 0.0);
-        self.votes.resize(n * 2, 0.0);
-        self.model.infer(&self.cutouts, n, &mut self.probs, &mut self.votes)?;
+        if self.model.has_memory() {
+            let key = (seq.name.clone(), seq.scans.len());
+            let start = match &self.fed {
+                Some((k, next)) if *k == key && *next <= row => *next,
+                _ => {
+                    self.model.reset_memory();
+                    0
+                }
+            };
+            for r in start..row {
+                self.run_row(builder, seq, r)?;
+            }
+            self.fed = Some((key, row + 1));
+        }
+        self.run_row(builder, seq, row)?;
         out.probs.clear();
         out.probs.extend(self.probs.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]));
         out.votes.clear();
         out.votes.extend(self.votes.chunks_exact(2).map(|c| [c[0], c[1]]));
         Ok(())
+    }
+
+    fn run_row(&mut self, builder: &mut CutoutBuilder, seq: &Sequence, row: usize) -> Result<()> {
+        let n = seq.sensor.n_beams;
+        self.cutouts.resize(builder.output_len(), 0.0);
+        builder.sequence_row_into(seq, row, &mut self.cutouts)?;
+        self.probs.resize(n * 4, 0.0);
+        self.votes.resize(n * 2, 0.0);
+        self.model.infer(&self.cutouts, n, &mut self.probs, &mut self.votes)
     }
 
     /// The cutouts of the last [`Self::predict_row`], `[n, T, samples]`.

@@ -1,9 +1,11 @@
 //! A loaded DROW model: an ONNX Runtime session whose metadata ([`drow_core::model::ModelMeta`])
 //! is read and checked against its input signature, running one scan's (or a batch's) cutouts.
+//! A DR-SPAAM model ([`drow_core::model::MemorySpec`]) keeps its per-beam feature memory here,
+//! from one call to the next: every call is the sensor's next scan.
 
 use crate::runtime::{OnnxSession, RuntimeOptions};
 use drow_core::gate::{BeamGate, GateChoice, GateCount, GATED_PROBS};
-use drow_core::model::{ModelMeta, METADATA_KEY, OUTPUT_PROBS, OUTPUT_VOTES};
+use drow_core::model::{MemorySpec, ModelMeta, INPUT_CUTOUTS, INPUT_MEMORY, INPUT_MEMORY_VALID, METADATA_KEY, OUTPUT_MEMORY, OUTPUT_PROBS, OUTPUT_VOTES};
 use drow_core::{Error, Result};
 use std::path::Path;
 
@@ -19,6 +21,17 @@ pub struct DrowModel {
     compact: Vec<f32>,
     compact_probs: Vec<f32>,
     compact_votes: Vec<f32>,
+    memory: Option<Memory>,
+}
+
+/// A DR-SPAAM model's memory between scans.
+struct Memory {
+    spec: MemorySpec,
+    /// The last scan's `memory_out` (`beams x per_beam` floats), and the buffer of the next.
+    state: Vec<f32>,
+    next: Vec<f32>,
+    /// Beams of the scans it was built from; `None`: empty (the next scan starts it).
+    beams: Option<usize>,
 }
 
 impl DrowModel {
@@ -26,22 +39,46 @@ impl DrowModel {
     pub fn load(path: &Path, opts: &RuntimeOptions) -> Result<Self> {
         let session = OnnxSession::open(path, opts, &[OUTPUT_PROBS, OUTPUT_VOTES])?;
         let meta = ModelMeta::from_metadata(session.metadata(METADATA_KEY)?.as_deref(), path)?;
-        let shape = session.input_shape();
-        let expect = [meta.cutout.time_steps as i64, meta.cutout.samples as i64];
-        if shape.len() != 3 || shape[1..] != expect {
-            return Err(Error::format(
-                path,
-                format!("input shape {shape:?} disagrees with its metadata [N, {}, {}]", expect[0], expect[1]),
-            ));
+        let (t, s) = (meta.cutout.time_steps as i64, meta.cutout.samples as i64);
+        // The inputs the metadata implies: DR-SPAAM's three, else the cutouts alone.
+        let expect: Vec<(&str, Vec<i64>)> = match &meta.memory {
+            Some(m) => vec![(INPUT_CUTOUTS, vec![-1, 1, s]), (INPUT_MEMORY, vec![-1, m.channels as i64, 1, m.samples as i64]), (INPUT_MEMORY_VALID, vec![1])],
+            None => vec![(session.inputs()[0].0.as_str(), vec![-1, t, s])],
+        };
+        let found: Vec<(&str, &[i64])> = session.inputs().iter().map(|(n, sh)| (n.as_str(), sh.as_slice())).collect();
+        let fits = found.len() == expect.len()
+            && expect.iter().all(|(name, shape)| found.iter().any(|(n, sh)| n == name && sh.len() == shape.len() && sh.iter().zip(shape).all(|(a, b)| a == b || (*b == -1))));
+        if !fits {
+            return Err(Error::format(path, format!("input signature {found:?} disagrees with its metadata {expect:?} (-1: any number of beams)")));
+        }
+        if meta.memory.is_some() && !session.output_names().iter().any(|n| n == OUTPUT_MEMORY) {
+            return Err(Error::format(path, format!("a DR-SPAAM model needs the output '{OUTPUT_MEMORY}'")));
         }
         let gate = meta.gate.clone();
-        Ok(DrowModel { session, meta, gate, count: GateCount::default(), passed: Vec::new(), compact: Vec::new(), compact_probs: Vec::new(), compact_votes: Vec::new() })
+        let memory = meta.memory.clone().map(|spec| Memory { spec, state: Vec::new(), next: Vec::new(), beams: None });
+        Ok(DrowModel { session, meta, gate, count: GateCount::default(), passed: Vec::new(), compact: Vec::new(), compact_probs: Vec::new(), compact_votes: Vec::new(), memory })
+    }
+
+    /// Whether the model keeps a memory between calls (DR-SPAAM): each call must then be the
+    /// next scan of one sensor, and [`Self::reset_memory`] starts a new sequence.
+    pub fn has_memory(&self) -> bool {
+        self.memory.is_some()
+    }
+
+    /// Forgets the memory (a new sequence, a gap in the scans): the next scan starts it afresh.
+    pub fn reset_memory(&mut self) {
+        if let Some(m) = &mut self.memory {
+            m.beams = None;
+        }
     }
 
     /// Replaces the model's own gate (`None`: every beam is evaluated).
     pub fn set_gate(&mut self, gate: Option<BeamGate>) -> Result<()> {
         if let Some(g) = &gate {
             g.validate(&self.meta.cutout).map_err(|e| Error::Invalid(format!("{}: {e}", self.path().display())))?;
+            if self.memory.is_some() {
+                return Err(Error::Invalid(format!("{}: a DR-SPAAM model keeps every beam's memory, so it runs without a beam gate (--gate off)", self.path().display())));
+            }
         }
         self.gate = gate;
         Ok(())
@@ -90,6 +127,9 @@ impl DrowModel {
         };
         self.count.beams += n as u64;
         self.count.evaluated += m as u64;
+        if let Some(memory) = &mut self.memory {
+            return infer_with_memory(&mut self.session, memory, cutouts, n, s, probs, votes);
+        }
         if m == n {
             return self.session.run(cutouts, &[n, t, s], &mut [(OUTPUT_PROBS, probs), (OUTPUT_VOTES, votes)]);
         }
@@ -116,6 +156,26 @@ impl DrowModel {
     }
 }
 
+/// One DR-SPAAM step: the scan's cutouts with the memory of the scans before (none for the
+/// first scan, or after a change of beam count), which its output replaces.
+fn infer_with_memory(session: &mut OnnxSession, memory: &mut Memory, cutouts: &[f32], n: usize, s: usize, probs: &mut [f32], votes: &mut [f32]) -> Result<()> {
+    let per_beam = memory.spec.per_beam();
+    let valid = memory.beams == Some(n);
+    if !valid {
+        memory.state.clear();
+        memory.state.resize(n * per_beam, 0.0);
+    }
+    memory.next.resize(n * per_beam, 0.0);
+    let memory_shape = [n, memory.spec.channels, 1, memory.spec.samples];
+    let flag = [if valid { 1.0 } else { 0.0 }];
+    session.run_inputs(
+        &[(INPUT_CUTOUTS, cutouts, &[n, 1, s]), (INPUT_MEMORY, &memory.state, &memory_shape), (INPUT_MEMORY_VALID, &flag, &[1])],
+        &mut [(OUTPUT_PROBS, probs), (OUTPUT_VOTES, votes), (OUTPUT_MEMORY, &mut memory.next)],
+    )?;
+    std::mem::swap(&mut memory.state, &mut memory.next);
+    memory.beams = Some(n);
+    Ok(())
+}
 
 /// `--gate`, shared by the commands that run a model.
 #[derive(clap::Args, Clone, Debug, Default)]

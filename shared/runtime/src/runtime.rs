@@ -81,17 +81,20 @@ pub fn environment(dylib: Option<&Path>) -> Result<&'static ort::environment::En
 pub struct OnnxSession {
     session: Session,
     path: PathBuf,
-    input: String,
+    /// Every input's name and declared shape (-1 for dynamic dimensions), in the graph's order.
+    inputs: Vec<(String, Vec<i64>)>,
     outputs: Vec<String>,
-    input_shape: Vec<i64>,
 }
+
+/// One input of [`OnnxSession::run_inputs`]: name, values, shape.
+pub type Input<'a> = (&'a str, &'a [f32], &'a [usize]);
 
 fn model_err(path: &Path, msg: impl std::fmt::Display) -> Error {
     Error::Format { path: path.to_path_buf(), msg: msg.to_string() }
 }
 
 impl OnnxSession {
-    /// Opens `path`. The model must have one float tensor input and the named outputs.
+    /// Opens `path`. The model's inputs must be float tensors, and it must have the named outputs.
     pub fn open(path: &Path, opts: &RuntimeOptions, required_outputs: &[&str]) -> Result<Self> {
         if !path.exists() {
             return Err(model_err(path, "model file does not exist"));
@@ -118,31 +121,38 @@ impl OnnxSession {
         let session = builder
             .commit_from_file(path)
             .map_err(|e| model_err(path, format!("ONNX Runtime cannot load it (not an ONNX model?): {e}")))?;
-        let inputs = session.inputs();
-        if inputs.len() != 1 {
-            return Err(model_err(path, format!("expected one input, the model has {}", inputs.len())));
+        let mut inputs = Vec::new();
+        for input in session.inputs() {
+            let name = input.name().to_string();
+            match input.dtype() {
+                ort::value::ValueType::Tensor { ty: ort::value::TensorElementType::Float32, shape, .. } => inputs.push((name, shape.to_vec())),
+                other => return Err(model_err(path, format!("input '{name}' must be a float32 tensor, is {other:?}"))),
+            }
         }
-        let input = inputs[0].name().to_string();
-        let input_shape = match inputs[0].dtype() {
-            ort::value::ValueType::Tensor { ty: ort::value::TensorElementType::Float32, shape, .. } => shape.to_vec(),
-            other => return Err(model_err(path, format!("input '{input}' must be a float32 tensor, is {other:?}"))),
-        };
+        if inputs.is_empty() {
+            return Err(model_err(path, "the model has no input"));
+        }
         let names: Vec<String> = session.outputs().iter().map(|o| o.name().to_string()).collect();
         for req in required_outputs {
             if !names.iter().any(|n| n == req) {
                 return Err(model_err(path, format!("model has no output '{req}' (outputs: {})", names.join(", "))));
             }
         }
-        Ok(OnnxSession { session, path: path.to_path_buf(), input, outputs: names, input_shape })
+        Ok(OnnxSession { session, path: path.to_path_buf(), inputs, outputs: names })
     }
 
     pub fn path(&self) -> &Path {
         &self.path
     }
 
-    /// The input's declared shape (-1 for dynamic dimensions).
+    /// The first input's declared shape (-1 for dynamic dimensions).
     pub fn input_shape(&self) -> &[i64] {
-        &self.input_shape
+        &self.inputs[0].1
+    }
+
+    /// Every input's name and declared shape, in the graph's order.
+    pub fn inputs(&self) -> &[(String, Vec<i64>)] {
+        &self.inputs
     }
 
     pub fn output_names(&self) -> &[String] {
@@ -155,13 +165,23 @@ impl OnnxSession {
         Ok(meta.custom(key))
     }
 
-    /// Runs the model on `input` of `shape`, copying each requested output into its buffer
-    /// (which must have exactly the output's element count).
+    /// Runs the model on `input` of `shape` (its first input), copying each requested output
+    /// into its buffer (which must have exactly the output's element count).
     pub fn run(&mut self, input: &[f32], shape: &[usize], outputs: &mut [(&str, &mut [f32])]) -> Result<()> {
-        let tensor = TensorRef::from_array_view((shape.to_vec(), input)).map_err(|e| model_err(&self.path, e))?;
+        let name = self.inputs[0].0.clone();
+        self.run_inputs(&[(&name, input, shape)], outputs)
+    }
+
+    /// [`Self::run`] with every input named.
+    pub fn run_inputs(&mut self, inputs: &[Input], outputs: &mut [(&str, &mut [f32])]) -> Result<()> {
+        let mut values = Vec::with_capacity(inputs.len());
+        for &(name, data, shape) in inputs {
+            let tensor = TensorRef::from_array_view((shape.to_vec(), data)).map_err(|e| model_err(&self.path, format!("input '{name}': {e}")))?;
+            values.push((std::borrow::Cow::Borrowed(name), ort::session::SessionInputValue::from(tensor)));
+        }
         let result = self
             .session
-            .run(ort::inputs![self.input.as_str() => tensor])
+            .run(values)
             .map_err(|e| model_err(&self.path, format!("inference failed: {e}")))?;
         for (name, buf) in outputs.iter_mut() {
             let value = result.get(*name).ok_or_else(|| model_err(&self.path, format!("no output '{name}'")))?;

@@ -1,0 +1,133 @@
+//! DR-SPAAM end to end through the real components: `drow dataset export --scan-history`
+//! -> `train.py --smoke` on whole scans -> the exported one-scan step matches PyTorch's
+//! sequence in the Rust runtime, which keeps the memory between scans -> `drow detect` and
+//! `drow bench`; what a memory model cannot do is refused with a clear error.
+
+use drow_core::dataset::load_sequences;
+use drow_runtime::detector::Detector;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use super::common::{drow_err, drow_ok, load, python, repo, smoke};
+use super::parity::check_parity;
+
+const HISTORY: usize = 3;
+
+fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
+}
+
+/// The smoke run's simulated data exported as whole scans and a DR-SPAAM model trained on them.
+fn spaam_model() -> &'static PathBuf {
+    static MODEL: OnceLock<PathBuf> = OnceLock::new();
+    MODEL.get_or_init(|| {
+        let base = smoke();
+        let dir = base.dir.join("spaam");
+        let (shards, out) = (dir.join("scans"), dir.join("model"));
+        let history = HISTORY.to_string();
+        let stdout = drow_ok(&["dataset", "export", "--data", &s(&base.data), "--out", &s(&shards), "--time-steps", "1", "--scan-history", &history]);
+        assert!(stdout.contains("whole scans, history 3"), "{stdout}");
+        let train = Command::new(python())
+            .arg(repo().join("scripts/train/train.py"))
+            .args(["--shards", &s(&shards), "--out", &s(&out), "--smoke", "--threads", "1", "--width", "0.25"])
+            .env("OMP_NUM_THREADS", "1")
+            .output()
+            .expect("the training Python runs");
+        let log = format!("{}\n{}", String::from_utf8_lossy(&train.stderr), String::from_utf8_lossy(&train.stdout));
+        assert!(train.status.success(), "train.py --smoke on scan shards failed:\n{log}");
+        assert!(log.contains("fusion spaam"), "{log}");
+        out.join(format!("dr-spaam-t{HISTORY}-w25.onnx"))
+    })
+}
+
+#[test]
+fn the_exported_step_with_its_memory_matches_pytorch_over_a_scan_sequence() {
+    let model = spaam_model();
+    let m = load(model).unwrap();
+    assert!(m.has_memory());
+    assert_eq!(m.meta().memory.as_ref().map(|s| s.time_steps), Some(HISTORY));
+    check_parity(model);
+}
+
+#[test]
+fn the_memory_carries_the_past_and_a_reset_forgets_it() {
+    let mut m = load(spaam_model()).unwrap();
+    let input = drow_io::npy::read(spaam_model().with_file_name(format!("dr-spaam-t{HISTORY}-w25.parity-input.npy"))).unwrap();
+    let (n, samples) = (input.shape[2], input.shape[3]);
+    let data = input.to_f32();
+    let scans: Vec<&[f32]> = data.chunks_exact(n * samples).collect();
+    let run = |m: &mut drow_runtime::model::DrowModel, scan: &[f32]| {
+        let (mut p, mut v) = (vec![0f32; n * 4], vec![0f32; n * 2]);
+        m.infer(scan, n, &mut p, &mut v).unwrap();
+        (p, v)
+    };
+    let alone = run(&mut m, scans[HISTORY - 1]);
+    m.reset_memory();
+    run(&mut m, scans[0]);
+    let after_another = run(&mut m, scans[HISTORY - 1]);
+    assert_ne!(alone, after_another, "the scan before changes the outputs through the memory");
+    m.reset_memory();
+    assert_eq!(run(&mut m, scans[HISTORY - 1]), alone, "after a reset the scan is a sequence's first again");
+    // A scan of another beam count starts a new memory instead of failing.
+    let fewer = n - 5;
+    let (mut p, mut v) = (vec![0f32; fewer * 4], vec![0f32; fewer * 2]);
+    m.infer(&scans[0][..fewer * samples], fewer, &mut p, &mut v).unwrap();
+    assert!(p.iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn a_rows_detections_do_not_depend_on_which_rows_are_asked_for() {
+    let data = smoke().data.join("test");
+    let seq = &load_sequences(&[data], None).unwrap()[0];
+    let mut detector = Detector::new(load(spaam_model()).unwrap(), None).unwrap();
+    let all: Vec<usize> = (0..8).collect();
+    let every = detector.detect_rows(seq, &all).unwrap();
+    let stamp = seq.scans[7].seq;
+    let last_of_all: Vec<_> = every.iter().filter(|d| d.seq == stamp).cloned().collect();
+    // Asked alone, row 7 still runs rows 0-6 through the memory first.
+    assert_eq!(detector.detect_rows(seq, &[7]).unwrap(), last_of_all);
+    assert_eq!(detector.detect_rows(seq, &[3, 7]).unwrap().into_iter().filter(|d| d.seq == stamp).collect::<Vec<_>>(), last_of_all);
+}
+
+#[test]
+fn detect_and_bench_run_it_and_a_beam_gate_is_refused() {
+    let model = s(spaam_model());
+    let test = s(&smoke().data.join("test"));
+    let dets = smoke().dir.join("spaam/dets.jsonl");
+    let out = drow_ok(&["detect", "--model", &model, "--data", &test, "--out", &s(&dets), "--threads", "1"]);
+    assert!(dets.exists(), "{out}");
+    let bench = drow_ok(&["bench", "--models", &model, "--threads", "1", "--frames", "3"]);
+    assert!(bench.contains("dr-spaam"), "{bench}");
+    let e = drow_err(&["detect", "--model", &model, "--data", &test, "--out", &s(&dets), "--gate", "0.1,1.0"]);
+    assert!(e.contains("DR-SPAAM") && e.contains("beam gate"), "{e}");
+    let e = drow_err(&["tune-gate", "--model", &model, "--data", &test]);
+    assert!(e.contains("DR-SPAAM"), "{e}");
+}
+
+#[test]
+fn a_memory_claimed_by_the_metadata_must_be_in_the_network_and_the_other_way_round() {
+    use drow_core::model::METADATA_KEY;
+    use drow_io::onnx_props::{read_metadata, rewrite_metadata};
+    let meta = |path: &Path| -> serde_json::Value {
+        let text = read_metadata(path).unwrap().into_iter().find(|(k, _)| k == METADATA_KEY).unwrap().1;
+        serde_json::from_str(&text).unwrap()
+    };
+    let (single, spaam) = (&smoke().fp32, spaam_model());
+    let dir = smoke().dir.join("spaam");
+    // A single-beam network whose metadata claims DR-SPAAM's memory.
+    let mut claims = meta(single);
+    claims["fusion"] = "spaam".into();
+    claims["memory"] = meta(spaam)["memory"].clone();
+    let bad = dir.join("claims-memory.onnx");
+    rewrite_metadata(single, &bad, METADATA_KEY, Some(&claims.to_string())).unwrap();
+    let e = load(&bad).err().expect("refused").to_string();
+    assert!(e.contains("claims-memory.onnx") && e.contains("disagrees with its metadata"), "{e}");
+    // A DR-SPAAM network whose metadata says it is a single-scan DROW3.
+    let mut denies = meta(spaam);
+    denies["fusion"] = "none".into();
+    denies.as_object_mut().unwrap().remove("memory");
+    let bad = dir.join("denies-memory.onnx");
+    rewrite_metadata(spaam, &bad, METADATA_KEY, Some(&denies.to_string())).unwrap();
+    let e = load(&bad).err().expect("refused").to_string();
+    assert!(e.contains("denies-memory.onnx") && e.contains("disagrees with its metadata"), "{e}");
+}
