@@ -41,12 +41,16 @@ fn spaam_model() -> &'static PathBuf {
 }
 
 #[test]
-fn the_exported_step_with_its_memory_matches_pytorch_over_a_scan_sequence() {
+fn the_exported_steps_with_their_memory_match_pytorch_over_a_scan_sequence() {
     let model = spaam_model();
     let m = load(model).unwrap();
     assert!(m.has_memory());
     assert_eq!(m.meta().memory.as_ref().map(|s| s.time_steps), Some(HISTORY));
     check_parity(model);
+    // The int8 step (calibrated with the memory) within the deviation its export measured.
+    let int8 = model.with_file_name(format!("dr-spaam-t{HISTORY}-w25-int8.onnx"));
+    assert_eq!(load(&int8).unwrap().meta().quantization.as_deref(), Some("int8-qdq"));
+    check_parity(&int8);
 }
 
 #[test]

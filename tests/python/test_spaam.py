@@ -100,10 +100,9 @@ def test_it_trains_on_scan_shards_exports_its_step_and_re_exports(tmp_path):
     out = str(tmp_path / "model")
     done = _script("train.py", "--shards", shards, "--out", out, "--width", "0.25", "--smoke", "--fg-fraction", "0.5")
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "fusion spaam, T=3" in done.stdout and "fp32 only" in done.stdout
+    assert "fusion spaam, T=3" in done.stdout
     name = "dr-spaam-t3-w25"
     path = os.path.join(out, f"{name}.onnx")
-    assert not os.path.exists(os.path.join(out, f"{name}-int8.onnx"))
     meta = read_metadata(path)
     assert (meta["fusion"], meta["architecture"], meta["cutout"]["time_steps"]) == ("spaam", "dr-spaam", 1)
     assert meta["memory"]["time_steps"] == 3 and meta["memory"]["window"] == 7 and meta["memory"]["samples"] == 12
@@ -113,10 +112,20 @@ def test_it_trains_on_scan_shards_exports_its_step_and_re_exports(tmp_path):
     np.testing.assert_allclose(probs, parity["probs"], atol=TOLERANCE)
     np.testing.assert_allclose(votes, parity["votes"], atol=TOLERANCE)
 
-    again = _script("export.py", "--checkpoint", os.path.join(out, f"{name}.pt"), "--out", str(tmp_path / "re"),
-                    "--no-int8")
+    # The int8 step, calibrated on scan sequences with their memory, within its recorded deviation.
+    int8 = os.path.join(out, f"{name}-int8.onnx")
+    int8_meta = read_metadata(int8)
+    assert int8_meta["quantization"] == "int8-qdq" and int8_meta["memory"] == meta["memory"]
+    deviation = int8_meta["metrics"]["parity_max_abs_deviation"]
+    probs, votes = onnx_predictor(int8)(parity["input"])
+    assert np.abs(probs - parity["probs"]).max() <= deviation["probs"] + 1e-6
+    assert np.abs(votes - parity["votes"]).max() <= deviation["votes"] + 1e-6
+    assert "val" in int8_meta["metrics"], "the int8 step was scored on the validation scans"
+
+    again = _script("export.py", "--checkpoint", os.path.join(out, f"{name}.pt"), "--out", str(tmp_path / "re"))
     assert again.returncode == 0, again.stdout + again.stderr
-    assert read_metadata(os.path.join(tmp_path, "re", f"{name}.onnx"))["memory"] == meta["memory"]
+    for kind in ("", "-int8"):
+        assert read_metadata(os.path.join(tmp_path, "re", f"{name}{kind}.onnx"))["memory"] == meta["memory"]
 
 
 def test_the_layouts_do_not_mix(tmp_path):

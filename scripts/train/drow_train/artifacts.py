@@ -53,7 +53,15 @@ def pick_parity_scan(shards: Sequence[Shard], rng: np.random.Generator) -> np.nd
 
 
 def pick_calibration(shards: Sequence[Shard], count: int, rng: np.random.Generator) -> np.ndarray:
-    """`count` training cutouts drawn uniformly, i.e. with the class mix of real scans."""
+    """`count` training cutouts drawn uniformly, i.e. with the class mix of real scans; of the
+    scan layout, enough whole scan sequences (of the first shard's beam count) for about
+    `count` cutouts in their last scans."""
+    if shards and shards[0].classes.ndim == 2:
+        beams = shards[0].classes.shape[1]
+        same = [s for s in shards if s.count and s.classes.shape[1] == beams]
+        picks = [(s, row) for s in same for row in range(s.count)]
+        chosen = rng.choice(len(picks), min(len(picks), max(1, -(-count // beams))), replace=False)
+        return np.stack([np.asarray(picks[i][0].cutouts[picks[i][1]], np.float32) for i in np.sort(chosen)])
     pool = Pool(shards)
     rows = rng.choice(len(pool), min(count, len(pool)), replace=False)
     return pool.gather(np.sort(rows))[0]

@@ -12,8 +12,8 @@ import numpy as np
 
 from .shards import CLASSES, Shard
 
-# Cutouts per forward pass at evaluation.
-EVAL_BATCH = 1024
+# Cutouts per forward pass at evaluation, and scan sequences of the scan layout.
+EVAL_BATCH, EVAL_SCANS = 1024, 4
 
 Predictor = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -97,9 +97,11 @@ def score(probs: np.ndarray, votes: np.ndarray, classes: np.ndarray, offsets: np
     }
 
 
-def evaluate(predict: Predictor, shards: Sequence[Shard], batch: int = EVAL_BATCH) -> dict:
+def evaluate(predict: Predictor, shards: Sequence[Shard]) -> dict:
     """`score` over all shards (`all`) and per sensor profile (`per_profile`); rows of the
-    scan layout are scored per beam (`batch`: rows per prediction call)."""
+    scan layout are scored per beam."""
+    # A scan-layout row holds a whole scan sequence (H x N cutouts): a few per call.
+    batch = EVAL_SCANS if shards and shards[0].classes.ndim == 2 else EVAL_BATCH
     columns: dict[str, list[list[np.ndarray]]] = {}  # profile -> [probs, votes, classes, offsets] parts
     for shard in shards:
         probs, votes = predict_all(predict, shard.cutouts, batch)

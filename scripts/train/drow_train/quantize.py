@@ -1,5 +1,8 @@
 """int8 static quantisation of an exported DROW3 model (ONNX Runtime, QDQ format,
-per-channel weights), calibrated on training cutouts, and its comparison with fp32.
+per-channel weights), calibrated on training cutouts, and its comparison with fp32. A DR-SPAAM
+step is calibrated on whole scan sequences, each scan fed with the memory the fp32 model built
+from the scans before it (what the step sees live); its attention (similarities, softmax, the
+weighted memory) stays in float like the heads.
 
 Only the convolutional trunk is quantised: the two small heads (Gemm) and the softmax stay
 in float, as they cost nothing and int8 steps on votes (metres) and probabilities (the
@@ -40,19 +43,18 @@ def int8_path(fp32_path: str) -> str:
 
 
 class _CalibrationReader(CalibrationDataReader):
-    """Feeds calibration cutouts to ONNX Runtime's calibrator in batches."""
+    """Feeds calibration input feeds to ONNX Runtime's calibrator."""
 
-    def __init__(self, cutouts: np.ndarray):
-        self._batches = [np.ascontiguousarray(cutouts[i:i + CALIBRATION_BATCH], dtype=np.float32)
-                         for i in range(0, cutouts.shape[0], CALIBRATION_BATCH)]
+    def __init__(self, feeds: list[dict[str, np.ndarray]]):
+        self._feeds = feeds
         self._next = 0
 
     def get_next(self):
-        """The next batch as an input feed, None when done."""
-        if self._next >= len(self._batches):
+        """The next input feed, None when done."""
+        if self._next >= len(self._feeds):
             return None
         self._next += 1
-        return {INPUT_NAME: self._batches[self._next - 1]}
+        return self._feeds[self._next - 1]
 
     def rewind(self):
         """Starts over (the calibrator may read twice)."""
@@ -66,13 +68,7 @@ def quantize_model(fp32_path: str, calibration: np.ndarray, output_path: str | N
         raise DrowTrainError(f"{fp32_path}: no calibration cutouts for int8 quantisation")
     output_path = output_path or int8_path(fp32_path)
     meta = get_metadata(onnx.load(fp32_path), fp32_path)
-    expected = (int(meta["cutout"]["time_steps"]), int(meta["cutout"]["samples"]))
-    if tuple(calibration.shape[1:]) != expected:
-        raise DrowTrainError(
-            f"{fp32_path}: calibration cutouts have shape {tuple(calibration.shape[1:])}, the model takes {expected}"
-        )
-
-    reader = _CalibrationReader(calibration)
+    reader = _CalibrationReader(_calibration_feeds(fp32_path, meta, calibration))
     with tempfile.TemporaryDirectory(prefix="drow-quant-") as scratch:
         prepared = os.path.join(scratch, "prepared.onnx")
         quant_pre_process(fp32_path, prepared, skip_symbolic_shape=False)
@@ -98,6 +94,38 @@ def quantize_model(fp32_path: str, calibration: np.ndarray, output_path: str | N
     for kind, path in parity_paths(output_path).items():
         shutil.copyfile(parity_paths(fp32_path)[kind], path)
     return output_path
+
+
+def _calibration_feeds(fp32_path: str, meta: dict, calibration: np.ndarray) -> list[dict[str, np.ndarray]]:
+    """Input feeds of the calibration data: batches of cutouts [M, T, S], or for a model with a
+    memory (DR-SPAAM) every scan of the sequences [M, H, N, S] with the fp32 model's memory."""
+    samples = int(meta["cutout"]["samples"])
+    if "memory" not in meta:
+        expected = (int(meta["cutout"]["time_steps"]), samples)
+        if tuple(calibration.shape[1:]) != expected:
+            raise DrowTrainError(
+                f"{fp32_path}: calibration cutouts have shape {tuple(calibration.shape[1:])}, the model takes {expected}"
+            )
+        return [{INPUT_NAME: np.ascontiguousarray(calibration[i:i + CALIBRATION_BATCH], dtype=np.float32)}
+                for i in range(0, calibration.shape[0], CALIBRATION_BATCH)]
+    if calibration.ndim != 4 or calibration.shape[-1] != samples:
+        raise DrowTrainError(f"{fp32_path}: calibration for a DR-SPAAM model must be scan sequences [M, H, N, {samples}], "
+                             f"got shape {tuple(calibration.shape)}")
+    import onnxruntime as ort
+
+    from .spaam import MEMORY_INPUTS, MEMORY_OUTPUT
+
+    session = ort.InferenceSession(fp32_path, providers=["CPUExecutionProvider"])
+    channels, length = int(meta["memory"]["channels"]), int(meta["memory"]["samples"])
+    feeds = []
+    for sequence in np.asarray(calibration, dtype=np.float32):
+        memory = np.zeros((sequence.shape[1], channels, 1, length), np.float32)
+        for index, scan in enumerate(sequence):
+            feed = dict(zip(MEMORY_INPUTS, (np.ascontiguousarray(scan[:, None, :]), memory,
+                                            np.full(1, float(index > 0), np.float32))))
+            feeds.append(feed)
+            memory = session.run([MEMORY_OUTPUT], feed)[0]
+    return feeds
 
 
 def _drop_unused_opsets(model: onnx.ModelProto) -> None:

@@ -32,8 +32,6 @@ CUDA_STEPS = 20000
 # Smoke runs: a handful of steps on a few hundred cutouts (or a few scans), export included.
 SMOKE_STEPS, SMOKE_BATCH, SMOKE_ROWS, SMOKE_CALIBRATION = 4, 32, 256, 64
 SMOKE_SCANS = 4
-# Scans per prediction call when evaluating the scan layout (each is H x N cutouts).
-EVAL_SCANS = 4
 
 
 @dataclass
@@ -213,10 +211,6 @@ def train(options: TrainOptions) -> dict:
         raise DrowTrainError("--adaptation records a fine-tuning: it needs --init")
     adaptation = _read_adaptation(options.adaptation)
 
-    if scans and options.int8:
-        print("[train] DR-SPAAM: no int8 model (its calibration needs the memory input; not built yet), fp32 only",
-              flush=True)
-        options.int8 = False
     if scans:
         network = spaam.DrSpaam(time_steps, options.dropout, options.width, train_set.samples)
     elif source_meta is None:
@@ -230,8 +224,7 @@ def train(options: TrainOptions) -> dict:
     draw = (scan_batches if scans else cutout_batches)(pool, options, batch, rng, network)
     history, train_wall = _train_loop(network, draw, options, steps, device)
 
-    val_result = evaluate.evaluate(evaluate.torch_predictor(network, device), val_shards,
-                                   EVAL_SCANS if scans else evaluate.EVAL_BATCH)
+    val_result = evaluate.evaluate(evaluate.torch_predictor(network, device), val_shards)
     print(f"[val] {evaluate.summary(val_result)}", flush=True)
     for profile, result in val_result["per_profile"].items():
         if len(val_result["per_profile"]) > 1:
