@@ -52,8 +52,8 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     if args.shards:
         train, val = artifacts.shards_for_model(args.shards, args.val_shards, args.val_fraction,
-                                                meta["cutout"], args.checkpoint, args.val_max)
-        parity_input = artifacts.pick_parity_input(val or train, rng)
+                                                meta["cutout"], args.checkpoint, args.val_max, "memory" in meta)
+        parity_input = artifacts.pick_parity(val or train, rng)
         calibration = artifacts.pick_calibration(train, args.calibration, rng) if args.int8 else None
     else:
         val = []

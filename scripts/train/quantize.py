@@ -34,7 +34,7 @@ def main() -> None:
 
     meta = read_metadata(args.model)
     train, val = artifacts.shards_for_model(args.shards, args.val_shards, args.val_fraction, meta["cutout"], args.model,
-                                            args.val_max)
+                                            args.val_max, "memory" in meta)
     calibration = artifacts.pick_calibration(train, args.calibration, np.random.default_rng(args.seed))
     result = artifacts.quantize_and_compare(args.model, calibration, val)
     report_path = args.model[:-len(".onnx")] + ".report.json" if args.model.endswith(".onnx") else None

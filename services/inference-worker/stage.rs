@@ -8,7 +8,8 @@
 //! **Replicas.** Several workers may run on one prefix for throughput; each takes the frames
 //! with `frame % replicas == replica` ([`Shard`]) and leaves the rest (counted as
 //! "left to other replicas", not as drops). Their outputs interleave on `predictions`; the
-//! voting publisher re-orders them (lossless) or accepts them out of order (real-time).
+//! voting publisher re-orders them (lossless) or accepts them out of order (real-time). A
+//! DR-SPAAM model, whose memory must see every scan, runs as one worker.
 
 use drow_core::error::Result;
 use drow_ipc::contract::{Cutouts, Mode, Predictions, Stage, TensorShape};
@@ -21,6 +22,7 @@ pub fn run(input: &mut Input<Cutouts>, output: &mut Output<Predictions>, model: 
     let mut summary = StageSummary::new(Stage::InferenceWorker);
     let (t, s) = (model.meta().cutout.time_steps, model.meta().cutout.samples);
     let (mut probs, mut votes) = (Vec::new(), Vec::new());
+    let mut last_frame = None;
     drive_frames(input, output, mode, &mut summary, |frame, output, summary| {
         let h = frame.header();
         if !shard.takes(h.frame) {
@@ -46,6 +48,12 @@ pub fn run(input: &mut Input<Cutouts>, output: &mut Output<Predictions>, model: 
         }
         probs.resize(n * 4, 0.0);
         votes.resize(n * 2, 0.0);
+        // A memory model (DR-SPAAM) must see the scans in order: a frame that does not follow
+        // the last one (re-sent after a downstream restart, or from a restarted source) starts
+        // the memory afresh; a gap (scans dropped in real time) it bridges, as the network does.
+        if model.has_memory() && last_frame.replace(h.frame).is_some_and(|last| h.frame <= last) {
+            model.reset_memory();
+        }
         {
             let _span = tracing::debug_span!("inference", frame = h.frame).entered();
             if let Err(e) = model.infer(frame.payload(), n, &mut probs, &mut votes) {

@@ -172,3 +172,18 @@ def test_only_a_dr_spaam_model_has_a_memory():
         validate_metadata(meta("none", memory), "m.onnx")
     with pytest.raises(DrowTrainError, match=r"memory.window' is 0"):
         validate_metadata(meta("spaam", {**memory, "window": 0}), "m.onnx")
+
+
+def test_quantize_py_calibrates_a_trained_step_on_scan_shards_and_refuses_the_other_layout(tmp_path):
+    shards = write_fake_scan_shards(str(tmp_path / "scans"), 2, ((4, "train", "sick-s300"), (2, "val", "sick-s300")))
+    beams = write_fake_shards(str(tmp_path / "beams"), 1)
+    out = str(tmp_path / "model")
+    done = _script("train.py", "--shards", shards, "--out", out, "--width", "0.25", "--smoke", "--no-int8")
+    assert done.returncode == 0, done.stdout + done.stderr
+    model = os.path.join(out, "dr-spaam-t2-w25.onnx")
+    assert not os.path.exists(model.replace(".onnx", "-int8.onnx"))
+    done = _script("quantize.py", "--model", model, "--shards", beams)
+    assert done.returncode == 2 and "trains on whole scans" in done.stderr, done.stderr
+    done = _script("quantize.py", "--model", model, "--shards", shards, "--val-max", "120")
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert read_metadata(model.replace(".onnx", "-int8.onnx"))["quantization"] == "int8-qdq"

@@ -12,7 +12,7 @@ import numpy as np
 from . import DrowTrainError, evaluate
 from .onnx_export import PARITY_SAMPLES, export_fp32
 from .quantize import int8_parity, quantize_model, update_metrics
-from .shards import CLASSES, Pool, Shard, load_shards, same_cutout, split_data, subsampled
+from .shards import CLASSES, Pool, Shard, load_shards, same_cutout, split_data, subsampled_cutouts
 
 # Parity samples per foreground class, so the equality test exercises every head output.
 _PARITY_PER_CLASS = 12
@@ -31,6 +31,12 @@ def pick_parity_input(shards: Sequence[Shard], rng: np.random.Generator) -> np.n
     need = PARITY_SAMPLES - len(rows)
     rows.extend(rng.choice(rest if rest.size else np.arange(len(pool)), need, replace=rest.size < need))
     return pool.gather(np.asarray(rows))[0]
+
+
+def pick_parity(shards: Sequence[Shard], rng: np.random.Generator) -> np.ndarray:
+    """The parity input of the shards' layout: 64 cutouts, or one scan sequence."""
+    scans = bool(shards) and shards[0].classes.ndim == 2
+    return (pick_parity_scan if scans else pick_parity_input)(shards, rng)
 
 
 def pick_parity_scan(shards: Sequence[Shard], rng: np.random.Generator) -> np.ndarray:
@@ -107,12 +113,16 @@ def export_models(
 
 
 def shards_for_model(shards_dir: str, val_dir: str | None, val_fraction: float, cutout: dict, model: str,
-                     val_max: int = 0):
+                     val_max: int = 0, memory: bool = False):
     """(training, validation) shards for re-export or quantisation of `model`, whose
-    metadata `cutout` the shards must match."""
+    metadata `cutout` the shards must match, and whose layout (whole scans for a model with a
+    `memory`, DR-SPAAM) they must have."""
     train_set = load_shards(shards_dir)
     if not same_cutout(train_set.cutout, cutout):
         raise DrowTrainError(f"{shards_dir}: cutout parameters {train_set.cutout} differ from {model}'s {cutout}")
+    if memory != (train_set.scan_history > 0):
+        want = "whole scans (`drow dataset export --scan-history`)" if memory else "single beams"
+        raise DrowTrainError(f"{shards_dir}: {model} trains on {want}, these shards hold the other layout")
     val_set = load_shards(val_dir) if val_dir else None
     train, val, _ = split_data(train_set, val_set, val_fraction)
-    return train, subsampled(val, val_max)
+    return train, subsampled_cutouts(val, val_max)

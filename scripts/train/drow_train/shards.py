@@ -322,6 +322,13 @@ def subsampled(shards: Sequence[Shard], limit: int) -> list[Shard]:
             for s in shards]
 
 
+def subsampled_cutouts(shards: Sequence[Shard], limit: int) -> list[Shard]:
+    """`subsampled` with `limit` counting cutouts also in the scan layout, whose rows hold one
+    per beam of their last scan."""
+    beams = int(shards[0].classes.shape[1]) if shards and shards[0].classes.ndim == 2 else 1
+    return subsampled(shards, -(-limit // beams) if limit > 0 else 0)
+
+
 def split_data(train_set: ShardSet, val_set: ShardSet | None, val_fraction: float):
     """(training shards, validation shards, where validation came from)."""
     train = train_set.with_splits(("train", None))

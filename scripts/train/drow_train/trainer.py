@@ -21,7 +21,7 @@ from .init_weights import freeze_batchnorm, load_source
 from .metadata import build_metadata, default_name, load_voting, read_json_object
 from . import spaam
 from .model import MIN_SAMPLES, Drow3, network_config, parameter_count
-from .shards import CLASSES, Pool, Shard, load_shards, same_cutout, split_data, subsampled, truncated
+from .shards import CLASSES, Pool, Shard, load_shards, same_cutout, split_data, subsampled_cutouts, truncated
 
 CHECKPOINT_FORMAT = "drow-checkpoint/1"
 # Default run lengths: about ten minutes on a 2-core CPU (0.4 s per batch of 256 at T=1,
@@ -157,21 +157,13 @@ def train(options: TrainOptions) -> dict:
     train_set = load_shards(options.shards)
     val_set = load_shards(options.val_shards) if options.val_shards else None
     train_shards, val_shards, val_source = split_data(train_set, val_set, options.val_fraction)
-    val_shards = subsampled(val_shards, options.val_max)
-    if options.smoke:
-        train_shards = [truncated(s, SMOKE_ROWS) for s in train_shards]
-        val_shards = [truncated(s, SMOKE_ROWS) for s in val_shards]
     scans = train_set.scan_history > 0
-    if scans:
-        # `--val-max` counts cutouts; a scan row holds one per beam.
-        beams = int(train_shards[0].classes.shape[1])
-        val_shards = subsampled(val_shards, -(-options.val_max // beams) if options.val_max > 0 else 0)
-        if options.smoke:
-            train_shards = [truncated(s, SMOKE_SCANS) for s in train_shards]
-            val_shards = [truncated(s, SMOKE_SCANS) for s in val_shards]
-        pool = ScanPool(train_shards)
-    else:
-        pool = Pool(train_shards)
+    val_shards = subsampled_cutouts(val_shards, options.val_max)
+    if options.smoke:
+        rows = SMOKE_SCANS if scans else SMOKE_ROWS
+        train_shards = [truncated(s, rows) for s in train_shards]
+        val_shards = [truncated(s, rows) for s in val_shards]
+    pool = ScanPool(train_shards) if scans else Pool(train_shards)
     if len(pool) == 0:
         raise DrowTrainError(f"{options.shards}: the training shards hold no cutouts")
     time_steps = train_set.scan_history or train_set.time_steps
@@ -241,7 +233,7 @@ def train(options: TrainOptions) -> dict:
                               "source_training": source_meta["training"], **adaptation}
 
     os.makedirs(options.out, exist_ok=True)
-    parity_input = (artifacts.pick_parity_scan if scans else artifacts.pick_parity_input)(val_shards or train_shards, rng)
+    parity_input = artifacts.pick_parity(val_shards or train_shards, rng)
     calibration_count = SMOKE_CALIBRATION if options.smoke else options.calibration
     calibration = artifacts.pick_calibration(train_shards, calibration_count, rng) if options.int8 else None
     checkpoint_path = os.path.join(options.out, f"{name}.pt")

@@ -53,7 +53,11 @@ pub struct ShardEntry {
     pub cutouts: String,
     pub classes: String,
     pub offsets: String,
+    /// Samples: cutouts, or labelled frames of the scan layout.
     pub count: usize,
+    /// Beams per scan (N) of the scan layout ([`ScanManifest`]); absent in the beam layout.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub beams: Option<usize>,
     pub profile: String,
     pub split: Option<String>,
 }
@@ -82,21 +86,6 @@ pub struct Manifest {
     pub sources: Vec<SourceEntry>,
 }
 
-/// One whole-scan shard's entry in the [`ScanManifest`].
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct ScanShardEntry {
-    pub name: String,
-    pub cutouts: String,
-    pub classes: String,
-    pub offsets: String,
-    /// Samples (labelled frames).
-    pub count: usize,
-    /// Beams per scan (N).
-    pub beams: usize,
-    pub profile: String,
-    pub split: Option<String>,
-}
-
 /// `manifest.json` of a whole-scan export (format [`SCAN_FORMAT`]).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ScanManifest {
@@ -106,7 +95,7 @@ pub struct ScanManifest {
     /// Scans per sample, oldest first, the labelled one last.
     pub scan_history: usize,
     pub classes: Vec<String>,
-    pub shards: Vec<ScanShardEntry>,
+    pub shards: Vec<ShardEntry>,
     /// Over all beams of the labelled frames.
     pub class_counts: [usize; 4],
     pub sources: Vec<SourceEntry>,
@@ -252,6 +241,18 @@ impl<'a> Writer<'a> {
         }
         Ok(self.shards)
     }
+
+    /// [`Self::finish`], as the manifest's shard entries.
+    fn entries(self) -> Result<Vec<ShardEntry>> {
+        Ok(self
+            .finish()?
+            .into_iter()
+            .map(|w| {
+                let [cutouts, classes, offsets] = w.files;
+                ShardEntry { name: w.name, cutouts, classes, offsets, count: w.count, beams: w.group.beams, profile: w.group.profile, split: w.group.split }
+            })
+            .collect())
+    }
 }
 
 /// The cutout builder for `sensor`'s geometry, made on first use (one per beam count and field
@@ -349,14 +350,7 @@ pub fn export_masked(sequences: &[Sequence], masks: &[Option<&BackgroundMask>], 
         }
         sources.push(SourceEntry { sequence: seq.name.clone(), profile: seq.sensor.name.clone(), split, frames: rows.len() });
     }
-    let shards = writer
-        .finish()?
-        .into_iter()
-        .map(|w| {
-            let [cutouts, classes, offsets] = w.files;
-            ShardEntry { name: w.name, cutouts, classes, offsets, count: w.count, profile: w.group.profile, split: w.group.split }
-        })
-        .collect();
+    let shards = writer.entries()?;
     let manifest = Manifest {
         format: FORMAT.into(),
         cutout: opts.cutout.clone(),
@@ -426,15 +420,7 @@ pub fn export_scans(sequences: &[Sequence], cutout: &CutoutParams, history: usiz
         }
         sources.push(SourceEntry { sequence: seq.name.clone(), profile: seq.sensor.name.clone(), split, frames: rows.len() });
     }
-    let shards = writer
-        .finish()?
-        .into_iter()
-        .map(|w| {
-            let [cutouts, classes, offsets] = w.files;
-            let beams = w.group.beams.expect("scan groups have a beam count");
-            ScanShardEntry { name: w.name, cutouts, classes, offsets, count: w.count, beams, profile: w.group.profile, split: w.group.split }
-        })
-        .collect();
+    let shards = writer.entries()?;
     let manifest = ScanManifest {
         format: SCAN_FORMAT.into(),
         cutout: cutout.clone(),
@@ -579,7 +565,7 @@ mod tests {
         assert_eq!(m.classes, vec!["background", "wheelchair", "walker", "person"]);
         // Rows 2 and 3 are labelled; one frame per shard.
         assert_eq!(m.shards.len(), 2);
-        assert!(m.shards.iter().all(|s| s.count == 1 && s.beams == 60 && s.split.as_deref() == Some("train") && s.profile == seq.sensor.name));
+        assert!(m.shards.iter().all(|s| s.count == 1 && s.beams == Some(60) && s.split.as_deref() == Some("train") && s.profile == seq.sensor.name));
         assert_eq!((m.sources.len(), m.sources[0].frames), (1, 2));
         let mut want = [0usize; 4];
         for row in [2, 3] {
