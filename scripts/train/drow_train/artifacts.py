@@ -12,7 +12,7 @@ import numpy as np
 from . import DrowTrainError, evaluate
 from .onnx_export import PARITY_SAMPLES, export_fp32
 from .quantize import int8_parity, quantize_model, update_metrics
-from .shards import CLASSES, Pool, Shard, load_shards, same_cutout, split_data, subsampled_cutouts
+from .shards import CLASSES, Pool, Shard, is_scan_layout, load_shards, same_cutout, split_data, subsampled_cutouts
 
 # Parity samples per foreground class, so the equality test exercises every head output.
 _PARITY_PER_CLASS = 12
@@ -35,8 +35,7 @@ def pick_parity_input(shards: Sequence[Shard], rng: np.random.Generator) -> np.n
 
 def pick_parity(shards: Sequence[Shard], rng: np.random.Generator) -> np.ndarray:
     """The parity input of the shards' layout: 64 cutouts, or one scan sequence."""
-    scans = bool(shards) and shards[0].classes.ndim == 2
-    return (pick_parity_scan if scans else pick_parity_input)(shards, rng)
+    return (pick_parity_scan if is_scan_layout(shards) else pick_parity_input)(shards, rng)
 
 
 def pick_parity_scan(shards: Sequence[Shard], rng: np.random.Generator) -> np.ndarray:
@@ -62,7 +61,7 @@ def pick_calibration(shards: Sequence[Shard], count: int, rng: np.random.Generat
     """`count` training cutouts drawn uniformly, i.e. with the class mix of real scans; of the
     scan layout, enough whole scan sequences (of the first shard's beam count) for about
     `count` cutouts in their last scans."""
-    if shards and shards[0].classes.ndim == 2:
+    if is_scan_layout(shards):
         beams = shards[0].classes.shape[1]
         same = [s for s in shards if s.count and s.classes.shape[1] == beams]
         picks = [(s, row) for s in same for row in range(s.count)]

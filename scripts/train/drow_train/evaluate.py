@@ -10,7 +10,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .shards import CLASSES, Shard
+from .shards import CLASSES, Shard, is_scan_layout
 
 # Cutouts per forward pass at evaluation, and scan sequences of the scan layout.
 EVAL_BATCH, EVAL_SCANS = 1024, 4
@@ -101,7 +101,7 @@ def evaluate(predict: Predictor, shards: Sequence[Shard]) -> dict:
     """`score` over all shards (`all`) and per sensor profile (`per_profile`); rows of the
     scan layout are scored per beam."""
     # A scan-layout row holds a whole scan sequence (H x N cutouts): a few per call.
-    batch = EVAL_SCANS if shards and shards[0].classes.ndim == 2 else EVAL_BATCH
+    batch = EVAL_SCANS if is_scan_layout(shards) else EVAL_BATCH
     columns: dict[str, list[list[np.ndarray]]] = {}  # profile -> [probs, votes, classes, offsets] parts
     for shard in shards:
         probs, votes = predict_all(predict, shard.cutouts, batch)

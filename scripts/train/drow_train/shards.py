@@ -322,10 +322,15 @@ def subsampled(shards: Sequence[Shard], limit: int) -> list[Shard]:
             for s in shards]
 
 
+def is_scan_layout(shards: Sequence[Shard]) -> bool:
+    """Whether the shards are of the scan layout (a row is a scan sequence, its classes one per beam)."""
+    return bool(shards) and shards[0].classes.ndim == 2
+
+
 def subsampled_cutouts(shards: Sequence[Shard], limit: int) -> list[Shard]:
     """`subsampled` with `limit` counting cutouts also in the scan layout, whose rows hold one
     per beam of their last scan."""
-    beams = int(shards[0].classes.shape[1]) if shards and shards[0].classes.ndim == 2 else 1
+    beams = int(shards[0].classes.shape[1]) if is_scan_layout(shards) else 1
     return subsampled(shards, -(-limit // beams) if limit > 0 else 0)
 
 

@@ -4,7 +4,7 @@ use anyhow::bail;
 use drow_core::cutout::Odometry;
 use drow_core::dataset::{load_sequences, with_ext};
 use drow_core::sensor::SensorProfile;
-use drow_io::shards::{export, export_scans, ExportOptions};
+use drow_io::shards::{export, export_scans, ExportOptions, ShardEntry, SourceEntry};
 use std::path::PathBuf;
 use super::cutout_args::CutoutArgs;
 
@@ -60,8 +60,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sequences = load_sequences(&args.data, sensor.as_ref())?;
     if let Some(history) = args.scan_history {
         let m = export_scans(&sequences, &cutout, history, args.shard_size.unwrap_or(256), &args.out)?;
-        let total: usize = m.shards.iter().map(|s| s.count).sum();
-        let frames: usize = m.sources.iter().map(|s| s.frames).sum();
+        let (total, frames) = totals(&m.shards, &m.sources);
         println!(
             "{}: {} samples (whole scans, history {}) from {} labelled frames of {} sequences in {} shards; per class over all beams {:?} (bg, wc, wa, wp)",
             args.out.display(),
@@ -81,8 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let opts = ExportOptions { cutout, negatives_per_frame: args.negatives_per_frame, hard_negative_fraction: args.hard_negatives, seed: args.seed, shard_size: args.shard_size.unwrap_or(100_000) };
     let m = export(&sequences, &opts, &args.out)?;
-    let total: usize = m.shards.iter().map(|s| s.count).sum();
-    let frames: usize = m.sources.iter().map(|s| s.frames).sum();
+    let (total, frames) = totals(&m.shards, &m.sources);
     println!(
         "{}: {} samples from {} labelled frames of {} sequences in {} shards; per class {:?} (bg, wc, wa, wp); {} of the background drawn as hard negatives",
         args.out.display(),
@@ -94,4 +92,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         m.hard_negatives
     );
     Ok(())
+}
+
+/// Samples and labelled frames of an export, for its summary line.
+fn totals(shards: &[ShardEntry], sources: &[SourceEntry]) -> (usize, usize) {
+    (shards.iter().map(|s| s.count).sum(), sources.iter().map(|s| s.frames).sum())
 }
