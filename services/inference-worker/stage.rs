@@ -49,9 +49,11 @@ pub fn run(input: &mut Input<Cutouts>, output: &mut Output<Predictions>, model: 
         probs.resize(n * 4, 0.0);
         votes.resize(n * 2, 0.0);
         // A memory model (DR-SPAAM) must see the scans in order: a frame that does not follow
-        // the last one (re-sent after a downstream restart, or from a restarted source) starts
-        // the memory afresh; a gap (scans dropped in real time) it bridges, as the network does.
-        if model.has_memory() && last_frame.replace(h.frame).is_some_and(|last| h.frame <= last) {
+        // the last one (re-sent after a downstream restart) or that comes from another stream (a
+        // restarted source) starts the memory afresh; a gap (scans dropped in real time) it
+        // bridges, as the network does.
+        let follows = |(stream, frame): (u64, u64)| stream == h.stream_id && h.frame > frame;
+        if model.has_memory() && !last_frame.replace((h.stream_id, h.frame)).is_some_and(follows) {
             model.reset_memory();
         }
         {

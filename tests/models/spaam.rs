@@ -8,7 +8,7 @@ use drow_runtime::detector::Detector;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
-use super::common::{drow_err, drow_ok, load, python, repo, smoke};
+use super::common::{bin, drow_err, drow_ok, load, python, repo, signal, smoke, wait_with_timeout, KillOnDrop};
 use super::parity::check_parity;
 
 const HISTORY: usize = 3;
@@ -134,4 +134,78 @@ fn a_memory_claimed_by_the_metadata_must_be_in_the_network_and_the_other_way_rou
     rewrite_metadata(spaam, &bad, METADATA_KEY, Some(&denies.to_string())).unwrap();
     let e = load(&bad).err().expect("refused").to_string();
     assert!(e.contains("denies-memory.onnx") && e.contains("disagrees with its metadata"), "{e}");
+}
+
+/// The real inference-worker process over iceoryx2 keeps the memory across the frames of a
+/// stream, and starts it afresh on a frame that does not follow the last one (a re-send after a
+/// downstream restart) and on another stream (a restarted source).
+#[test]
+fn the_inference_worker_keeps_the_memory_in_order_and_restarts_it_on_a_resend_or_a_new_stream() {
+    use drow_ipc::contract::{Cutouts, FrameHeader, Predictions, SensorGeometry, Stage, TensorShape};
+    use drow_ipc::transport::{Next, StageNode, TransportOptions};
+    use std::process::Stdio;
+    use std::time::{Duration, Instant};
+    let model = spaam_model();
+    let input = drow_io::npy::read(model.with_file_name(format!("dr-spaam-t{HISTORY}-w25.parity-input.npy"))).unwrap();
+    let (n, samples) = (input.shape[2], input.shape[3]);
+    let data = input.to_f32();
+    let scans: Vec<&[f32]> = data.chunks_exact(n * samples).collect();
+    // What the runtime gives in process for the sequence scans 0, 1, 2.
+    let mut m = load(model).unwrap();
+    let in_process: Vec<Vec<f32>> = scans
+        .iter()
+        .map(|scan| {
+            let (mut p, mut v) = (vec![0f32; n * 4], vec![0f32; n * 2]);
+            m.infer(scan, n, &mut p, &mut v).unwrap();
+            p.into_iter().chain(v).collect()
+        })
+        .collect();
+
+    let prefix = format!("test-spaam-worker-{}-{}", std::process::id(), drow_ipc::contract::monotonic_ns());
+    let builder = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions::default()).unwrap();
+    let mut out = builder.output::<Cutouts>(n * samples).unwrap();
+    let consumer = StageNode::new(Stage::External, &prefix, TransportOptions::default()).unwrap();
+    let mut predictions = consumer.input::<Predictions>().unwrap();
+    let mut child = KillOnDrop(
+        std::process::Command::new(bin("inference-worker"))
+            .args(["--prefix", &prefix, "--model", &s(model), "--threads", "1"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap(),
+    );
+    assert!(out.wait_for_subscribers(1, Duration::from_secs(15)).unwrap(), "the worker subscribed");
+    std::thread::sleep(Duration::from_millis(300));
+    let mut infer = |stream: u64, frame: u64, scan: usize| -> Vec<f32> {
+        let mut h = FrameHeader::new(stream, frame, frame, 0, SensorGeometry::centred(n, 4.0, 10.0, 20.0));
+        h.shape = TensorShape::cutouts(n, 1, samples);
+        out.publish_slice(&h, scans[scan]).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if let Next::Frame(f) = predictions.next(Duration::from_millis(50)).unwrap() {
+                assert_eq!((f.header().stream_id, f.header().frame), (stream, frame));
+                return f.payload().to_vec();
+            }
+        }
+        panic!("no prediction for stream {stream} frame {frame}");
+    };
+    let close = |a: &[f32], b: &[f32]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-5);
+    let first: Vec<Vec<f32>> = (0..HISTORY).map(|i| infer(1, i as u64, i)).collect();
+    for (i, (got, want)) in first.iter().zip(&in_process).enumerate() {
+        assert!(close(got, want), "frame {i} differs from the in-process memory");
+    }
+    // Scan 0 again as the next frame: the memory of scans 0-2 changes its outputs.
+    assert!(!close(&infer(1, HISTORY as u64, 0), &first[0]), "the memory carries the past");
+    // The same frames re-sent: the memory restarts, so they give what they gave the first time.
+    for i in 0..HISTORY {
+        assert!(close(&infer(1, i as u64, i), &first[i]), "re-sent frame {i} ran on a stale memory");
+    }
+    // A restarted source (another stream) whose frame numbers go on rising also restarts it.
+    assert!(close(&infer(2, 100, 0), &first[0]), "a new stream ran on the old stream's memory");
+    assert!(close(&infer(2, 101, 1), &first[1]));
+
+    signal(child.id(), libc::SIGTERM);
+    assert!(wait_with_timeout(&mut child.0, Duration::from_secs(5)).expect("stops on SIGTERM").success());
+    let stdout = std::io::read_to_string(child.0.stdout.take().unwrap()).unwrap();
+    assert!(stdout.contains("published 9"), "{stdout}");
 }

@@ -75,14 +75,35 @@ def test_a_crop_with_its_margin_gives_the_whole_scans_outputs_for_its_targets():
         whole = network(torch.from_numpy(scans)[None])[0]
     context = margin(4, network.window)
     assert context == 9
-    for on_foreground in (True, False, True, False):
-        cutouts, targets, picked, _ = crop_batch(scans, classes, offsets, rng, 8, context, on_foreground)
+    for around in (3, None, 3, None, 1):
+        cutouts, targets, picked, _ = crop_batch(scans, classes, offsets, rng, 8, context, around)
+        if around == 3:
+            assert (picked == 3).any()
         assert cutouts.shape == (4, 8 + 2 * context, 48)
         first = next(f for f in range(50) if np.array_equal(scans[:, f:f + cutouts.shape[1]], cutouts))
         np.testing.assert_array_equal(picked, classes[first + targets])
         with torch.no_grad():
             cropped = network(torch.from_numpy(np.ascontiguousarray(cutouts))[None], torch.from_numpy(targets)[None])[0]
         np.testing.assert_allclose(cropped.numpy(), whole[first + targets].numpy(), atol=1e-5)
+
+
+def test_foreground_crops_draw_each_class_equally_whatever_its_share_of_beams():
+    from types import SimpleNamespace
+    from drow_train.trainer import ScanPool, TrainOptions, scan_batches
+    n, samples = 120, 48
+    classes = np.zeros((6, n), np.int64)
+    classes[:5, 10:40] = 3  # persons: 150 beams in five scans
+    classes[5, 90:92] = 2   # walkers: 2 beams in one scan
+    shard = SimpleNamespace(count=6, classes=classes, offsets=np.zeros((6, n, 2), np.float32),
+                            cutouts=np.zeros((6, 2, n, samples), np.float32))
+    pool = ScanPool([shard])
+    assert {c: rows.tolist() for c, rows in pool.scans_with().items()} == {2: [5], 3: [0, 1, 2, 3, 4]}
+    options = TrainOptions(shards="", out="", fg_fraction=1.0, flip=False, target_noise=0.0)
+    draw = scan_batches(pool, options, 32, np.random.default_rng(0), SimpleNamespace(time_steps=2, window=7))
+    crops = [draw()[1] for _ in range(200)]
+    assert all((c != 0).any() for c in crops)
+    walker_crops = sum(int((c == 2).any()) for c in crops)
+    assert 70 <= walker_crops <= 130, walker_crops
 
 
 def test_a_flipped_scan_is_the_mirrored_scene():

@@ -165,17 +165,18 @@ def run_steps(step, scans: np.ndarray, memory_shape: tuple[int, int]) -> tuple[n
 
 
 def crop_batch(cutouts: np.ndarray, classes: np.ndarray, offsets: np.ndarray, rng: np.random.Generator,
-               crop: int, context: int, on_foreground: bool):
+               crop: int, context: int, around: int | None):
     """One training crop of a scan sequence: cutouts [T, N, S], classes [N], offsets [N, 2] ->
     (cutouts [T, crop + 2 context, S], target indices [crop], classes [crop], offsets [crop, 2]).
     The crop is shifted inward at the scan's ends, so every target beam sees the context it would
-    see in the whole scan. `on_foreground` centres it near a random foreground beam, if any."""
+    see in the whole scan. `around` (a foreground class) places it over a random beam of that
+    class, if the scan has one; None places it anywhere."""
     n = classes.shape[0]
     span = min(n, crop + 2 * context)
     crop = min(crop, n)
-    foreground = np.flatnonzero(classes != 0)
-    if on_foreground and foreground.size:
-        start = int(foreground[rng.integers(foreground.size)]) - int(rng.integers(crop))
+    wanted = np.flatnonzero(classes == around) if around else np.empty(0, np.int64)
+    if wanted.size:
+        start = int(wanted[rng.integers(wanted.size)]) - int(rng.integers(crop))
     else:
         start = int(rng.integers(n - crop + 1))
     start = int(np.clip(start, 0, n - crop))

@@ -300,6 +300,15 @@ class ScanPool:
             counts += np.bincount(np.asarray(shard.classes, dtype=np.int64).reshape(-1), minlength=counts.size)
         return counts.tolist()
 
+    def scans_with(self) -> dict[int, np.ndarray]:
+        """Per foreground class that occurs, the global rows of the scans holding a beam of it."""
+        rows = {c: [] for c in range(1, len(CLASSES))}
+        for start, shard in zip(self.starts, self.shards):
+            classes = np.asarray(shard.classes)
+            for c in rows:
+                rows[c].append(start + np.flatnonzero((classes == c).any(axis=1)))
+        return {c: np.concatenate(r) for c, r in rows.items() if sum(len(x) for x in r)}
+
     def row(self, index: int) -> tuple[Shard, int]:
         """The shard and local row of global row `index`."""
         owner = int(np.searchsorted(self.starts, index, side="right") - 1)
@@ -308,21 +317,31 @@ class ScanPool:
 
 def scan_batches(pool: ScanPool, options: TrainOptions, batch: int, rng: np.random.Generator, network):
     """`draw()` of scan-layout shards: `batch // spaam.CROP` crops of `spaam.CROP` target beams
-    with their context (`spaam.crop_batch`), each a random scan sequence, flipped half the time;
-    `--fg-fraction` of the crops placed on a foreground beam."""
+    with their context (`spaam.crop_batch`), flipped half the time. `--fg-fraction` of the crops
+    are placed over a beam of a foreground class, the class drawn uniformly from those that occur
+    and the scan from those holding it: in whole scans walkers are 0.6% of the beams (a tenth of
+    the foreground), so crops over any foreground beam left them almost unseen (0% validation
+    accuracy after 2500 steps); the other crops are a random place of a random scan."""
     crops = max(1, batch // spaam.CROP)
     context = spaam.margin(network.time_steps, network.window)
     generator = torch.Generator().manual_seed(options.seed)
+    scans_with = pool.scans_with()
+    foreground = sorted(scans_with)
 
     def draw():
         parts = []
         for _ in range(crops):
-            shard, row = pool.row(int(rng.integers(len(pool))))
+            around = None
+            if foreground and rng.random() < options.fg_fraction:
+                around = foreground[int(rng.integers(len(foreground)))]
+                shard, row = pool.row(int(scans_with[around][rng.integers(scans_with[around].size)]))
+            else:
+                shard, row = pool.row(int(rng.integers(len(pool))))
             sample = (np.asarray(shard.cutouts[row]), np.asarray(shard.classes[row], np.int64),
                       np.asarray(shard.offsets[row]))
             if options.flip and rng.random() < 0.5:
                 sample = spaam.flip_scans(*sample)
-            parts.append(spaam.crop_batch(*sample, rng, spaam.CROP, context, rng.random() < options.fg_fraction))
+            parts.append(spaam.crop_batch(*sample, rng, spaam.CROP, context, around))
         cutouts, targets, classes, offsets = (np.stack([np.ascontiguousarray(p[k]) for p in parts]) for k in range(4))
         offsets = torch.from_numpy(offsets.reshape(-1, 2).astype(np.float32))
         offsets = add_target_noise(offsets, options.target_noise, generator)
