@@ -137,8 +137,8 @@ fn a_memory_claimed_by_the_metadata_must_be_in_the_network_and_the_other_way_rou
 }
 
 /// The real inference-worker process over iceoryx2 keeps the memory across the frames of a
-/// stream, and starts it afresh on a frame that does not follow the last one (a re-send after a
-/// downstream restart) and on another stream (a restarted source).
+/// stream (bridging a gap of dropped frames), and starts it afresh on a frame that does not follow
+/// the last one (a re-send after a downstream restart) and on another stream (a restarted source).
 #[test]
 fn the_inference_worker_keeps_the_memory_in_order_and_restarts_it_on_a_resend_or_a_new_stream() {
     use drow_ipc::contract::{Cutouts, FrameHeader, Predictions, SensorGeometry, Stage, TensorShape};
@@ -203,9 +203,11 @@ fn the_inference_worker_keeps_the_memory_in_order_and_restarts_it_on_a_resend_or
     // A restarted source (another stream) whose frame numbers go on rising also restarts it.
     assert!(close(&infer(2, 100, 0), &first[0]), "a new stream ran on the old stream's memory");
     assert!(close(&infer(2, 101, 1), &first[1]));
+    // A gap (frame 102 dropped upstream) is bridged: scan 2 still follows scans 0 and 1.
+    assert!(close(&infer(2, 103, 2), &first[2]), "a gap of dropped scans restarted the memory");
 
     signal(child.id(), libc::SIGTERM);
     assert!(wait_with_timeout(&mut child.0, Duration::from_secs(5)).expect("stops on SIGTERM").success());
     let stdout = std::io::read_to_string(child.0.stdout.take().unwrap()).unwrap();
-    assert!(stdout.contains("published 9"), "{stdout}");
+    assert!(stdout.contains("published 10"), "{stdout}");
 }
