@@ -53,30 +53,35 @@ fn the_exported_steps_with_their_memory_match_pytorch_over_a_scan_sequence() {
     check_parity(&int8);
 }
 
+/// The parity file's real scan sequence: beams, samples per cutout, and the cutouts of each scan
+/// back to back (`n * samples` floats each).
+fn parity_scans() -> (usize, usize, Vec<f32>) {
+    let input = drow_io::npy::read(spaam_model().with_file_name(format!("dr-spaam-t{HISTORY}-w25.parity-input.npy"))).unwrap();
+    (input.shape[2], input.shape[3], input.to_f32())
+}
+
+/// One step of `m` on `scan`'s `n` beams: the probabilities, then the votes.
+fn step(m: &mut drow_runtime::model::DrowModel, scan: &[f32], n: usize) -> Vec<f32> {
+    let (mut p, mut v) = (vec![0f32; n * 4], vec![0f32; n * 2]);
+    m.infer(scan, n, &mut p, &mut v).unwrap();
+    p.into_iter().chain(v).collect()
+}
+
 #[test]
 fn the_memory_carries_the_past_and_a_reset_forgets_it() {
     let mut m = load(spaam_model()).unwrap();
-    let input = drow_io::npy::read(spaam_model().with_file_name(format!("dr-spaam-t{HISTORY}-w25.parity-input.npy"))).unwrap();
-    let (n, samples) = (input.shape[2], input.shape[3]);
-    let data = input.to_f32();
+    let (n, samples, data) = parity_scans();
     let scans: Vec<&[f32]> = data.chunks_exact(n * samples).collect();
-    let run = |m: &mut drow_runtime::model::DrowModel, scan: &[f32]| {
-        let (mut p, mut v) = (vec![0f32; n * 4], vec![0f32; n * 2]);
-        m.infer(scan, n, &mut p, &mut v).unwrap();
-        (p, v)
-    };
-    let alone = run(&mut m, scans[HISTORY - 1]);
+    let alone = step(&mut m, scans[HISTORY - 1], n);
     m.reset_memory();
-    run(&mut m, scans[0]);
-    let after_another = run(&mut m, scans[HISTORY - 1]);
+    step(&mut m, scans[0], n);
+    let after_another = step(&mut m, scans[HISTORY - 1], n);
     assert_ne!(alone, after_another, "the scan before changes the outputs through the memory");
     m.reset_memory();
-    assert_eq!(run(&mut m, scans[HISTORY - 1]), alone, "after a reset the scan is a sequence's first again");
+    assert_eq!(step(&mut m, scans[HISTORY - 1], n), alone, "after a reset the scan is a sequence's first again");
     // A scan of another beam count starts a new memory instead of failing.
     let fewer = n - 5;
-    let (mut p, mut v) = (vec![0f32; fewer * 4], vec![0f32; fewer * 2]);
-    m.infer(&scans[0][..fewer * samples], fewer, &mut p, &mut v).unwrap();
-    assert!(p.iter().all(|x| x.is_finite()));
+    assert!(step(&mut m, &scans[0][..fewer * samples], fewer).iter().all(|x| x.is_finite()));
 }
 
 #[test]
@@ -146,20 +151,11 @@ fn the_inference_worker_keeps_the_memory_in_order_and_restarts_it_on_a_resend_or
     use std::process::Stdio;
     use std::time::{Duration, Instant};
     let model = spaam_model();
-    let input = drow_io::npy::read(model.with_file_name(format!("dr-spaam-t{HISTORY}-w25.parity-input.npy"))).unwrap();
-    let (n, samples) = (input.shape[2], input.shape[3]);
-    let data = input.to_f32();
+    let (n, samples, data) = parity_scans();
     let scans: Vec<&[f32]> = data.chunks_exact(n * samples).collect();
     // What the runtime gives in process for the sequence scans 0, 1, 2.
     let mut m = load(model).unwrap();
-    let in_process: Vec<Vec<f32>> = scans
-        .iter()
-        .map(|scan| {
-            let (mut p, mut v) = (vec![0f32; n * 4], vec![0f32; n * 2]);
-            m.infer(scan, n, &mut p, &mut v).unwrap();
-            p.into_iter().chain(v).collect()
-        })
-        .collect();
+    let in_process: Vec<Vec<f32>> = scans.iter().map(|scan| step(&mut m, scan, n)).collect();
 
     let prefix = format!("test-spaam-worker-{}-{}", std::process::id(), drow_ipc::contract::monotonic_ns());
     let builder = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions::default()).unwrap();
