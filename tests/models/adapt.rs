@@ -43,12 +43,14 @@ fn adapting_to_a_new_world_lowers_the_score_of_its_scenery() {
     let again = dir.path().join("again");
     drow_ok(&[
         "adapt", "--model", "drow3-t1", "--reuse-pseudo-labels", &s(&out.join("pseudo-labels")), "--sim", &s(&out.join("sim")),
-        "--out", &s(&again), "--steps", "2", "--batch", "32", "--threads", "2", "--python", &py, "--name", "again",
+        "--out", &s(&again), "--steps", "2", "--batch", "32", "--threads", "2", "--python", &py, "--name", "again", "--hard-negatives", "0.5",
     ]);
     let reused = load(&again.join("again.onnx")).unwrap();
     let record = reused.meta().adaptation.clone().unwrap();
     assert!(record["mining_model"].as_str().unwrap().starts_with("the pseudo-labels in"), "{record}");
     assert_eq!(record["recordings"][0]["person_labels"], mined["person_labels"]);
+    // Half the drawn background came from leg-sized blobs (the office's chair and table legs).
+    assert!(record["hard_negatives"].as_u64().unwrap() > 0, "{record}");
     // The recording is untouched (its labels were never read, nothing was written beside it).
     let mut files: Vec<String> = std::fs::read_dir(&site).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     files.sort();
@@ -66,4 +68,6 @@ fn bad_inputs_are_refused_by_name() {
     assert!(e.contains("int8-qdq model has no trainable weights") && e.contains("drow3-t1.onnx"), "{e}");
     let e = drow_err(&["adapt", "--model", "drow3-t1", "--recordings", "/nonexistent/rec", "--out", &out]);
     assert!(e.contains("/nonexistent/rec"), "{e}");
+    let e = drow_err(&["adapt", "--model", "drow3-t1", "--recordings", &s(&short), "--out", &out, "--hard-negatives", "1.5"]);
+    assert!(e.contains("--hard-negatives 1.5"), "{e}");
 }

@@ -71,15 +71,23 @@ pub struct Args {
     /// default is `scripts/train_all.sh`'s, so the class mix stays the one the model learnt.
     #[arg(long, default_value_t = 200)]
     negatives_per_frame: usize,
+    /// Share of those background beams drawn from leg-sized blobs (on a real frame: the scenery's
+    /// table and chair legs, posts), which uniform draws pick only in proportion to the beams
+    /// they cover, so the walls' beams crowd out the furniture the model mistakes for legs.
+    #[arg(long, value_name = "FRACTION", default_value_t = 0.0)]
+    hard_negatives: f64,
     /// Fine-tuning steps.
     #[arg(long, default_value_t = 300)]
     steps: usize,
     /// Batch size.
     #[arg(long, default_value_t = 256)]
     batch: usize,
-    /// Initial learning rate (it decays to 1e-6 over the run).
+    /// Initial learning rate (it decays exponentially to --lr-final over the run).
     #[arg(long, default_value_t = 2e-4)]
     lr: f64,
+    /// Final learning rate.
+    #[arg(long, default_value_t = 1e-6)]
+    lr_final: f64,
     /// Where the trainer runs.
     #[arg(long, value_enum, default_value_t = TrainDevice::Cpu)]
     device: TrainDevice,
@@ -139,6 +147,7 @@ struct AdaptationRecord<'a> {
     simulated: String,
     params: &'a AdaptParams,
     negatives_per_frame: usize,
+    hard_negatives: usize,
     class_counts: [usize; 4],
     mining_wall_s: f64,
 }
@@ -153,6 +162,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(file) => TrackerParams::load(file)?,
         None => TrackerParams::default(),
     };
+    if !(0.0..=1.0).contains(&args.hard_negatives) {
+        bail!("--hard-negatives {}: need a share of the background in [0, 1]", args.hard_negatives);
+    }
     let model_path = resolve_model_path(&args.model);
     let opts = RuntimeOptions { threads: args.threads, ..Default::default() };
     let mut source = DrowModel::load(&model_path, &opts)?;
@@ -233,10 +245,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     // 3. Shards, then the trainer.
     let shards = args.out.join("shards");
-    let export = ExportOptions { cutout: meta.cutout.clone(), negatives_per_frame: Some(args.negatives_per_frame), hard_negative_fraction: 0.0, seed: 0, shard_size: 100_000 };
+    let export = ExportOptions { cutout: meta.cutout.clone(), negatives_per_frame: Some(args.negatives_per_frame), hard_negative_fraction: args.hard_negatives, seed: 0, shard_size: 100_000 };
     let mask_refs: Vec<Option<&BackgroundMask>> = masks.iter().map(Option::as_ref).collect();
     let manifest = export_masked(&sources, &mask_refs, &export, &shards)?;
-    eprintln!("drow adapt: {}: per class {:?} (bg, wc, wa, wp)", shards.display(), manifest.class_counts);
+    eprintln!("drow adapt: {}: per class {:?} (bg, wc, wa, wp), {} of the background from leg-sized blobs", shards.display(), manifest.class_counts, manifest.hard_negatives);
     let mining_wall_s = started.elapsed().as_secs_f64();
     let record = AdaptationRecord {
         mining_model: match &args.reuse_pseudo_labels {
@@ -248,6 +260,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         simulated: sim_dir.display().to_string(),
         params: &params,
         negatives_per_frame: args.negatives_per_frame,
+        hard_negatives: manifest.hard_negatives,
         class_counts: manifest.class_counts,
         mining_wall_s: (mining_wall_s * 10.0).round() / 10.0,
     };
@@ -255,7 +268,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     std::fs::write(&record_path, serde_json::to_string_pretty(&record)? + "\n").with_context(|| format!("writing {}", record_path.display()))?;
     let mut train = Command::new(&python);
     train.arg(&trainer).arg("--shards").arg(&shards).arg("--out").arg(&args.out).arg("--init").arg(&model_path).arg("--adaptation").arg(&record_path);
-    train.args(["--name", &name, "--steps", &args.steps.to_string(), "--batch", &args.batch.to_string(), "--lr", &args.lr.to_string(), "--device", args.device.name()]);
+    train.args(["--name", &name, "--steps", &args.steps.to_string(), "--batch", &args.batch.to_string(), "--lr", &args.lr.to_string(), "--lr-final", &args.lr_final.to_string(), "--device", args.device.name()]);
     if args.threads > 0 {
         train.args(["--threads", &args.threads.to_string()]);
     }
@@ -408,9 +421,11 @@ fn scenery_foreground(model: &mut DrowModel, seq: &Sequence, scenery: &Backgroun
 
 fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f64], record: &AdaptationRecord, args: &Args, wall_s: f64) -> String {
     let mut card = format!(
-        "# {name}\n\n`{source}` adapted to a site by `drow adapt` ({} steps of {} on {}, {:.0} s in all, of which {:.0} s mining).\n\n",
+        "# {name}\n\n`{source}` adapted to a site by `drow adapt` ({} steps of {}, learning rate {} -> {}, on {}, {:.0} s in all, of which {:.0} s mining).\n\n",
         args.steps,
         args.batch,
+        args.lr,
+        args.lr_final,
         args.device.name(),
         wall_s,
         record.mining_wall_s
@@ -433,11 +448,12 @@ fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f6
         );
     }
     card += &format!(
-        "\nHand-labelled sequences: {}. Simulated data mixed in: `{}`. Exported samples per class (bg, wc, wa, wp): {:?}.\n\
+        "\nHand-labelled sequences: {}. Simulated data mixed in: `{}`. Exported samples per class (bg, wc, wa, wp): {:?}, {} of the background from leg-sized blobs.\n\
          Voting: the source model's. The pseudo-labelling parameters are in the model's metadata (`adaptation`).\n",
         if record.labelled.is_empty() { "none".to_string() } else { record.labelled.join(", ") },
         record.simulated,
-        record.class_counts
+        record.class_counts,
+        record.hard_negatives
     );
     card
 }

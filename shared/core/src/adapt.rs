@@ -8,7 +8,9 @@
 //!   (occluded by a nearer return, or no return at all: that frame does not count). Dark or
 //!   glossy furniture flickers between a return and none, and stays scenery. A cell hit in at least
 //!   [`AdaptParams::scenery_share`] of the frames that observed it, and observed in at least
-//!   [`AdaptParams::min_observed_share`] of all frames, is scenery: walls, table legs, posts.
+//!   [`AdaptParams::min_observed_share`] of all frames (or, observed less often, hit in at
+//!   least [`AdaptParams::min_hit_tenths`] of the recording's ten equal parts: a dark wall
+//!   that returns in a few frames only), is scenery: walls, table legs, posts.
 //!   A person who walks through a cell leaves it missed most of the time; one who stands still
 //!   for most of the recording becomes scenery (the price, as with the static-scene test).
 //!   Beams whose return lies on scenery are the frame's background samples; no other beam is
@@ -42,8 +44,10 @@ pub struct AdaptParams {
     pub cell_m: f64,
     /// Share of its observing frames in which a scenery cell is hit.
     pub scenery_share: f64,
-    /// Share of all frames in which a scenery cell must have been observed.
+    /// Share of all frames in which a scenery cell must have been observed ...
     pub min_observed_share: f64,
+    /// ... unless it was hit in at least this many of the recording's tenths (1-10).
+    pub min_hit_tenths: u32,
     /// Shortest recording that can tell scenery, seconds.
     pub min_duration_s: f64,
     /// Without odometry: the least share of returns on scenery of a robot that stood still.
@@ -67,6 +71,7 @@ impl Default for AdaptParams {
             cell_m: 0.1,
             scenery_share: 0.8,
             min_observed_share: 0.2,
+            min_hit_tenths: 8,
             min_duration_s: 10.0,
             min_static_share_without_odometry: 0.7,
             track_min_hits: 10,
@@ -104,6 +109,9 @@ impl AdaptParams {
             if !(0.0..=1.0).contains(&v) {
                 return Err(format!("{name} = {v} (need a share in [0, 1])"));
             }
+        }
+        if !(1..=10).contains(&self.min_hit_tenths) {
+            return Err(format!("min_hit_tenths = {} (need 1 to 10 of the recording's ten parts)", self.min_hit_tenths));
         }
         if self.label_every == 0 {
             return Err("label_every = 0 (need at least 1)".into());
@@ -171,34 +179,40 @@ impl SceneryMap {
     pub fn build(seq: &Sequence, params: &AdaptParams) -> SceneryMap {
         let mut map = SceneryMap { cell_m: params.cell_m, cells: HashSet::new() };
         let frames = Frames::of(seq);
-        // Every cell any return fell in, with the frames it was hit in.
-        let mut hits: HashMap<Cell, u32> = HashMap::new();
+        let n = frames.poses.len();
+        let tenth = |f: usize| 1u16 << (10 * f / n.max(1));
+        // Every cell any return fell in, with the frames it was hit in and the tenths of the
+        // recording those fell in (a bit each).
+        let mut hits: HashMap<Cell, (u32, u16)> = HashMap::new();
         let mut seen = HashSet::new();
-        for f in 0..frames.poses.len() {
+        for f in 0..n {
             seen.clear();
             for p in frames.returns(seq, f) {
                 seen.insert(map.cell_of(&p));
             }
             for c in &seen {
-                *hits.entry(*c).or_default() += 1;
+                let h = hits.entry(*c).or_default();
+                (h.0, h.1) = (h.0 + 1, h.1 | tenth(f));
             }
         }
-        let n = frames.poses.len();
         let least_hits = (params.scenery_share * params.min_observed_share * n as f64).ceil() as u32;
-        for (cell, hit_count) in hits {
-            if hit_count < least_hits.max(1) {
-                continue; // cannot reach either share
+        for (cell, (hit_count, tenths)) in hits {
+            let all_along = tenths.count_ones() >= params.min_hit_tenths;
+            if hit_count < least_hits.max(1) && !all_along {
+                continue; // cannot reach either share, and came and went
             }
             let centre = Point2::new((cell.0 as f64 + 0.5) * map.cell_m, (cell.1 as f64 + 0.5) * map.cell_m);
-            let (mut hit, mut observed) = (0usize, 0usize);
+            let (mut hit, mut observed, mut hit_tenths) = (0usize, 0usize, 0u16);
             for f in 0..n {
                 match frames.look_at(seq, f, &centre, map.cell_m) {
-                    Look::Hit => (hit, observed) = (hit + 1, observed + 1),
+                    Look::Hit => (hit, observed, hit_tenths) = (hit + 1, observed + 1, hit_tenths | tenth(f)),
                     Look::Missed => observed += 1,
                     Look::Unseen => {}
                 }
             }
-            if observed as f64 >= params.min_observed_share * n as f64 && hit as f64 >= params.scenery_share * observed as f64 {
+            let often_seen = observed as f64 >= params.min_observed_share * n as f64;
+            let there_all_along = hit_tenths.count_ones() >= params.min_hit_tenths;
+            if (often_seen || there_all_along) && hit as f64 >= params.scenery_share * observed as f64 {
                 map.cells.insert(cell);
             }
         }
@@ -459,6 +473,28 @@ mod tests {
         }
         let p = pseudo_labels(&seq, &[], &AdaptParams::default()).unwrap();
         assert!(p.scenery[&0][post], "the post's return at beam {post}, seen in a third of the frames");
+    }
+
+    #[test]
+    fn a_dark_wall_that_returns_in_few_frames_is_scenery_and_a_person_who_stood_in_a_doorway_is_not() {
+        let mut seq = recording(200, 0.0, false);
+        // The wall ahead returns in one frame of 25 per beam, staggered over the recording (a
+        // cell, seen by about three beams, in an eighth of the frames); through a doorway on the right nothing returns but a person who stands in
+        // it for 30 frames (15% of the recording, two of its tenths).
+        let (wall, door) = (beam_towards(4.0, 1.0, 0.0), beam_towards(4.0, -1.0, 0.0));
+        for (k, scan) in seq.scans.iter_mut().enumerate() {
+            for i in wall - 4..=wall + 4 {
+                if (7 * k + i) % 25 != 0 {
+                    scan.ranges[i] = crate::sensor::NO_RETURN;
+                }
+            }
+            let standing = (40..70).contains(&k);
+            scan.ranges[door - 2..=door + 2].iter_mut().for_each(|r| *r = if standing { 3.0 } else { crate::sensor::NO_RETURN });
+        }
+        let p = pseudo_labels(&seq, &[], &AdaptParams::default()).unwrap();
+        let lit = (0..200).step_by(2).filter(|&k| seq.scans[k].ranges[wall] < 10.0).collect::<Vec<_>>();
+        assert!(lit.len() >= 3 && lit.iter().all(|k| p.scenery[k][wall]), "the dark wall at beam {wall} in frames {lit:?}");
+        assert!(!p.scenery[&50][door], "the person standing in the doorway at beam {door}");
     }
 
     #[test]
