@@ -162,9 +162,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(file) => TrackerParams::load(file)?,
         None => TrackerParams::default(),
     };
-    if !(0.0..=1.0).contains(&args.hard_negatives) {
-        bail!("--hard-negatives {}: need a share of the background in [0, 1]", args.hard_negatives);
-    }
     let model_path = resolve_model_path(&args.model);
     let opts = RuntimeOptions { threads: args.threads, ..Default::default() };
     let mut source = DrowModel::load(&model_path, &opts)?;
@@ -175,6 +172,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if source.has_memory() {
         bail!("{}: adapting a DR-SPAAM model (its pseudo-labels are single beams, it trains on whole scans) is not built yet", model_path.display());
     }
+    // Checked before the minutes of mining, not only when the shards are written.
+    let export = ExportOptions { cutout: meta.cutout.clone(), negatives_per_frame: Some(args.negatives_per_frame), hard_negative_fraction: args.hard_negatives, seed: 0, shard_size: 100_000 };
+    export.validate().with_context(|| format!("--hard-negatives {}", args.hard_negatives))?;
     let python = args.python.clone().or_else(|| std::env::var_os("DROW_PYTHON").map(PathBuf::from)).unwrap_or_else(|| checkout().join(".venv/bin/python"));
     let trainer = checkout().join("scripts/train/train.py");
     if !python.exists() || !trainer.exists() {
@@ -245,7 +245,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     // 3. Shards, then the trainer.
     let shards = args.out.join("shards");
-    let export = ExportOptions { cutout: meta.cutout.clone(), negatives_per_frame: Some(args.negatives_per_frame), hard_negative_fraction: args.hard_negatives, seed: 0, shard_size: 100_000 };
     let mask_refs: Vec<Option<&BackgroundMask>> = masks.iter().map(Option::as_ref).collect();
     let manifest = export_masked(&sources, &mask_refs, &export, &shards)?;
     eprintln!("drow adapt: {}: per class {:?} (bg, wc, wa, wp), {} of the background from leg-sized blobs", shards.display(), manifest.class_counts, manifest.hard_negatives);

@@ -46,6 +46,17 @@ pub struct ExportOptions {
     pub shard_size: usize,
 }
 
+impl ExportOptions {
+    /// Checks the cutout parameters and the hard-negative share, before any work is done.
+    pub fn validate(&self) -> Result<()> {
+        self.cutout.validate()?;
+        if !(0.0..=1.0).contains(&self.hard_negative_fraction) {
+            return Err(Error::Invalid(format!("hard-negative fraction {} is not in [0, 1]", self.hard_negative_fraction)));
+        }
+        Ok(())
+    }
+}
+
 /// One shard's entry in the manifest.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ShardEntry {
@@ -291,10 +302,7 @@ pub fn export_masked(sequences: &[Sequence], masks: &[Option<&BackgroundMask>], 
     if masks.len() != sequences.len() {
         return Err(Error::Invalid(format!("{} background masks for {} sequences", masks.len(), sequences.len())));
     }
-    opts.cutout.validate()?;
-    if !(0.0..=1.0).contains(&opts.hard_negative_fraction) {
-        return Err(Error::Invalid(format!("hard-negative fraction {} is not in [0, 1]", opts.hard_negative_fraction)));
-    }
+    opts.validate()?;
     let (t, s) = (opts.cutout.time_steps, opts.cutout.samples);
     let per_sample = t * s;
     let mut writer = Writer::new(out_dir, t, s, opts.shard_size)?;
