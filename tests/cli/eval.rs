@@ -112,6 +112,37 @@ fn perfect_and_perturbed_detections_on_leigh_pos1() {
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("region '2,-2,0,8'"));
 }
 
+/// `--unlabelled-movers` on `leigh_pos3`, whose labels name one person while a second walks
+/// away at the far edge of the labelled region (rows 216-230, about 5.3-6.0 m ahead, slightly
+/// right; the positions are where `drow adapt`'s tracker followed them): confident detections
+/// on that person are left out, the same on the wall 1 m ahead still count.
+#[test]
+fn unlabelled_movers_are_left_out_and_the_wall_is_not() {
+    let Some(leigh) = leigh_dir("unlabelled_movers_are_left_out_and_the_wall_is_not") else { return };
+    let prefix = leigh.join("leigh_pos3");
+    let seq = Sequence::load(&prefix, None).unwrap();
+    let walker = [(216, 5.323, -0.1882), (218, 5.418, -0.2032), (220, 5.511, -0.2094), (222, 5.614, -0.2103), (224, 5.660, -0.2177), (226, 5.746, -0.2320), (228, 5.822, -0.2341), (230, 5.955, -0.2243)];
+    let mut dets = detections_from_labels(&seq, |_, x, y| Some((x, y)));
+    for &(frame, r, phi) in &walker {
+        assert!(seq.labels.contains_key(&frame), "row {frame} is labelled");
+        let (x, y) = rphi_to_xy(r, phi);
+        for (x, y) in [(x, y), (-1.0, 0.95)] {
+            dets.push(Detection { sequence: seq.name.clone(), seq: frame, x, y, probs: [0.01, 0.0, 0.0, 0.99], votes: None });
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("dets.jsonl");
+    write(&path, &dets);
+    let data = prefix.to_str().unwrap();
+    let strict = drow_ok(&["eval", "--data", data, "--detections", path.to_str().unwrap()]);
+    let movers = drow_ok(&["eval", "--data", data, "--detections", path.to_str().unwrap(), "--unlabelled-movers"]);
+    assert!(movers.starts_with(&format!("unlabelled movers: left out {} detections farther than 1 m from every label", walker.len())), "{movers}");
+    let auc = |out: &str| -> f64 { row(out, "0.5", "person")[0].parse().unwrap() };
+    assert!(auc(&movers) > auc(&strict) && auc(&movers) < 99.0, "the wall's false positives still count: {movers}\n{strict}");
+    let conflict = drow(&["eval", "--data", data, "--tracks", path.to_str().unwrap(), "--unlabelled-movers"]);
+    assert!(!conflict.status.success(), "--unlabelled-movers scores detections, not tracks");
+}
+
 #[test]
 fn bad_detections_fail_with_one_line() {
     let Some(leigh) = leigh_dir("bad_detections_fail_with_one_line") else { return };

@@ -6,7 +6,8 @@
 use anyhow::Context;
 use drow_core::dataset::{Class, Sequence};
 use drow_core::eval::mot::{labelled_frames, mot_metrics_of_sequences, MotFrame};
-use drow_core::eval::{evaluate, hot_spots_table, Region};
+use drow_core::adapt::AdaptParams;
+use drow_core::eval::{evaluate, hot_spots_table, leave_out_unlabelled_movers, Region};
 use drow_core::sensor::SensorProfile;
 use drow_plot::eval_plot::plot_pr;
 use drow_core::track::TrackRecord;
@@ -33,7 +34,7 @@ pub struct Args {
     /// switches, false positives, misses), IDF1 and HOTA (DetA, AssA, LocA) against the
     /// identities of `drow sim`'s ground truth (`NAME.ids.jsonl`), on the labelled frames;
     /// confirmed tracks only. TrackEval's definitions, similarity max(0, 1 - d / (2 radius)).
-    #[arg(long, conflicts_with_all = ["plot", "curves", "region", "hot_spots"])]
+    #[arg(long, conflicts_with_all = ["plot", "curves", "region", "hot_spots", "unlabelled_movers"])]
     tracks: Option<PathBuf>,
     /// With `--tracks`: write the inputs of the matching as JSON, for an independent
     /// implementation (TrackEval) to recompute the metrics from: per radius and class (and
@@ -65,6 +66,15 @@ pub struct Args {
     /// it are left out.
     #[arg(long, allow_hyphen_values = true)]
     region: Option<String>,
+    /// For recordings that label only some of the people (the Leigh files: only those in one
+    /// region were extracted): leave out, neither true nor false, each detection on a labelled
+    /// frame that is farther than 1 m (or twice the largest --radius) from every label and stands
+    /// on returns whose spots were occupied in at most 3 of the recording's 10 equal parts —
+    /// something that came and went, a person nobody labelled. Detections on walls, furniture
+    /// and whatever else stays (a dark wall too) still count. The evidence is the scans
+    /// (odometry-corrected), not a model.
+    #[arg(long)]
+    unlabelled_movers: bool,
     /// Also list where the false positives at each class's peak-F1 threshold are, counted in
     /// squares of this size (metres): a few full cells are static clutter taken for people.
     /// The table shows the fullest 8 per class; `--json` gets them all.
@@ -96,6 +106,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         let region = Region::parse(text)?;
         let (labels, dets) = region.restrict(&mut sequences, &mut detections);
         println!("region x {:?} y {:?} m: left out {labels} labels and {dets} detections outside it", region.x, region.y);
+    }
+    if a.unlabelled_movers {
+        let margin = a.radius.iter().fold(1.0f64, |m, r| m.max(2.0 * r));
+        let n = leave_out_unlabelled_movers(&sequences, &mut detections, margin, AdaptParams::default().cell_m);
+        println!("unlabelled movers: left out {n} detections farther than {margin} m from every label, on returns whose spots were occupied in at most 3 of the recording's 10 parts");
     }
     let report = evaluate(&sequences, &detections, &a.radius).with_context(|| format!("scoring {}", detections_path.display()))?;
     print!("{}", report.table());

@@ -220,6 +220,34 @@ impl SceneryMap {
     }
 }
 
+/// When a return's spot was occupied over a recording: in how many of its ten equal parts the
+/// beams pointing at that spot (odometry-corrected, as [`SceneryMap::build`] looks at a cell)
+/// hit it. Walls and furniture are there in every part, a dark wall too (it returns in few
+/// frames, but all along); the spot a person walked through, only in the one or two parts they
+/// were there (a person who comes back fills a few more). `drow eval --unlabelled-movers` leaves
+/// out the detections on such spots that no label explains.
+pub struct Presence<'a> {
+    seq: &'a Sequence,
+    frames: Frames,
+    cell_m: f64,
+}
+
+impl<'a> Presence<'a> {
+    /// For `seq`, looking at cells of side `cell_m` around each return.
+    pub fn new(seq: &'a Sequence, cell_m: f64) -> Self {
+        Presence { seq, frames: Frames::of(seq), cell_m }
+    }
+
+    /// In how many tenths of the recording the spot of row `row`'s beam `beam` return is hit;
+    /// `None` when that beam has no return.
+    pub fn hit_tenths(&self, row: usize, beam: usize) -> Option<u32> {
+        let p = self.frames.return_of(self.seq, row, beam)?;
+        let n = self.frames.poses.len();
+        let tenths = (0..n).filter(|&f| matches!(self.frames.look_at(self.seq, f, &p, self.cell_m), Look::Hit)).fold(0u16, |t, f| t | 1 << (10 * f / n));
+        Some(tenths.count_ones())
+    }
+}
+
 /// What a frame's beams say about a point.
 enum Look {
     Hit,
@@ -558,5 +586,40 @@ mod tests {
         let (x, y) = rphi_to_xy(r, phi);
         assert!((x - -0.5).abs() < 1e-9 && (y - 3.0).abs() < 1e-9);
         assert!(!p.labels.contains_key(&11), "every second frame is labelled");
+    }
+
+    #[test]
+    fn the_spot_a_person_walked_through_was_occupied_for_a_while_and_a_post_or_a_wall_all_along() {
+        let seq = recording(150, 0.0, false);
+        let presence = Presence::new(&seq, AdaptParams::default().cell_m);
+        let tenths = |x, y| presence.hit_tenths(100, beam_towards(x, y, 0.0)).expect("a return");
+        let (post, wall, person) = (tenths(2.0, -1.15), tenths(4.0, 1.0), tenths(3.0, 2.0 - 4.0 * 100.0 / 150.0));
+        assert_eq!((post, wall), (10, 10));
+        assert!((1..=2).contains(&person), "person {person}");
+    }
+
+    #[test]
+    fn evaluation_leaves_out_an_unlabelled_passer_by_but_not_the_post_or_a_detection_near_a_label() {
+        use crate::detections::Detection;
+        use crate::eval::leave_out_unlabelled_movers;
+        let mut seq = recording(150, 0.0, false);
+        seq.labels.insert(100, FrameLabels::default());
+        // A dark post: it returns in one frame of three (frame 100 among them), all along.
+        let post_beam = beam_towards(2.0, -1.15, 0.0);
+        for (k, scan) in seq.scans.iter_mut().enumerate().filter(|(k, _)| k % 3 != 1) {
+            scan.ranges[post_beam - 2..=post_beam + 2].iter_mut().filter(|r| **r < 2.5).for_each(|r| *r = crate::sensor::NO_RETURN);
+        }
+        // DROW frame (x right, y forward) of the ROS points: the passer-by at frame 100, the
+        // post, and open floor with no return within reach.
+        let (person, post, floor) = ((0.667, 3.0), (1.15, 2.0), (-1.5, 1.0));
+        let det = |(x, y): (f64, f64), seq: u64| Detection { sequence: "site".into(), seq, x, y, probs: [0.1, 0.0, 0.0, 0.9], votes: None };
+        let all = vec![det(person, 100), det(post, 100), det(floor, 100), det(person, 99)];
+        let mut kept = all.clone();
+        assert_eq!(leave_out_unlabelled_movers(std::slice::from_ref(&seq), &mut kept, 1.0, 0.1), 1);
+        assert_eq!(kept, all[1..].to_vec(), "only the passer-by on the labelled frame 100 goes, not the dark post; frame 99 is not labelled");
+        // A label 0.8 m from the passer-by: the detection might be a second one on that person.
+        seq.labels.get_mut(&100).unwrap().persons.push(xy_to_rphi(person.0, person.1 - 0.8));
+        let mut kept = all.clone();
+        assert_eq!(leave_out_unlabelled_movers(std::slice::from_ref(&seq), &mut kept, 1.0, 0.1), 0);
     }
 }

@@ -21,7 +21,9 @@ pub use curve::{pr_curve, Label, Metrics, PrCurve, Scored};
 use crate::dataset::{Class, Sequence};
 use crate::detections::Detection;
 use crate::error::{Error, Result};
+use crate::adapt::Presence;
 use crate::geometry::rphi_to_xy;
+use crate::sensor::is_no_return;
 use std::collections::HashMap;
 use std::io::Write;
 
@@ -70,6 +72,59 @@ impl Region {
         detections.retain(|d| self.contains(d.x, d.y));
         (labels_out, before - detections.len())
     }
+}
+
+/// Returns within this distance of a detection are the ones it stands on (a person's extent).
+pub const MOVER_REACH_M: f64 = 0.35;
+/// A detection stands on a mover when the spots of its returns were occupied in at most this
+/// many of the recording's ten equal parts (median over those returns, [`Presence`]).
+pub const MOVER_MAX_TENTHS: u32 = 3;
+
+/// Leaves out the detections of people nobody labelled, for recordings that label only some of
+/// the people (the Leigh files: only those in one region were extracted; a [`Region`] is a box
+/// around the labels, which people walking past its edges still cross, and outside it a
+/// correctly detected passer-by would count as a false positive). A detection is left out,
+/// neither true nor false, when it is on a labelled frame, farther than `margin_m` from every
+/// label of the frame (so it could not have been matched, and a second detection beside a
+/// labelled person still counts), and the spots of the returns within [`MOVER_REACH_M`] of it
+/// were occupied in at most [`MOVER_MAX_TENTHS`] of the recording's ten equal parts
+/// ([`Presence`], cells of `cell_m`): something that came and went. A detection on a wall, on
+/// furniture or on anything else that stays (a dark one too: it returns rarely, but all along),
+/// or with no return near it, still counts. Nothing here reads a model: the evidence is the
+/// scans. Returns how many were left out.
+pub fn leave_out_unlabelled_movers(sequences: &[Sequence], detections: &mut Vec<Detection>, margin_m: f64, cell_m: f64) -> usize {
+    let mut left_out = vec![false; detections.len()];
+    for seq in sequences {
+        let presence = Presence::new(seq, cell_m);
+        let angles = seq.sensor.beam_angles();
+        // Neighbouring detections stand on the same returns.
+        let mut tenths: HashMap<(usize, usize), u32> = HashMap::new();
+        for (k, d) in detections.iter().enumerate().filter(|(_, d)| d.sequence == seq.name) {
+            let (Some(labels), Some(row)) = (seq.labels.get(&d.seq), seq.row_of_seq(d.seq)) else { continue };
+            let labelled_near = labels.iter().any(|(_, (r, phi))| {
+                let (x, y) = rphi_to_xy(r, phi);
+                (x - d.x).hypot(y - d.y) <= margin_m
+            });
+            if labelled_near {
+                continue;
+            }
+            let mut under: Vec<u32> = (seq.scans[row].ranges.iter().zip(&angles).enumerate())
+                .filter(|(_, (r, phi))| {
+                    let (x, y) = rphi_to_xy(**r as f64, **phi);
+                    !is_no_return(**r) && (x - d.x).hypot(y - d.y) <= MOVER_REACH_M
+                })
+                .map(|(i, _)| *tenths.entry((row, i)).or_insert_with(|| presence.hit_tenths(row, i).unwrap_or(10)))
+                .collect();
+            if under.is_empty() {
+                continue;
+            }
+            under.sort_unstable();
+            left_out[k] = under[under.len() / 2] <= MOVER_MAX_TENTHS;
+        }
+    }
+    let mut flags = left_out.iter();
+    detections.retain(|_| !flags.next().copied().unwrap_or(false));
+    left_out.iter().filter(|&&f| f).count()
 }
 
 /// What a curve is computed for: one class, or all classes jointly.
