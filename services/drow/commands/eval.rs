@@ -7,7 +7,7 @@ use anyhow::Context;
 use drow_core::dataset::{Class, Sequence};
 use drow_core::eval::mot::{labelled_frames, mot_metrics_of_sequences, MotFrame};
 use drow_core::adapt::AdaptParams;
-use drow_core::eval::{evaluate, hot_spots_table, leave_out_unlabelled_movers, Region};
+use drow_core::eval::{evaluate, hot_spots_table, leave_out_unlabelled_movers, Region, MOVER_MAX_TENTHS};
 use drow_core::sensor::SensorProfile;
 use drow_plot::eval_plot::plot_pr;
 use drow_core::track::TrackRecord;
@@ -110,7 +110,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.unlabelled_movers {
         let margin = a.radius.iter().fold(1.0f64, |m, r| m.max(2.0 * r));
         let n = leave_out_unlabelled_movers(&sequences, &mut detections, margin, AdaptParams::default().cell_m);
-        println!("unlabelled movers: left out {n} detections farther than {margin} m from every label, on returns whose spots were occupied in at most 3 of the recording's 10 parts");
+        println!("unlabelled movers: left out {n} detections farther than {margin} m from every label, on returns whose spots were occupied in at most {MOVER_MAX_TENTHS} of the recording's 10 parts");
     }
     let report = evaluate(&sequences, &detections, &a.radius).with_context(|| format!("scoring {}", detections_path.display()))?;
     print!("{}", report.table());
