@@ -15,7 +15,9 @@
 #   --runs DIR   work directory (default runs/); data in DIR/sim (per-profile test data in
 #                DIR/sim-profiles), shards in DIR/shards-*,
 #                models in DIR/MODEL/, evaluations in DIR/MODEL/eval[-int8]/
-#   --models L   comma list among drow3-t1, drow3-lf-t5, drow3-ef-t5 (default: drow3-t1,drow3-lf-t5)
+#   --models L   comma list among drow3-t1, drow3-lf-t5, drow3-ef-t5 (default: drow3-t1,drow3-lf-t5);
+#                each may end in -wNN (width NN/100, train.py --width) and then -kd (distilled from
+#                models/BASE.onnx, train.py --teacher): drow3-lf-t5-w25-kd
 #   --install    copy the results into models/ (the lead commits them)
 #   --skip-sim   reuse DIR/sim, DIR/sim-profiles and the shards if they exist
 #
@@ -83,9 +85,13 @@ fi
 "$drow" sim --stats "$sim/care/train" >&2
 
 # 2. Shards: T and cutout flags per model.
+base_of() { # NAME -> the architecture without its -wNN width and -kd distillation suffixes
+  local name="${1%-kd}"
+  echo "${name%-w[0-9][0-9]}"
+}
 shards_for() { # NAME -> shard dir, exporting it first if missing
   local t=1 flags=()
-  case "$1" in
+  case "$(base_of "$1")" in
     drow3-t1) ;;
     drow3-lf-t5|drow3-ef-t5) t=5; flags=(--time-steps 5 --odometry rotation) ;;
     *) echo "train_all.sh: unknown model '$1' (drow3-t1, drow3-lf-t5, drow3-ef-t5)" >&2; exit 2 ;;
@@ -116,6 +122,8 @@ for name in "${names[@]}"; do
   if [ "$fusion" != none ] && [ "$gpu" = 0 ]; then
     model_steps="${T5_STEPS:-5000}"; extra=(--lr-final 1e-5 --val-max 30000)
   fi
+  if [[ "${name%-kd}" =~ -w([0-9][0-9])$ ]]; then extra+=(--width "0.${BASH_REMATCH[1]}"); fi
+  if [[ "$name" == *-kd ]]; then extra+=(--teacher "models/$(base_of "$name").onnx"); fi
   say "training $name ($fusion fusion, $model_steps steps on $device)"
   "$py" scripts/train/train.py --shards "$shards" --out "$dir" --name "$name" --fusion "$fusion" \
     --steps "$model_steps" --device "$device" --precision "$precision" --seed 0 "${extra[@]}"

@@ -11,6 +11,10 @@ NAME[-int8].parity-{input,probs,votes}.npy, and NAME.report.json.
 DR-SPAAM (Jia et al., IROS 2020) trains on whole-scan shards (`drow dataset export --time-steps 1
 --scan-history 5`), fp32 only for now:
     .venv/bin/python scripts/train/train.py --shards runs/scans-t5 --out runs/dr-spaam --fg-fraction 0.5
+
+Distillation: a narrower network learns from a trained one as well as from the labels:
+    .venv/bin/python scripts/train/train.py --shards runs/shards-t5 --out runs/lf-w25-kd --width 0.25 \\
+        --teacher models/drow3-lf-t5.onnx
 """
 
 import os
@@ -62,6 +66,13 @@ def parse_args(argv=None) -> TrainOptions:
     parser.add_argument("--init", help="fine-tune from this model: an fp32 .onnx (or its .pt beside it) or a .pt "
                                        "checkpoint; keeps its fusion and voting, freezes BatchNorm (drow adapt)")
     parser.add_argument("--adaptation", help="JSON object stored as the metadata's 'adaptation' (with --init)")
+    parser.add_argument("--teacher", help="distil this model into the one trained: an fp32 .onnx (or its .pt beside it) "
+                                          "or a .pt checkpoint of the same cutouts, any fusion and width; its class "
+                                          "distribution and votes on each batch are targets beside the labels")
+    parser.add_argument("--distill-weight", type=float, default=DEFAULTS.distill_weight,
+                        help="weight of the teacher's terms in the loss, beside the labels' (default: %(default)s)")
+    parser.add_argument("--distill-temperature", type=float, default=DEFAULTS.distill_temperature,
+                        help="softmax temperature of the class term (default: %(default)s)")
     cli.add_data_args(parser, DEFAULTS.calibration)
     parser.add_argument("--smoke", action="store_true",
                         help="a few steps on a few hundred cutouts, full export: checks the pipeline in seconds")

@@ -168,6 +168,39 @@ def test_a_narrow_network_trains_exports_and_loads_back(tmp_path):
     np.testing.assert_allclose(votes.numpy(), parity["votes"], atol=TOLERANCE)
 
 
+def test_a_narrow_network_distils_a_trained_one(tmp_path):
+    """`--teacher`: the teacher's terms are in the loss and the history, its name in the
+    student's metadata; a teacher of other cutouts or an int8 one is refused, naming it."""
+    shards = write_fake_shards(str(tmp_path / "shards"), 3, ((600, "train", "sick-s300"), (200, "val", "sick-s300")))
+    teacher_dir = str(tmp_path / "teacher")
+    done = _script("train.py", "--shards", shards, "--out", teacher_dir, "--fusion", "late", "--smoke", "--no-int8")
+    assert done.returncode == 0, done.stdout + done.stderr
+    teacher = os.path.join(teacher_dir, "drow3-lf-t3.onnx")
+    student_dir = str(tmp_path / "student")
+    done = _script("train.py", "--shards", shards, "--out", student_dir, "--fusion", "late", "--width", "0.25",
+                   "--smoke", "--no-int8", "--teacher", teacher, "--distill-temperature", "3")
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "distilling drow3-lf-t3 (1,518,918 parameters): weight 1, temperature 3" in done.stdout
+    meta = read_metadata(os.path.join(student_dir, "drow3-lf-t3-w25.onnx"))
+    assert meta["width"] == 0.25
+    assert meta["training"]["distillation"] == {"teacher": "drow3-lf-t3", "teacher_file": "drow3-lf-t3.onnx",
+                                                "weight": 1.0, "temperature": 3.0}
+    with open(os.path.join(student_dir, "drow3-lf-t3-w25.report.json")) as handle:
+        history = json.load(handle)["history"]
+    # A fresh student disagrees with the teacher: both terms are there and positive.
+    assert history and all(entry["distill_classes"] > 0 and entry["distill_votes_m"] > 0 for entry in history)
+
+    other = write_fake_shards(str(tmp_path / "t2"), 2, ((50, "train", "sick-s300"),))
+    done = _script("train.py", "--shards", other, "--out", str(tmp_path / "x"), "--smoke", "--teacher", teacher)
+    assert done.returncode == 2 and done.stderr.startswith("train: error: --teacher "), done.stderr
+    assert teacher in done.stderr and "cutouts" in done.stderr
+    int8 = os.path.join(REPO, "models", "drow3-lf-t5-int8.onnx")
+    done = _script("train.py", "--shards", other, "--out", str(tmp_path / "x"), "--smoke", "--teacher", int8)
+    assert done.returncode == 2 and done.stderr.startswith(f"train: error: --teacher: {int8}: a int8-qdq model"), done.stderr
+    done = _script("train.py", "--shards", other, "--out", str(tmp_path / "x"), "--smoke", "--distill-weight", "2")
+    assert done.returncode == 2 and "need --teacher" in done.stderr, done.stderr
+
+
 def test_a_width_in_the_metadata_must_be_a_positive_number():
     from drow_train import DrowTrainError
     from drow_train.metadata import validate_metadata

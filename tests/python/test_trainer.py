@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from drow_train.evaluate import score
-from drow_train.trainer import bf16_cpu_warning, drow_loss, learning_rate, sample_rows
+from drow_train.trainer import bf16_cpu_warning, distill_loss, drow_loss, learning_rate, sample_rows
 
 
 def test_learning_rate_decays_exponentially_from_1e3_to_1e6():
@@ -30,6 +30,29 @@ def test_loss_is_cross_entropy_plus_euclidean_vote_error_on_foreground():
     assert float(total) == pytest.approx(float(cross_entropy + vote))
     _, _, no_foreground = drow_loss(logits[:1], votes[:1], classes[:1], targets[:1])
     assert float(no_foreground) == 0.0
+
+
+def test_distillation_loss_is_zero_where_the_student_answers_as_the_teacher():
+    logits = torch.tensor([[2.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 3.0]])
+    votes = torch.tensor([[0.1, 0.2], [0.3, -0.4]])
+    classes, vote = distill_loss(logits, votes, logits, votes, 2.0)
+    assert float(classes) == pytest.approx(0.0, abs=1e-6)
+    assert float(vote) == pytest.approx(0.0, abs=1e-5)
+
+
+def test_distillation_loss_is_the_softened_kl_and_the_foreground_weighted_vote_distance():
+    student = torch.tensor([[2.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 3.0]])
+    teacher = torch.tensor([[0.0, 1.0, 0.0, 0.0], [4.0, 0.0, 0.0, 1.0]])
+    votes = torch.zeros(2, 2)
+    teacher_votes = torch.tensor([[0.0, 0.0], [0.3, 0.4]])
+    temperature = 3.0
+    classes, vote = distill_loss(student, votes, teacher, teacher_votes, temperature)
+    p_t = torch.softmax(teacher / temperature, dim=1)
+    p_s = torch.softmax(student / temperature, dim=1)
+    kl = (p_t * (p_t.log() - p_s.log())).sum(dim=1).mean() * temperature ** 2
+    assert float(classes) == pytest.approx(float(kl), rel=1e-5)
+    weights = 1.0 - torch.softmax(teacher, dim=1)[:, 0]  # the teacher's foreground probability
+    assert float(vote) == pytest.approx(float(0.5 * weights[1] / max(float(weights.sum()), 1.0)), rel=1e-4)
 
 
 def test_sampling_draws_the_asked_foreground_fraction():

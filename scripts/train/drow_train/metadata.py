@@ -39,6 +39,8 @@ def _load_voting_defaults() -> dict:
 
 VOTING_DEFAULTS = _load_voting_defaults()
 TRAINING_FIELDS = ("steps", "batch_size", "wall_s", "device", "seed", "precision")
+# Present only where they apply: `distillation` (`train.py --teacher`).
+TRAINING_OPTIONAL = ("distillation",)
 # The channel multiplier a model may have (`Drow3(width=...)`, metadata `width`): (0, MAX_WIDTH].
 MAX_WIDTH = 4.0
 
@@ -137,7 +139,7 @@ def build_metadata(
         "voting": dict(voting),
         "quantization": quantization,
         "trained_on": {"shards": list(trained_on["shards"]), "class_counts": list(trained_on["class_counts"])},
-        "training": {key: training[key] for key in TRAINING_FIELDS},
+        "training": {key: training[key] for key in TRAINING_FIELDS + TRAINING_OPTIONAL if key in training},
         "metrics": metrics,
     }
     if memory is not None:

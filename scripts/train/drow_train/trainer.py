@@ -65,6 +65,9 @@ class TrainOptions:
     smoke: bool = False
     init: str | None = None
     adaptation: str | None = None
+    teacher: str | None = None
+    distill_weight: float = 1.0
+    distill_temperature: float = 2.0
 
 
 def available_cores() -> int:
@@ -92,6 +95,21 @@ def drow_loss(logits, votes, classes, offsets):
     distance = torch.sqrt(((votes - offsets) ** 2).sum(dim=1) + 1e-12)
     vote_error = (distance * foreground).sum() / foreground.sum().clamp(min=1.0)
     return cross_entropy + vote_error, cross_entropy, vote_error
+
+
+def distill_loss(logits, votes, teacher_logits, teacher_votes, temperature: float):
+    """(class term, vote term) of distillation from a teacher (Hinton et al., "Distilling the
+    Knowledge in a Neural Network", 2015): the KL divergence of the student's class distribution
+    from the teacher's, both softened by `temperature` and scaled by its square (so the term's
+    gradients keep their size whatever the temperature), and the mean Euclidean distance of the
+    student's votes to the teacher's, weighted by the teacher's foreground probability (a vote
+    of a beam the teacher calls background means nothing)."""
+    student = F.log_softmax(logits / temperature, dim=1)
+    teacher = F.log_softmax(teacher_logits / temperature, dim=1)
+    classes = F.kl_div(student, teacher, log_target=True, reduction="batchmean") * temperature ** 2
+    weight = 1.0 - torch.softmax(teacher_logits, dim=1)[:, 0]
+    distance = torch.sqrt(((votes - teacher_votes) ** 2).sum(dim=1) + 1e-12)
+    return classes, (distance * weight).sum() / weight.sum().clamp(min=1.0)
 
 
 def learning_rate(step: int, steps: int, start: float, final: float) -> float:
@@ -202,6 +220,7 @@ def train(options: TrainOptions) -> dict:
     if options.adaptation and not options.init:
         raise DrowTrainError("--adaptation records a fine-tuning: it needs --init")
     adaptation = _read_adaptation(options.adaptation)
+    teacher, distillation = _load_teacher(options, train_set, scans, device)
 
     if scans:
         network = spaam.DrSpaam(time_steps, options.dropout, options.width, train_set.samples)
@@ -214,7 +233,10 @@ def train(options: TrainOptions) -> dict:
           f"{steps} steps of {batch} on {device} ({threads} threads, {options.precision})", flush=True)
 
     draw = (scan_batches if scans else cutout_batches)(pool, options, batch, rng, network)
-    history, train_wall = _train_loop(network, draw, options, steps, device)
+    if teacher is not None:
+        print(f"[train] distilling {distillation['teacher']} ({sum(p.numel() for p in teacher.parameters()):,} parameters): "
+              f"weight {options.distill_weight:g}, temperature {options.distill_temperature:g}", flush=True)
+    history, train_wall = _train_loop(network, draw, options, steps, device, teacher)
 
     val_result = evaluate.evaluate(evaluate.torch_predictor(network, device), val_shards)
     print(f"[val] {evaluate.summary(val_result)}", flush=True)
@@ -224,6 +246,8 @@ def train(options: TrainOptions) -> dict:
 
     training = {"steps": steps, "batch_size": batch, "wall_s": round(train_wall, 1), "device": device,
                 "seed": options.seed, "precision": options.precision}
+    if distillation:
+        training["distillation"] = distillation
     metrics = {"val": val_result["all"], "val_per_profile": val_result["per_profile"], "val_source": val_source}
     meta = build_metadata(name, fusion, train_set.cutout, voting,
                           {"shards": train_set.sources, "class_counts": pool.class_counts()}, training, metrics,
@@ -266,6 +290,34 @@ def _read_adaptation(path: str | None) -> dict:
     if path is None:
         return {}
     return read_json_object(path, "adaptation record", "the adaptation record must be a JSON object")
+
+
+def _load_teacher(options: TrainOptions, train_set, scans: bool, device: str):
+    """The frozen teacher network of `--teacher` and its record for the metadata, or (None, None)."""
+    if options.teacher is None:
+        if options.distill_weight != TrainOptions.distill_weight or \
+                options.distill_temperature != TrainOptions.distill_temperature:
+            raise DrowTrainError("--distill-weight and --distill-temperature need --teacher")
+        return None, None
+    if not (options.distill_weight > 0 and np.isfinite(options.distill_weight)):
+        raise DrowTrainError(f"--distill-weight must be a positive number, got {options.distill_weight}")
+    if not (options.distill_temperature > 0 and np.isfinite(options.distill_temperature)):
+        raise DrowTrainError(f"--distill-temperature must be a positive number, got {options.distill_temperature}")
+    if scans:
+        raise DrowTrainError("--teacher: distilling into a DR-SPAAM model is not built yet (whole-scan shards)")
+    try:
+        teacher, meta = load_source(options.teacher, dropout=0.0)
+    except DrowTrainError as err:  # name the flag, and the file where the reason does not
+        where = "--teacher" if options.teacher in str(err) else f"--teacher {options.teacher}"
+        raise DrowTrainError(f"{where}: {err}") from None
+    if not same_cutout(train_set.cutout, meta["cutout"]):
+        raise DrowTrainError(f"--teacher {options.teacher}: its cutouts {meta['cutout']} differ from the "
+                             f"shards' {train_set.cutout}; the teacher must see the student's inputs")
+    for parameter in teacher.parameters():
+        parameter.requires_grad_(False)
+    record = {"teacher": meta["name"], "teacher_file": os.path.basename(options.teacher),
+              "weight": options.distill_weight, "temperature": options.distill_temperature}
+    return teacher.to(device).eval(), record
 
 
 def cutout_batches(pool: Pool, options: TrainOptions, batch: int, rng: np.random.Generator, network):
@@ -350,8 +402,9 @@ def scan_batches(pool: ScanPool, options: TrainOptions, batch: int, rng: np.rand
     return draw
 
 
-def _train_loop(network, draw, options: TrainOptions, steps: int, device: str):
-    """`steps` optimiser steps on the batches `draw()` returns (network inputs, classes, offsets)."""
+def _train_loop(network, draw, options: TrainOptions, steps: int, device: str, teacher=None):
+    """`steps` optimiser steps on the batches `draw()` returns (network inputs, classes, offsets);
+    with a `teacher`, its outputs on the same augmented batch are targets as well (`distill_loss`)."""
     optimiser = torch.optim.Adam(network.parameters(), lr=options.lr)
     log_every = max(1, min(options.log_every, steps))
     history, window = [], []
@@ -369,25 +422,39 @@ def _train_loop(network, draw, options: TrainOptions, steps: int, device: str):
             group["lr"] = learning_rate(step, steps, options.lr, options.lr_final)
         inputs, classes, offsets = draw()
         classes = torch.from_numpy(classes).to(device)
+        inputs = tuple(tensor.to(device) for tensor in inputs)
         with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=bf16):
-            logits, votes = network(*(tensor.to(device) for tensor in inputs))
+            logits, votes = network(*inputs)
+            if teacher is not None:
+                with torch.no_grad():
+                    teacher_logits, teacher_votes = teacher(*inputs)
         loss, cross_entropy, vote_error = drow_loss(logits.float(), votes.float(), classes, offsets.to(device))
+        terms = [loss.detach(), cross_entropy.detach(), vote_error.detach()]
+        if teacher is not None:
+            distill_classes, distill_votes = distill_loss(logits.float(), votes.float(), teacher_logits.float(),
+                                                          teacher_votes.float(), options.distill_temperature)
+            loss = loss + options.distill_weight * (distill_classes + distill_votes)
+            terms = [loss.detach(), *terms[1:], distill_classes.detach(), distill_votes.detach()]
         if not torch.isfinite(loss):
             raise DrowTrainError(f"step {step}: loss is {loss.item()} (learning rate {options.lr} too high?)")
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         optimiser.step()
         accuracy = (logits.argmax(dim=1) == classes).float().mean()
-        window.append(torch.stack([loss.detach(), cross_entropy.detach(), vote_error.detach(), accuracy]))
+        window.append(torch.stack([*terms, accuracy]))
         if (step + 1) % log_every == 0 or step + 1 == steps:
             means = torch.stack(window).mean(dim=0).tolist()
             now = time.time()
             entry = {"step": step + 1, "loss": means[0], "cross_entropy": means[1], "vote_error_m": means[2],
-                     "accuracy": means[3], "lr": optimiser.param_groups[0]["lr"],
+                     "accuracy": means[-1], "lr": optimiser.param_groups[0]["lr"],
                      "s_per_step": (now - last_log) / len(window)}
+            teacher_terms = ""
+            if teacher is not None:
+                entry["distill_classes"], entry["distill_votes_m"] = means[3], means[4]
+                teacher_terms = f" + teacher: classes {means[3]:.4f}, votes {means[4]:.4f} m"
             history.append(entry)
             print(f"[train] step {entry['step']}/{steps} loss {entry['loss']:.4f} (ce {entry['cross_entropy']:.4f} "
-                  f"+ vote {entry['vote_error_m']:.4f} m) acc {100 * entry['accuracy']:.1f}% "
+                  f"+ vote {entry['vote_error_m']:.4f} m{teacher_terms}) acc {100 * entry['accuracy']:.1f}% "
                   f"lr {entry['lr']:.2e} {entry['s_per_step']:.2f} s/step", flush=True)
             window, last_log = [], now
     network.to(memory_format=torch.contiguous_format)
