@@ -51,6 +51,18 @@ fn adapting_to_a_new_world_lowers_the_score_of_its_scenery() {
     assert_eq!(record["recordings"][0]["person_labels"], mined["person_labels"]);
     // Half the drawn background came from leg-sized blobs (the office's chair and table legs).
     assert!(record["hard_negatives"].as_u64().unwrap() > 0, "{record}");
+    // Hand labels alone (`--labelled`, the recording's own labels read): no pseudo-labels, and
+    // the card says so instead of an empty table of recordings.
+    let hand = dir.path().join("hand");
+    drow_ok(&[
+        "adapt", "--model", "drow3-t1", "--labelled", &s(&site), "--sim", &s(&out.join("sim")), "--out", &s(&hand),
+        "--steps", "2", "--batch", "32", "--threads", "2", "--python", &py, "--name", "hand",
+    ]);
+    let record = load(&hand.join("hand.onnx")).unwrap().meta().adaptation.clone().unwrap();
+    assert!(record["recordings"].as_array().unwrap().is_empty(), "{record}");
+    assert!(record["labelled"][0].as_str().unwrap().contains("office_s77_000_sick-s300"), "{record}");
+    let card = std::fs::read_to_string(hand.join("hand.card.md")).unwrap();
+    assert!(card.contains("No unlabelled recordings") && !card.contains("| recording |") && !card.contains("mining"), "{card}");
     // The recording is untouched (its labels were never read, nothing was written beside it).
     let mut files: Vec<String> = std::fs::read_dir(&site).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     files.sort();

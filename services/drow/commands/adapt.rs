@@ -419,17 +419,21 @@ fn scenery_foreground(model: &mut DrowModel, seq: &Sequence, scenery: &Backgroun
 }
 
 fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f64], record: &AdaptationRecord, args: &Args, wall_s: f64) -> String {
+    let mining = if reports.is_empty() { String::new() } else { format!(", of which {:.0} s mining", record.mining_wall_s) };
     let mut card = format!(
-        "# {name}\n\n`{source}` adapted to a site by `drow adapt` ({} steps of {}, learning rate {} -> {}, on {}, {:.0} s in all, of which {:.0} s mining).\n\n",
+        "# {name}\n\n`{source}` adapted to a site by `drow adapt` ({} steps of {}, learning rate {} -> {}, on {}, {:.0} s in all{mining}).\n\n",
         args.steps,
         args.batch,
         args.lr,
         args.lr_final,
         args.device.name(),
         wall_s,
-        record.mining_wall_s
     );
-    card += "| recording | s | odometry | labelled frames | scenery beams | scenery share | movers / tracks | person labels | foreground on scenery before -> after |\n|---|---|---|---|---|---|---|---|---|\n";
+    if reports.is_empty() {
+        card += "No unlabelled recordings, so no pseudo-labels: hand labels and simulated data only.\n";
+    } else {
+        card += "| recording | s | odometry | labelled frames | scenery beams | scenery share | movers / tracks | person labels | foreground on scenery before -> after |\n|---|---|---|---|---|---|---|---|---|\n";
+    }
     for (r, a) in reports.iter().zip(after) {
         let c = &r.counts;
         card += &format!(
@@ -448,11 +452,12 @@ fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f6
     }
     card += &format!(
         "\nHand-labelled sequences: {}. Simulated data mixed in: `{}`. Exported samples per class (bg, wc, wa, wp): {:?}, {} of the background from leg-sized blobs.\n\
-         Voting: the source model's. The pseudo-labelling parameters are in the model's metadata (`adaptation`).\n",
+         Voting: the source model's.{}\n",
         if record.labelled.is_empty() { "none".to_string() } else { record.labelled.join(", ") },
         record.simulated,
         record.class_counts,
-        record.hard_negatives
+        record.hard_negatives,
+        if reports.is_empty() { "" } else { " The pseudo-labelling parameters are in the model's metadata (`adaptation`)." }
     );
     card
 }
