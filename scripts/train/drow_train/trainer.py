@@ -429,19 +429,19 @@ def _train_loop(network, draw, options: TrainOptions, steps: int, device: str, t
                 with torch.no_grad():
                     teacher_logits, teacher_votes = teacher(*inputs)
         loss, cross_entropy, vote_error = drow_loss(logits.float(), votes.float(), classes, offsets.to(device))
-        terms = [loss.detach(), cross_entropy.detach(), vote_error.detach()]
+        distill_terms = []
         if teacher is not None:
             distill_classes, distill_votes = distill_loss(logits.float(), votes.float(), teacher_logits.float(),
                                                           teacher_votes.float(), options.distill_temperature)
             loss = loss + options.distill_weight * (distill_classes + distill_votes)
-            terms = [loss.detach(), *terms[1:], distill_classes.detach(), distill_votes.detach()]
+            distill_terms = [distill_classes.detach(), distill_votes.detach()]
         if not torch.isfinite(loss):
             raise DrowTrainError(f"step {step}: loss is {loss.item()} (learning rate {options.lr} too high?)")
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         optimiser.step()
         accuracy = (logits.argmax(dim=1) == classes).float().mean()
-        window.append(torch.stack([*terms, accuracy]))
+        window.append(torch.stack([loss.detach(), cross_entropy.detach(), vote_error.detach(), *distill_terms, accuracy]))
         if (step + 1) % log_every == 0 or step + 1 == steps:
             means = torch.stack(window).mean(dim=0).tolist()
             now = time.time()

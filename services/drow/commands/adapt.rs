@@ -419,7 +419,9 @@ fn scenery_foreground(model: &mut DrowModel, seq: &Sequence, scenery: &Backgroun
 }
 
 fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f64], record: &AdaptationRecord, args: &Args, wall_s: f64) -> String {
-    let mining = if reports.is_empty() { String::new() } else { format!(", of which {:.0} s mining", record.mining_wall_s) };
+    // A run on hand labels alone mined nothing: no mining time, table or pseudo-labelling parameters.
+    let mined = !reports.is_empty();
+    let mining = if mined { format!(", of which {:.0} s mining", record.mining_wall_s) } else { String::new() };
     let mut card = format!(
         "# {name}\n\n`{source}` adapted to a site by `drow adapt` ({} steps of {}, learning rate {} -> {}, on {}, {:.0} s in all{mining}).\n\n",
         args.steps,
@@ -429,10 +431,10 @@ fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f6
         args.device.name(),
         wall_s,
     );
-    if reports.is_empty() {
-        card += "No unlabelled recordings, so no pseudo-labels: hand labels and simulated data only.\n";
-    } else {
+    if mined {
         card += "| recording | s | odometry | labelled frames | scenery beams | scenery share | movers / tracks | person labels | foreground on scenery before -> after |\n|---|---|---|---|---|---|---|---|---|\n";
+    } else {
+        card += "No unlabelled recordings, so no pseudo-labels: hand labels and simulated data only.\n";
     }
     for (r, a) in reports.iter().zip(after) {
         let c = &r.counts;
@@ -457,7 +459,7 @@ fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f6
         record.simulated,
         record.class_counts,
         record.hard_negatives,
-        if reports.is_empty() { "" } else { " The pseudo-labelling parameters are in the model's metadata (`adaptation`)." }
+        if mined { " The pseudo-labelling parameters are in the model's metadata (`adaptation`)." } else { "" }
     );
     card
 }
