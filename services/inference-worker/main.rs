@@ -63,14 +63,14 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
     let mut input = node.input::<Cutouts>()?;
     let mut output = node.output::<Predictions>(768 * 6)?;
     tracing::info!(
-        "{} -> {} ({} mode), model {} (T={}, {:?} fusion, beam gate {}) on {:?}, {} thread(s), replica {} of {}",
+        "{} -> {} ({} mode), model {} (T={}, {:?} fusion, {}) on {:?}, {} thread(s), replica {} of {}",
         input.name(),
         output.name(),
         args.stage.mode,
         path.display(),
         model.meta().cutout.time_steps,
         model.meta().fusion,
-        model.gate().map_or_else(|| "off".to_string(), |g| format!("{} m", g.min_step_m)),
+        GateArgs::describe(&model),
         args.device,
         args.threads,
         shard.replica,
@@ -80,9 +80,16 @@ fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
         let _node = node;
         let summary = stage::run(&mut input, &mut output, &mut model, shard, args.stage.mode)?;
         drow_ipc::logging::print_line(&summary.to_string());
-        if model.gate().is_some() {
+        if model.gate().is_some() || model.screen().is_some() {
             let c = model.gate_count();
-            drow_ipc::logging::print_line(&format!("inference-worker: beam gate: the network evaluated {} of {} beams ({:.1}%)", c.evaluated, c.beams, 100.0 * c.share()));
+            drow_ipc::logging::print_line(&format!(
+                "inference-worker: {}: the network evaluated {} of {} beams ({:.1}%), the screen {}",
+                GateArgs::describe(&model),
+                c.evaluated,
+                c.beams,
+                100.0 * c.share(),
+                c.screened
+            ));
         }
         Ok(())
     })

@@ -38,6 +38,18 @@ pub fn drow_err(args: &[&str]) -> String {
     lines[0].to_string()
 }
 
+/// `drow detect --model MODEL --data DATA --out - --threads 1 EXTRA...`, asserting success;
+/// returns its stderr (where it says how many beams the network evaluated).
+pub fn detect_stderr(model: &Path, data: &str, extra: &[&str]) -> String {
+    let out = Command::new(bin("drow"))
+        .args(["detect", "--model", model.to_str().unwrap(), "--data", data, "--out", "-", "--threads", "1"])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 /// Loads a model with one ONNX Runtime thread (the machine is shared).
 pub fn load(path: &Path) -> drow_core::Result<DrowModel> {
     DrowModel::load(path, &RuntimeOptions { threads: 1, ..Default::default() })

@@ -4,7 +4,7 @@
 
 use drow_core::gate::{BeamGate, GATED_PROBS};
 use drow_io::npy;
-use super::common::{drow_ok, load, repo, smoke};
+use super::common::{detect_stderr, drow_ok, load, repo, smoke};
 
 /// Ungated and gated runs of `model` on its parity input (real cutouts of every kind of beam).
 fn compare(name: &str, gate: &BeamGate) -> (usize, usize) {
@@ -72,14 +72,7 @@ fn tune_gate_writes_a_gate_that_detect_uses() {
     let tuning = &model.meta().metrics["gate_tuning"];
     let share = tuning["evaluated_share"].as_f64().unwrap();
     assert!(share > 0.0 && share < 1.0, "{tuning}");
-    let detect = |gate: &str| {
-        let out = std::process::Command::new(super::common::bin("drow"))
-            .args(["detect", "--model", &p(&gated), "--data", &test, "--out", "-", "--threads", "1", "--gate", gate])
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        String::from_utf8_lossy(&out.stderr).into_owned()
-    };
+    let detect = |gate: &str| detect_stderr(&gated, &test, &["--gate", gate]);
     let own = detect("model");
     assert!(!own.contains("evaluated 100.0% of the beams"), "the model's own gate: {own}");
     assert!(detect("off").contains("evaluated 100.0% of the beams"));

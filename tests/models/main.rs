@@ -12,5 +12,6 @@ mod demo;
 mod errors;
 mod gate;
 mod parity;
+mod screen;
 mod smoke;
 mod spaam;

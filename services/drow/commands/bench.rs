@@ -64,6 +64,9 @@ struct Row {
     beams_evaluated: f64,
     /// The beam gate in use (`None`: every beam evaluated).
     gate: Option<drow_core::gate::BeamGate>,
+    /// The screening network in use and its threshold, and the mean beams per scan it ran on.
+    screen: Option<drow_core::gate::ScreenSpec>,
+    beams_screened: f64,
 }
 
 /// The machine, as the speed table names it.
@@ -108,6 +111,7 @@ fn measure(path: &std::path::Path, threads: usize, device: Device, gate: &GateAr
     let mut model = DrowModel::load(path, &RuntimeOptions { threads, device, ..Default::default() })?;
     gate.apply(&mut model)?;
     let gate = model.gate().cloned();
+    let screen = model.screen().map(|(path, spec)| drow_core::gate::ScreenSpec { model: path.display().to_string(), ..spec.clone() });
     let meta = model.meta().clone();
     let mut detector = Detector::new(model, None)?;
     let mut builder = detector.builder_for(seq)?;
@@ -129,7 +133,8 @@ fn measure(path: &std::path::Path, threads: usize, device: Device, gate: &GateAr
         }
     }
     let after = detector.model().gate_count();
-    let beams_evaluated = (after.evaluated - before.evaluated) as f64 / totals.len().max(1) as f64;
+    let per_scan = |a: u64, b: u64| (a - b) as f64 / totals.len().max(1) as f64;
+    let (beams_evaluated, beams_screened) = (per_scan(after.evaluated, before.evaluated), per_scan(after.screened, before.screened));
     totals.sort_unstable();
     let mean_ms = |v: &[u64]| v.iter().sum::<u64>() as f64 * 1e-6 / v.len() as f64;
     let mean = mean_ms(&totals);
@@ -147,6 +152,8 @@ fn measure(path: &std::path::Path, threads: usize, device: Device, gate: &GateAr
         beams: seq.sensor.n_beams,
         beams_evaluated,
         gate,
+        screen,
+        beams_screened,
     })
 }
 
@@ -175,7 +182,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for &threads in &args.threads {
             let r = measure(path, threads, args.device, &args.gate, &seq, args.warmup)?;
             // step m, width m, stride: the `--gate` value that gives it.
-            let gate = r.gate.as_ref().map_or_else(|| "off".to_string(), |g| format!("{},{},{}", g.min_step_m, g.max_width_m, g.stride));
+            let mut gate = r.gate.as_ref().map_or_else(|| "off".to_string(), |g| format!("{},{},{}", g.min_step_m, g.max_width_m, g.stride));
+            if let Some(s) = &r.screen {
+                // The `--screen` value that gives it, and the beams it ran on.
+                let name = std::path::Path::new(&s.model).file_stem().map_or_else(|| s.model.clone(), |n| n.to_string_lossy().into_owned());
+                gate = format!("{gate}, screen {name},{} ({:.1} beams)", s.min_foreground, r.beams_screened);
+            }
             println!(
                 "{:<22} {:<9} {:>2} {:>7} {:>9.1} {:>9.1} {:>7.1} {:>10.2} {:>9.1} of {:<4} {:>10}",
                 r.model, r.precision, r.time_steps, r.threads, r.p50_ms, r.p90_ms, r.hz, r.voting_ms, r.beams_evaluated, r.beams, gate

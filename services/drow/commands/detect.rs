@@ -88,8 +88,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     sink.flush()?;
     let secs = start.elapsed().as_secs_f64();
     let count = detector.model().gate_count();
+    let screen = if detector.model().screen().is_some() {
+        format!(" (the screen ran on {:.1}%)", 100.0 * count.screened as f64 / count.beams.max(1) as f64)
+    } else {
+        String::new()
+    };
     eprintln!(
-        "drow detect: {} detections on {frames} frames of {} sequences in {secs:.1} s ({:.1} ms/frame), the network evaluated {:.1}% of the beams -> {}",
+        "drow detect: {} detections on {frames} frames of {} sequences in {secs:.1} s ({:.1} ms/frame), the network evaluated {:.1}% of the beams{screen} -> {}",
         total,
         sequences.len(),
         1e3 * secs / frames.max(1) as f64,

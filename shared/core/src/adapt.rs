@@ -606,7 +606,7 @@ mod tests {
         seq.labels.insert(100, FrameLabels::default());
         // A dark post: it returns in one frame of three (frame 100 among them), all along.
         let post_beam = beam_towards(2.0, -1.15, 0.0);
-        for (k, scan) in seq.scans.iter_mut().enumerate().filter(|(k, _)| k % 3 != 1) {
+        for (_, scan) in seq.scans.iter_mut().enumerate().filter(|(k, _)| k % 3 != 1) {
             scan.ranges[post_beam - 2..=post_beam + 2].iter_mut().filter(|r| **r < 2.5).for_each(|r| *r = crate::sensor::NO_RETURN);
         }
         // DROW frame (x right, y forward) of the ROS points: the passer-by at frame 100, the

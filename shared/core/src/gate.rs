@@ -134,6 +134,86 @@ impl std::str::FromStr for GateChoice {
     }
 }
 
+/// A screening network (issue 22's cascade, not in the paper): a cheaper model that runs first
+/// on the beams the gate passes. A beam goes on to the model's own network only where the
+/// screen's foreground probability (1 - background) reaches `min_foreground`; the others keep
+/// the screen's outputs, so their weak votes still count. With a narrow screen, the walls and
+/// open floor that make up most of a scan cost only its price, and the full network's work
+/// falls with the share of beams that could hold an object. Stored in a model's metadata
+/// (`"screen"`, `drow tune-gate --screen`), overridable per run (`--screen`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScreenSpec {
+    /// The screening model's file: in a model's metadata relative to the model's own directory
+    /// (or absolute); on the command line as given (a path or a shipped model's name).
+    pub model: String,
+    /// The screen's foreground probability at which a beam goes on to the full network.
+    pub min_foreground: f32,
+}
+
+impl ScreenSpec {
+    /// The threshold must be a probability.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if !(0.0..=1.0).contains(&self.min_foreground) {
+            return Err(format!("screen min_foreground = {} (need a probability in [0, 1])", self.min_foreground));
+        }
+        if self.model.is_empty() {
+            return Err("screen model: empty file name".into());
+        }
+        Ok(())
+    }
+
+    /// Whether a beam with the screen's output `probs` (`[bg, wc, wa, wp]`) goes on to the full
+    /// network. A NaN goes on: what the screen cannot judge is evaluated.
+    pub fn passes(&self, probs: &[f32]) -> bool {
+        !(1.0 - probs[0] < self.min_foreground)
+    }
+
+    /// Whether a screen trained on `screen` cutouts can judge beams of a model trained on
+    /// `main`: the same windows, and either one scan (the current one, the last time step of
+    /// every beam's cutout) or the same scans made the same way.
+    pub fn check_cutouts(main: &CutoutParams, screen: &CutoutParams) -> std::result::Result<(), String> {
+        let window = |c: &CutoutParams| (c.samples, c.width_m, c.depth_m, c.pad_value);
+        let same_scans = screen.time_steps == main.time_steps && screen.variant == main.variant && screen.odometry == main.odometry;
+        if window(main) != window(screen) || !(screen.time_steps == 1 || same_scans) {
+            return Err(format!(
+                "the screen's cutouts {} do not fit the model's {} (need the same window, and T = 1 or the model's own scans)",
+                screen.to_json(),
+                main.to_json()
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Which screening network a run uses: the model's own, none, or one given on the command line
+/// (`model`, `off`, `M.onnx,MIN_FG`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum ScreenChoice {
+    #[default]
+    Model,
+    Off,
+    Screen(ScreenSpec),
+}
+
+impl std::str::FromStr for ScreenChoice {
+    type Err = String;
+    fn from_str(text: &str) -> std::result::Result<Self, String> {
+        match text {
+            "model" => Ok(ScreenChoice::Model),
+            "off" => Ok(ScreenChoice::Off),
+            fields => {
+                let expected = || format!("'{text}': expected model, off, or M.onnx,MIN_FG such as drow3-t1-int8,0.1");
+                let (model, threshold) = fields.rsplit_once(',').ok_or_else(expected)?;
+                let min_foreground = threshold.trim().parse().map_err(|_| expected())?;
+                let spec = ScreenSpec { model: model.trim().to_string(), min_foreground };
+                spec.validate()?;
+                Ok(ScreenChoice::Screen(spec))
+            }
+        }
+    }
+}
+
 /// The width, in metres, of the run of samples around the window's centre in which no two
 /// neighbours differ by `min_step_m` or more (the window spans `width_m`).
 pub fn surface_width(window: &[f32], min_step_m: f32, width_m: f64) -> f64 {
@@ -157,7 +237,10 @@ pub fn surface_width(window: &[f32], min_step_m: f32, width_m: f64) -> f64 {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct GateCount {
     pub beams: u64,
+    /// Beams the model's own network ran on.
     pub evaluated: u64,
+    /// Beams its screening network ([`ScreenSpec`]) ran on.
+    pub screened: u64,
 }
 
 impl GateCount {
@@ -224,6 +307,25 @@ mod tests {
         assert_eq!("0.1,1.2".parse::<GateChoice>().unwrap().resolve(None).map(|g| g.stride), Some(1));
         for bad in ["0.1", "a,b", "0.1,1,2,3", ""] {
             assert!(bad.parse::<GateChoice>().unwrap_err().contains("STEP_M,WIDTH_M"), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_screen_passes_what_may_be_foreground_and_fits_only_its_own_windows() {
+        let screen = ScreenSpec { model: "s.onnx".into(), min_foreground: 0.2 };
+        assert!(screen.passes(&[0.7, 0.1, 0.0, 0.2]) && !screen.passes(&[0.9, 0.05, 0.0, 0.05]));
+        assert!(screen.passes(&[f32::NAN, 0.0, 0.0, 0.0]), "what the screen cannot judge goes on");
+        let t5 = CutoutParams { time_steps: 5, ..Default::default() };
+        let t1 = CutoutParams::default();
+        ScreenSpec::check_cutouts(&t5, &t1).unwrap();
+        ScreenSpec::check_cutouts(&t5, &t5).unwrap();
+        assert!(ScreenSpec::check_cutouts(&t1, &t5).is_err(), "a T=5 screen has no past scans in T=1 cutouts");
+        assert!(ScreenSpec::check_cutouts(&t5, &CutoutParams { time_steps: 3, ..Default::default() }).is_err());
+        assert!(ScreenSpec::check_cutouts(&t1, &CutoutParams { samples: 32, ..Default::default() }).unwrap_err().contains("same window"));
+        assert_eq!("drow3-t1-int8, 0.1".parse::<ScreenChoice>().unwrap(), ScreenChoice::Screen(ScreenSpec { model: "drow3-t1-int8".into(), min_foreground: 0.1 }));
+        assert_eq!("off".parse::<ScreenChoice>().unwrap(), ScreenChoice::Off);
+        for (bad, why) in [("s.onnx", "M.onnx,MIN_FG"), ("s.onnx,x", "M.onnx,MIN_FG"), ("s.onnx,1.5", "min_foreground"), (",0.1", "empty")] {
+            assert!(bad.parse::<ScreenChoice>().unwrap_err().contains(why), "{bad}");
         }
     }
 

@@ -16,7 +16,7 @@
 use crate::cutout::CutoutParams;
 use crate::dataset::Class;
 use crate::error::{Error, Result};
-use crate::gate::BeamGate;
+use crate::gate::{BeamGate, ScreenSpec};
 use crate::voting::VotingParams;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -112,6 +112,10 @@ pub struct ModelMeta {
     /// network evaluates every beam.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gate: Option<BeamGate>,
+    /// The screening network chosen for the model ([`crate::gate::ScreenSpec`], `drow
+    /// tune-gate --screen`); absent: the model's own network runs on every beam the gate passes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub screen: Option<ScreenSpec>,
     /// How the model was adapted to a site (`drow adapt`): its source model, the recordings
     /// and what was mined from them; absent in models trained on the simulator alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -208,6 +212,12 @@ impl ModelMeta {
         }
         if meta.memory.is_some() && meta.gate.is_some() {
             return Err(Error::format(path, "a DR-SPAAM model keeps every beam's memory, so it cannot have a beam gate"));
+        }
+        if let Some(s) = &meta.screen {
+            s.validate().map_err(|e| Error::format(path, e))?;
+            if meta.memory.is_some() {
+                return Err(Error::format(path, "a DR-SPAAM model keeps every beam's memory, so it cannot have a screening network"));
+            }
         }
         Ok(meta)
     }

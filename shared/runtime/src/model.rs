@@ -1,20 +1,24 @@
 //! A loaded DROW model: an ONNX Runtime session whose metadata ([`drow_core::model::ModelMeta`])
 //! is read and checked against its input signature, running one scan's (or a batch's) cutouts.
 //! A DR-SPAAM model ([`drow_core::model::MemorySpec`]) keeps its per-beam feature memory here,
-//! from one call to the next: every call is the sensor's next scan.
+//! from one call to the next: every call is the sensor's next scan. A model with a screening
+//! network ([`drow_core::gate::ScreenSpec`]) loads it beside itself and runs it first.
 
 use crate::runtime::{OnnxSession, RuntimeOptions};
-use drow_core::gate::{BeamGate, GateChoice, GateCount, GATED_PROBS};
-use drow_core::model::{MemorySpec, ModelMeta, INPUT_CUTOUTS, INPUT_MEMORY, INPUT_MEMORY_VALID, METADATA_KEY, OUTPUT_MEMORY, OUTPUT_PROBS, OUTPUT_VOTES};
+use drow_core::gate::{BeamGate, GateChoice, GateCount, ScreenChoice, ScreenSpec, GATED_PROBS};
+use drow_core::model::{resolve_model_path, MemorySpec, ModelMeta, INPUT_CUTOUTS, INPUT_MEMORY, INPUT_MEMORY_VALID, METADATA_KEY, OUTPUT_MEMORY, OUTPUT_PROBS, OUTPUT_VOTES};
 use drow_core::{Error, Result};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A loaded DROW model: session + metadata, running one scan's (or a batch's) cutouts, through
-/// the model's beam gate ([`drow_core::gate`]) where it has one.
+/// the model's beam gate and screening network ([`drow_core::gate`]) where it has them.
 pub struct DrowModel {
     session: OnnxSession,
     meta: ModelMeta,
+    /// What it was opened with (its screening network opens with the same).
+    opts: RuntimeOptions,
     gate: Option<BeamGate>,
+    screen: Option<Screen>,
     count: GateCount,
     /// The gated beams' indices and their compacted cutouts and outputs, kept between scans.
     passed: Vec<usize>,
@@ -22,6 +26,66 @@ pub struct DrowModel {
     compact_probs: Vec<f32>,
     compact_votes: Vec<f32>,
     memory: Option<Memory>,
+}
+
+/// A screening network in use: the model, its threshold, and its buffers.
+struct Screen {
+    model: Box<DrowModel>,
+    spec: ScreenSpec,
+    path: PathBuf,
+    /// The screened beams' cutouts (their last `T` scans, the screen's own `T`) and outputs.
+    input: Vec<f32>,
+    probs: Vec<f32>,
+    votes: Vec<f32>,
+}
+
+impl Screen {
+    /// Opens the screen at `path` for the model `main` (of file `main_path`): refused when it
+    /// keeps a memory, or cannot read the model's cutouts. Its own gate and screen are not used.
+    fn open(path: PathBuf, spec: ScreenSpec, main: &ModelMeta, main_path: &Path, opts: &RuntimeOptions) -> Result<Self> {
+        let named = |msg: String| Error::Invalid(format!("{}: screening network {}: {msg}", main_path.display(), path.display()));
+        spec.validate().map_err(named)?;
+        if !path.exists() {
+            return Err(named("the file does not exist (--screen off runs without it)".into()));
+        }
+        if main.memory.is_some() {
+            return Err(named("a DR-SPAAM model keeps every beam's memory, so it runs without a screening network (--screen off)".into()));
+        }
+        let mut model = DrowModel::open(&path, opts)?;
+        if model.memory.is_some() {
+            return Err(named("a DR-SPAAM model cannot screen: its memory needs every beam of every scan".into()));
+        }
+        ScreenSpec::check_cutouts(&main.cutout, &model.meta.cutout).map_err(named)?;
+        model.gate = None;
+        Ok(Screen { model: Box::new(model), spec, path, input: Vec::new(), probs: Vec::new(), votes: Vec::new() })
+    }
+
+    /// Runs the screen on `beams` of the `[n, t, s]` `cutouts`, writes its outputs for them
+    /// into `probs` and `votes`, and keeps in `beams` those that go on to the full network.
+    fn run(&mut self, cutouts: &[f32], t: usize, s: usize, beams: &mut Vec<usize>, probs: &mut [f32], votes: &mut [f32]) -> Result<()> {
+        let m = beams.len();
+        if m == 0 {
+            return Ok(());
+        }
+        let (per_beam, skip) = (t * s, (t - self.model.meta.cutout.time_steps) * s);
+        self.input.clear();
+        for &i in beams.iter() {
+            self.input.extend_from_slice(&cutouts[i * per_beam + skip..(i + 1) * per_beam]);
+        }
+        self.probs.resize(m * 4, 0.0);
+        self.votes.resize(m * 2, 0.0);
+        self.model.infer(&self.input, m, &mut self.probs, &mut self.votes)?;
+        for (k, &i) in beams.iter().enumerate() {
+            probs[i * 4..i * 4 + 4].copy_from_slice(&self.probs[k * 4..k * 4 + 4]);
+            votes[i * 2..i * 2 + 2].copy_from_slice(&self.votes[k * 2..k * 2 + 2]);
+        }
+        let mut k = 0;
+        beams.retain(|_| {
+            k += 1;
+            self.spec.passes(&self.probs[(k - 1) * 4..k * 4])
+        });
+        Ok(())
+    }
 }
 
 /// A DR-SPAAM model's memory between scans.
@@ -35,8 +99,19 @@ struct Memory {
 }
 
 impl DrowModel {
-    /// Loads `path`, reads and checks its metadata against its input signature.
+    /// Loads `path`, reads and checks its metadata against its input signature, and opens the
+    /// screening network its metadata names (beside it).
     pub fn load(path: &Path, opts: &RuntimeOptions) -> Result<Self> {
+        let mut model = Self::open(path, opts)?;
+        if let Some(spec) = model.meta.screen.clone() {
+            let beside = path.parent().unwrap_or(Path::new("")).join(&spec.model);
+            model.screen = Some(Screen::open(beside, spec, &model.meta, path, opts)?);
+        }
+        Ok(model)
+    }
+
+    /// The model alone, without the screening network its metadata may name.
+    fn open(path: &Path, opts: &RuntimeOptions) -> Result<Self> {
         let session = OnnxSession::open(path, opts, &[OUTPUT_PROBS, OUTPUT_VOTES])?;
         let meta = ModelMeta::from_metadata(session.metadata(METADATA_KEY)?.as_deref(), path)?;
         let (t, s) = (meta.cutout.time_steps as i64, meta.cutout.samples as i64);
@@ -56,7 +131,7 @@ impl DrowModel {
         }
         let gate = meta.gate.clone();
         let memory = meta.memory.clone().map(|spec| Memory { spec, state: Vec::new(), next: Vec::new(), beams: None });
-        Ok(DrowModel { session, meta, gate, count: GateCount::default(), passed: Vec::new(), compact: Vec::new(), compact_probs: Vec::new(), compact_votes: Vec::new(), memory })
+        Ok(DrowModel { session, meta, opts: opts.clone(), gate, screen: None, count: GateCount::default(), passed: Vec::new(), compact: Vec::new(), compact_probs: Vec::new(), compact_votes: Vec::new(), memory })
     }
 
     /// Whether the model keeps a memory between calls (DR-SPAAM): each call must then be the
@@ -89,7 +164,23 @@ impl DrowModel {
         self.gate.as_ref()
     }
 
-    /// Beams seen and beams the network evaluated since the model was loaded.
+    /// Replaces the screening network: `spec.model` names a file (or a shipped model) as on
+    /// the command line; `None` runs the model's own network on every beam the gate passes.
+    pub fn set_screen(&mut self, spec: Option<ScreenSpec>) -> Result<()> {
+        self.screen = match spec {
+            Some(spec) => Some(Screen::open(resolve_model_path(&spec.model), spec, &self.meta, self.path(), &self.opts)?),
+            None => None,
+        };
+        Ok(())
+    }
+
+    /// The screening network in use: its file and threshold.
+    pub fn screen(&self) -> Option<(&Path, &ScreenSpec)> {
+        self.screen.as_ref().map(|s| (s.path.as_path(), &s.spec))
+    }
+
+    /// Beams seen, beams the network evaluated and beams its screen ran on since the model
+    /// was loaded.
     pub fn gate_count(&self) -> GateCount {
         self.count
     }
@@ -104,7 +195,9 @@ impl DrowModel {
 
     /// Runs `n` cutouts (`n * T * samples` floats), writing `n * 4` probabilities and
     /// `n * 2` votes. With a gate only the beams it passes go through the network, as one
-    /// smaller batch; the others get [`GATED_PROBS`] and a zero vote.
+    /// smaller batch; the others get [`GATED_PROBS`] and a zero vote. With a screen the beams
+    /// the gate passes go through it first, and on to the network only where it sees
+    /// foreground; the others keep the screen's outputs.
     pub fn infer(&mut self, cutouts: &[f32], n: usize, probs: &mut [f32], votes: &mut [f32]) -> Result<()> {
         let (t, s) = (self.meta.cutout.time_steps, self.meta.cutout.samples);
         if cutouts.len() != n * t * s || probs.len() != n * 4 || votes.len() != n * 2 {
@@ -117,33 +210,45 @@ impl DrowModel {
                 votes.len()
             )));
         }
-        // The beams the gate passes (all without one); every beam passed is one run as is.
-        let m = match &self.gate {
-            Some(gate) => {
-                gate.select(cutouts, &self.meta.cutout, &mut self.passed);
-                self.passed.len()
-            }
-            None => n,
-        };
         self.count.beams += n as u64;
-        self.count.evaluated += m as u64;
         if let Some(memory) = &mut self.memory {
+            // A memory model never has a gate or a screen (set_gate, Screen::open).
+            self.count.evaluated += n as u64;
             return infer_with_memory(&mut self.session, memory, cutouts, n, s, probs, votes);
         }
-        if m == n {
+        if self.gate.is_none() && self.screen.is_none() {
+            self.count.evaluated += n as u64;
             return self.session.run(cutouts, &[n, t, s], &mut [(OUTPUT_PROBS, probs), (OUTPUT_VOTES, votes)]);
         }
-        let per_beam = t * s;
-        self.compact.clear();
-        for &i in &self.passed {
-            self.compact.extend_from_slice(&cutouts[i * per_beam..(i + 1) * per_beam]);
+        // The beams the gate passes (all without one); the screen, where there is one, gives
+        // them its outputs and keeps those that go on; every beam left is one run as is.
+        match &self.gate {
+            Some(gate) => gate.select(cutouts, &self.meta.cutout, &mut self.passed),
+            None => {
+                self.passed.clear();
+                self.passed.extend(0..n);
+            }
         }
         for p in probs.chunks_exact_mut(4) {
             p.copy_from_slice(&GATED_PROBS);
         }
         votes.fill(0.0);
+        if let Some(screen) = &mut self.screen {
+            self.count.screened += self.passed.len() as u64;
+            screen.run(cutouts, t, s, &mut self.passed, probs, votes)?;
+        }
+        let m = self.passed.len();
+        self.count.evaluated += m as u64;
+        if m == n {
+            return self.session.run(cutouts, &[n, t, s], &mut [(OUTPUT_PROBS, probs), (OUTPUT_VOTES, votes)]);
+        }
         if m == 0 {
             return Ok(());
+        }
+        let per_beam = t * s;
+        self.compact.clear();
+        for &i in &self.passed {
+            self.compact.extend_from_slice(&cutouts[i * per_beam..(i + 1) * per_beam]);
         }
         self.compact_probs.resize(m * 4, 0.0);
         self.compact_votes.resize(m * 2, 0.0);
@@ -186,12 +291,32 @@ pub struct GateArgs {
     /// every STRIDE-th).
     #[arg(long, value_name = "model|off|STEP_M,WIDTH_M[,STRIDE]", default_value = "model")]
     pub gate: GateChoice,
+    /// Screening network (drow_core::gate::ScreenSpec): `model` uses the model's own (none
+    /// where it has none), `off` runs without, `M.onnx,MIN_FG` screens with the model M (a file
+    /// or a shipped name): the model's own network runs only on the beams to which M gives a
+    /// foreground probability of at least MIN_FG, the others keep M's outputs.
+    #[arg(long, value_name = "model|off|M.onnx,MIN_FG", default_value = "model")]
+    pub screen: ScreenChoice,
 }
 
 impl GateArgs {
-    /// Sets the chosen gate on `model`.
+    /// Sets the chosen gate and screen on `model`.
     pub fn apply(&self, model: &mut DrowModel) -> Result<()> {
         let gate = self.gate.resolve(model.meta().gate.as_ref());
-        model.set_gate(gate)
+        model.set_gate(gate)?;
+        match &self.screen {
+            ScreenChoice::Model => Ok(()),
+            ScreenChoice::Off => model.set_screen(None),
+            ScreenChoice::Screen(spec) => model.set_screen(Some(spec.clone())),
+        }
+    }
+
+    /// How the gate and screen in use read in a log line.
+    pub fn describe(model: &DrowModel) -> String {
+        let gate = model.gate().map_or_else(|| "beam gate off".to_string(), |g| format!("beam gate {},{},{}", g.min_step_m, g.max_width_m, g.stride));
+        match model.screen() {
+            Some((path, spec)) => format!("{gate}, screen {} at foreground {}", path.display(), spec.min_foreground),
+            None => gate,
+        }
     }
 }

@@ -32,7 +32,7 @@ use drow_core::dataset::{Class, Sequence};
 use drow_core::detections::Detection;
 use drow_core::error::{Error, Result};
 use drow_core::eval::{evaluate, EvalReport, Scope};
-use drow_core::gate::{BeamGate, GATED_PROBS};
+use drow_core::gate::{BeamGate, ScreenSpec, GATED_PROBS};
 use drow_core::voting::{window_votes_to_xy, Voter, VotingParams};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -130,6 +130,39 @@ impl<'a> FrameCache<'a> {
             .collect();
         let share = if beams == 0 { 1.0 } else { passed as f64 / beams as f64 };
         (FrameCache { frames, ..*self }, share)
+    }
+
+    /// The cache as the model with `spec` as its screening network would have left it, given
+    /// the screen's outputs on the same frames (`screen`): a beam keeps this cache's outputs
+    /// where the screen passes it, else it gets the screen's, exactly what
+    /// [`crate::model::DrowModel::infer`] gives it. Also returns the share of beams passed.
+    pub fn screened(&self, screen: &FrameCache, spec: &ScreenSpec) -> Result<(FrameCache<'a>, f64)> {
+        let aligned = self.frames.len() == screen.frames.len()
+            && self.frames.iter().zip(&screen.frames).all(|(a, b)| (a.sequence, a.seq, a.probs.len()) == (b.sequence, b.seq, b.probs.len()));
+        if !aligned {
+            return Err(Error::Invalid("the screen's outputs are not of the same frames and beams as the model's".into()));
+        }
+        let (mut beams, mut passed) = (0usize, 0usize);
+        let frames = self
+            .frames
+            .iter()
+            .zip(&screen.frames)
+            .map(|(f, sf)| {
+                let mut g = f.clone();
+                for i in 0..g.probs.len() {
+                    beams += 1;
+                    if spec.passes(&sf.probs[i]) {
+                        passed += 1;
+                    } else {
+                        g.probs[i] = sf.probs[i];
+                        g.xy[i] = sf.xy[i];
+                    }
+                }
+                g
+            })
+            .collect();
+        let share = if beams == 0 { 1.0 } else { passed as f64 / beams as f64 };
+        Ok((FrameCache { frames, ..*self }, share))
     }
 
     /// The share of beams whose vote enters `params`' grid (weighted foreground above
@@ -697,5 +730,36 @@ mod tests {
         let s = Score::of(&gated.report(&p, &[0.5], 1).unwrap(), Objective::default());
         let s0 = Score::of(&cache.report(&p, &[0.5], 1).unwrap(), Objective::default());
         assert!(s.total >= s0.total - 1e-9, "{} vs {}", s.summary(), s0.summary());
+    }
+
+    #[test]
+    fn a_screened_cache_takes_the_screens_outputs_where_it_sees_no_foreground() {
+        let (seqs, frames) = case();
+        let cache = FrameCache::from_frames(&seqs, frames.clone(), SAMPLES, 1.0).unwrap();
+        // The screen: the objects' beams as they are, the clutter certain background.
+        let mut screen_frames = frames.clone();
+        for f in &mut screen_frames {
+            for (p, xy) in f.probs.iter_mut().zip(&mut f.xy).skip(16) {
+                *p = GATED_PROBS;
+                *xy = [0.0, 0.0];
+            }
+        }
+        let screen = FrameCache::from_frames(&seqs, screen_frames, SAMPLES, 1.0).unwrap();
+        let spec = |min_foreground| ScreenSpec { model: "s.onnx".into(), min_foreground };
+        let (all, share) = cache.screened(&screen, &spec(0.0)).unwrap();
+        assert_eq!(share, 1.0);
+        let p = VotingParams::default();
+        assert_eq!(all.detections(&p, 1).unwrap(), cache.detections(&p, 1).unwrap(), "threshold 0: every beam goes on");
+        let (screened, share) = cache.screened(&screen, &spec(0.5)).unwrap();
+        assert!((share - 16.0 / 32.0).abs() < 1e-12, "{share}");
+        for (g, f) in screened.frames.iter().zip(&frames) {
+            assert_eq!(&g.probs[..16], &f.probs[..16], "the objects' beams keep the model's outputs");
+            assert!(g.probs[16..].iter().all(|p| *p == GATED_PROBS) && g.xy[16..].iter().all(|xy| *xy == [0.0, 0.0]), "the clutter gets the screen's");
+        }
+        let s = Score::of(&screened.report(&p, &[0.5], 1).unwrap(), Objective::default());
+        let s0 = Score::of(&cache.report(&p, &[0.5], 1).unwrap(), Objective::default());
+        assert!(s.total >= s0.total - 1e-9, "{} vs {}", s.summary(), s0.summary());
+        let short = FrameCache::from_frames(&seqs, frames[..3].to_vec(), SAMPLES, 1.0).unwrap();
+        assert!(cache.screened(&short, &spec(0.5)).err().expect("refused").to_string().contains("same frames"));
     }
 }
