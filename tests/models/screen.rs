@@ -138,6 +138,11 @@ fn tune_gate_writes_a_screen_that_detect_uses() {
     assert!(model.meta().gate.is_none());
     let share = model.meta().metrics["gate_tuning"]["evaluated_share"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&share), "{share}");
+    // Copied away from its screen, the model says which file it misses and who named it.
+    let alone = s.dir.join("screened-alone.onnx");
+    std::fs::copy(&screened, &alone).unwrap();
+    let e = load(&alone).err().expect("its screen is not beside it").to_string();
+    assert!(e.contains("drow3-t1-int8.onnx") && e.contains("metadata") && e.contains("does not exist"), "{e}");
     let detect = |screen: &str| detect_stderr(&screened, &test, &["--screen", screen]);
     assert!(detect("model").contains("the screen ran on 100.0%"), "the model's own screen");
     assert!(detect("off").contains("evaluated 100.0% of the beams") && !detect("off").contains("screen"));

@@ -42,11 +42,12 @@ struct Screen {
 impl Screen {
     /// Opens the screen at `path` for the model `main` (of file `main_path`): refused when it
     /// keeps a memory, or cannot read the model's cutouts. Its own gate and screen are not used.
-    fn open(path: PathBuf, spec: ScreenSpec, main: &ModelMeta, main_path: &Path, opts: &RuntimeOptions) -> Result<Self> {
-        let named = |msg: String| Error::Invalid(format!("{}: screening network {}: {msg}", main_path.display(), path.display()));
+    /// `source` says who named it (the metadata, the command line), for the errors.
+    fn open(path: PathBuf, spec: ScreenSpec, source: &str, main: &ModelMeta, main_path: &Path, opts: &RuntimeOptions) -> Result<Self> {
+        let named = |msg: String| Error::Invalid(format!("{}: screening network {} ({source}): {msg}", main_path.display(), path.display()));
         spec.validate().map_err(named)?;
         if !path.exists() {
-            return Err(named("the file does not exist (--screen off runs without it)".into()));
+            return Err(named("the file does not exist".into()));
         }
         if main.memory.is_some() {
             return Err(named("a DR-SPAAM model keeps every beam's memory, so it runs without a screening network (--screen off)".into()));
@@ -105,7 +106,7 @@ impl DrowModel {
         let mut model = Self::open(path, opts)?;
         if let Some(spec) = model.meta.screen.clone() {
             let beside = path.parent().unwrap_or(Path::new("")).join(&spec.model);
-            model.screen = Some(Screen::open(beside, spec, &model.meta, path, opts)?);
+            model.screen = Some(Screen::open(beside, spec, "named in the model's metadata, beside it", &model.meta, path, opts)?);
         }
         Ok(model)
     }
@@ -168,7 +169,7 @@ impl DrowModel {
     /// the command line; `None` runs the model's own network on every beam the gate passes.
     pub fn set_screen(&mut self, spec: Option<ScreenSpec>) -> Result<()> {
         self.screen = match spec {
-            Some(spec) => Some(Screen::open(resolve_model_path(&spec.model), spec, &self.meta, self.path(), &self.opts)?),
+            Some(spec) => Some(Screen::open(resolve_model_path(&spec.model), spec, "--screen", &self.meta, self.path(), &self.opts)?),
             None => None,
         };
         Ok(())
