@@ -131,7 +131,7 @@ fn tune_gate_writes_a_screen_that_detect_uses() {
     // A smoke-trained model's AUCs mean little, so any loss is allowed: the threshold that
     // passes the fewest beams is chosen.
     let out = drow_ok(&["tune-gate", "--model", &p(&s.fp32), "--data", &val, "--screen", &p(&s.int8), "--min-foreground", "0.0,1.0", "--max-loss", "100", "--out", &p(&screened)]);
-    assert!(out.contains("min foreground") && out.contains("chosen: screen") && out.contains("wrote"), "{out}");
+    assert!(out.contains("min foreground") && out.contains("its own time") && out.contains("chosen: screen") && out.contains("wrote"), "{out}");
     let model = load(&screened).unwrap();
     assert_eq!(model.meta().screen.as_ref().map(|s| s.model.as_str()), Some("drow3-t1-int8.onnx"));
     assert_eq!(model.screen().map(|(path, _)| path.to_path_buf()), Some(s.int8.clone()));

@@ -10,7 +10,9 @@
 //! With `--screen M[,M2...]` the candidates are screening networks instead ([`ScreenSpec`]):
 //! each screen runs once on the same frames, and each `--min-foreground` threshold gives the
 //! beams it does not pass its outputs ([`FrameCache::screened`]); the chosen screen and
-//! threshold are written as the model's `screen` (no beam gate).
+//! threshold are written as the model's `screen` (no beam gate). A screen costs time of its
+//! own, so candidates are ranked by their estimated time, the screen's plus the model's on
+//! the share it passes, from how long each network took on these frames here.
 
 use anyhow::{bail, Context};
 use drow_core::gate::{BeamGate, ScreenSpec};
@@ -74,6 +76,9 @@ impl Choice {
 struct Candidate {
     choice: Choice,
     share: f64,
+    /// Estimated time per scan against the model's on every beam (a gate's own cost is
+    /// next to nothing).
+    time: f64,
     score: Score,
 }
 
@@ -118,7 +123,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut detector = Detector::new(model, None)?;
     let voting = detector.voting().clone();
 
+    let clock = std::time::Instant::now();
     let cache = predict("tune-gate", &mut detector, &sequences)?;
+    let model_s = clock.elapsed().as_secs_f64().max(1e-9);
     if cache.is_empty() {
         bail!("no labelled frames in {}", args.inputs.data_names().join(", "));
     }
@@ -129,44 +136,47 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         voting.min_thresh
     );
     let mut candidates = Vec::new();
-    let mut row = |choice: Choice, share: f64, score: Score, label: String| {
-        println!("{label} {:>10.1}%  {} (worst loss {:.2})", 100.0 * share, score.summary(), worst_loss(&score, &base));
-        candidates.push(Candidate { choice, share, score });
+    let mut row = |choice: Choice, share: f64, time: f64, score: Score, label: String| {
+        println!("{label} {:>10.1}% {:>9.1}%  {} (worst loss {:.2})", 100.0 * share, 100.0 * time, score.summary(), worst_loss(&score, &base));
+        candidates.push(Candidate { choice, share, time, score });
     };
     if screens.is_empty() {
-        println!("{:>6} {:>8} {:>8} {:>11}  AUC at {} m", "stride", "step m", "width m", "evaluated", args.radius);
-        println!("{:>6} {:>8} {:>8} {:>10.1}%  {}", "", "off", "", 100.0, base.summary());
+        println!("{:>6} {:>8} {:>8} {:>11} {:>10}  AUC at {} m", "stride", "step m", "width m", "evaluated", "time", args.radius);
+        println!("{:>6} {:>8} {:>8} {:>10.1}% {:>9.1}%  {}", "", "off", "", 100.0, 100.0, base.summary());
         for gate in gates {
             let (gated, share) = cache.gated(&gate);
             let score = gated.score(&voting.for_stride(gate.stride), Objective::PerClassAndAgnostic, args.radius, threads)?;
             let label = format!("{:>6} {:>8.3} {:>8.2}", gate.stride, gate.min_step_m, gate.max_width_m);
-            row(Choice::Gate(gate), share, score, label);
+            row(Choice::Gate(gate), share, share, score, label);
         }
     }
     for (mut screen, specs) in screens {
         screen.set_gate(None)?;
         let name = screen.path().display().to_string();
         let mut screen_detector = Detector::new(screen, None)?;
+        let clock = std::time::Instant::now();
         let screen_cache = predict(&format!("tune-gate (screen {name})"), &mut screen_detector, &sequences)?;
-        println!("screen {name}:");
-        println!("{:>15} {:>11}  AUC at {} m", "min foreground", "evaluated", args.radius);
-        println!("{:>15} {:>10.1}%  {}", "off", 100.0, base.summary());
+        let screen_time = clock.elapsed().as_secs_f64() / model_s;
+        println!("screen {name} (its own time {:.1}% of the model's):", 100.0 * screen_time);
+        println!("{:>15} {:>11} {:>10}  AUC at {} m", "min foreground", "evaluated", "time", args.radius);
+        println!("{:>15} {:>10.1}% {:>9.1}%  {}", "off", 100.0, 100.0, base.summary());
         for spec in specs {
             let (screened, share) = cache.screened(&screen_cache, &spec)?;
             let score = screened.score(&voting, Objective::PerClassAndAgnostic, args.radius, threads)?;
             let label = format!("{:>15.3}", spec.min_foreground);
-            row(Choice::Screen(spec), share, score, label);
+            row(Choice::Screen(spec), share, screen_time + share, score, label);
         }
     }
-    let chosen = candidates.iter().filter(|c| worst_loss(&c.score, &base) <= args.max_loss).min_by(|a, b| a.share.total_cmp(&b.share));
+    let chosen = candidates.iter().filter(|c| worst_loss(&c.score, &base) <= args.max_loss).min_by(|a, b| a.time.total_cmp(&b.time));
     let Some(chosen) = chosen else {
         println!("no candidate keeps every AUC within {} points: the model keeps evaluating every beam", args.max_loss);
         return Ok(());
     };
     println!(
-        "chosen: {}, {:.1}% of the beams evaluated, worst AUC loss {:.2} points (allowed {})",
+        "chosen: {}, {:.1}% of the beams evaluated, an estimated {:.1}% of the time, worst AUC loss {:.2} points (allowed {})",
         chosen.choice.describe(),
         100.0 * chosen.share,
+        100.0 * chosen.time,
         worst_loss(&chosen.score, &base),
         args.max_loss
     );
@@ -181,6 +191,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "radius": args.radius,
         "max_loss_points": args.max_loss,
         "evaluated_share": chosen.share,
+        "estimated_time_share": chosen.time,
         "ungated": base.to_json(),
         "gated": chosen.score.to_json(),
     });
