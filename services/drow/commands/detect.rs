@@ -89,7 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let secs = start.elapsed().as_secs_f64();
     let count = detector.model().gate_count();
     let screen = if detector.model().screen().is_some() {
-        format!(" (the screen ran on {:.1}%)", 100.0 * count.screened as f64 / count.beams.max(1) as f64)
+        format!(" (the screen ran on {:.1}%)", 100.0 * count.screened_share())
     } else {
         String::new()
     };

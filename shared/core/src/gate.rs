@@ -246,10 +246,19 @@ pub struct GateCount {
 impl GateCount {
     /// The share of beams the network evaluated (1 before any scan).
     pub fn share(&self) -> f64 {
-        if self.beams == 0 {
+        Self::of_beams(self.evaluated, self.beams)
+    }
+
+    /// The share of beams the screening network ran on (1 before any scan).
+    pub fn screened_share(&self) -> f64 {
+        Self::of_beams(self.screened, self.beams)
+    }
+
+    fn of_beams(count: u64, beams: u64) -> f64 {
+        if beams == 0 {
             1.0
         } else {
-            self.evaluated as f64 / self.beams as f64
+            count as f64 / beams as f64
         }
     }
 }

@@ -22,9 +22,7 @@ pub struct DrowModel {
     count: GateCount,
     /// The gated beams' indices and their compacted cutouts and outputs, kept between scans.
     passed: Vec<usize>,
-    compact: Vec<f32>,
-    compact_probs: Vec<f32>,
-    compact_votes: Vec<f32>,
+    compact: Compact,
     memory: Option<Memory>,
 }
 
@@ -34,9 +32,50 @@ struct Screen {
     spec: ScreenSpec,
     path: PathBuf,
     /// The screened beams' cutouts (their last `T` scans, the screen's own `T`) and outputs.
-    input: Vec<f32>,
+    compact: Compact,
+}
+
+/// Some beams' cutouts gathered into one smaller batch, and the network's outputs on it; the
+/// buffers are kept between scans.
+#[derive(Default)]
+struct Compact {
+    cutouts: Vec<f32>,
     probs: Vec<f32>,
     votes: Vec<f32>,
+}
+
+impl Compact {
+    /// Gathers `beams` of the cutouts (`per_beam` values each, of which the values from `skip`
+    /// on), runs `network` on them as one batch (`(cutouts, beams, probs, votes)`), and
+    /// scatters its outputs into their places in `probs` and `votes`.
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &mut self,
+        cutouts: &[f32],
+        per_beam: usize,
+        skip: usize,
+        beams: &[usize],
+        probs: &mut [f32],
+        votes: &mut [f32],
+        network: impl FnOnce(&[f32], usize, &mut [f32], &mut [f32]) -> Result<()>,
+    ) -> Result<()> {
+        let m = beams.len();
+        if m == 0 {
+            return Ok(());
+        }
+        self.cutouts.clear();
+        for &i in beams {
+            self.cutouts.extend_from_slice(&cutouts[i * per_beam + skip..(i + 1) * per_beam]);
+        }
+        self.probs.resize(m * 4, 0.0);
+        self.votes.resize(m * 2, 0.0);
+        network(&self.cutouts, m, &mut self.probs, &mut self.votes)?;
+        for (k, &i) in beams.iter().enumerate() {
+            probs[i * 4..i * 4 + 4].copy_from_slice(&self.probs[k * 4..k * 4 + 4]);
+            votes[i * 2..i * 2 + 2].copy_from_slice(&self.votes[k * 2..k * 2 + 2]);
+        }
+        Ok(())
+    }
 }
 
 impl Screen {
@@ -58,32 +97,19 @@ impl Screen {
         }
         ScreenSpec::check_cutouts(&main.cutout, &model.meta.cutout).map_err(named)?;
         model.gate = None;
-        Ok(Screen { model: Box::new(model), spec, path, input: Vec::new(), probs: Vec::new(), votes: Vec::new() })
+        Ok(Screen { model: Box::new(model), spec, path, compact: Compact::default() })
     }
 
     /// Runs the screen on `beams` of the `[n, t, s]` `cutouts`, writes its outputs for them
     /// into `probs` and `votes`, and keeps in `beams` those that go on to the full network.
     fn run(&mut self, cutouts: &[f32], t: usize, s: usize, beams: &mut Vec<usize>, probs: &mut [f32], votes: &mut [f32]) -> Result<()> {
-        let m = beams.len();
-        if m == 0 {
-            return Ok(());
-        }
-        let (per_beam, skip) = (t * s, (t - self.model.meta.cutout.time_steps) * s);
-        self.input.clear();
-        for &i in beams.iter() {
-            self.input.extend_from_slice(&cutouts[i * per_beam + skip..(i + 1) * per_beam]);
-        }
-        self.probs.resize(m * 4, 0.0);
-        self.votes.resize(m * 2, 0.0);
-        self.model.infer(&self.input, m, &mut self.probs, &mut self.votes)?;
-        for (k, &i) in beams.iter().enumerate() {
-            probs[i * 4..i * 4 + 4].copy_from_slice(&self.probs[k * 4..k * 4 + 4]);
-            votes[i * 2..i * 2 + 2].copy_from_slice(&self.votes[k * 2..k * 2 + 2]);
-        }
+        let skip = (t - self.model.meta.cutout.time_steps) * s;
+        let model = &mut self.model;
+        self.compact.run(cutouts, t * s, skip, beams, probs, votes, |x, m, p, v| model.infer(x, m, p, v))?;
         let mut k = 0;
         beams.retain(|_| {
             k += 1;
-            self.spec.passes(&self.probs[(k - 1) * 4..k * 4])
+            self.spec.passes(&self.compact.probs[(k - 1) * 4..k * 4])
         });
         Ok(())
     }
@@ -132,7 +158,7 @@ impl DrowModel {
         }
         let gate = meta.gate.clone();
         let memory = meta.memory.clone().map(|spec| Memory { spec, state: Vec::new(), next: Vec::new(), beams: None });
-        Ok(DrowModel { session, meta, opts: opts.clone(), gate, screen: None, count: GateCount::default(), passed: Vec::new(), compact: Vec::new(), compact_probs: Vec::new(), compact_votes: Vec::new(), memory })
+        Ok(DrowModel { session, meta, opts: opts.clone(), gate, screen: None, count: GateCount::default(), passed: Vec::new(), compact: Compact::default(), memory })
     }
 
     /// Whether the model keeps a memory between calls (DR-SPAAM): each call must then be the
@@ -243,22 +269,10 @@ impl DrowModel {
         if m == n {
             return self.session.run(cutouts, &[n, t, s], &mut [(OUTPUT_PROBS, probs), (OUTPUT_VOTES, votes)]);
         }
-        if m == 0 {
-            return Ok(());
-        }
-        let per_beam = t * s;
-        self.compact.clear();
-        for &i in &self.passed {
-            self.compact.extend_from_slice(&cutouts[i * per_beam..(i + 1) * per_beam]);
-        }
-        self.compact_probs.resize(m * 4, 0.0);
-        self.compact_votes.resize(m * 2, 0.0);
-        self.session.run(&self.compact, &[m, t, s], &mut [(OUTPUT_PROBS, &mut self.compact_probs), (OUTPUT_VOTES, &mut self.compact_votes)])?;
-        for (k, &i) in self.passed.iter().enumerate() {
-            probs[i * 4..i * 4 + 4].copy_from_slice(&self.compact_probs[k * 4..k * 4 + 4]);
-            votes[i * 2..i * 2 + 2].copy_from_slice(&self.compact_votes[k * 2..k * 2 + 2]);
-        }
-        Ok(())
+        let session = &mut self.session;
+        self.compact.run(cutouts, t * s, 0, &self.passed, probs, votes, |x, m, p, v| {
+            session.run(x, &[m, t, s], &mut [(OUTPUT_PROBS, p), (OUTPUT_VOTES, v)])
+        })
     }
 }
 
