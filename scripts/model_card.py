@@ -111,9 +111,9 @@ def describe(meta, name):
     if meta:
         c = meta["cutout"]
         return meta["fusion"], c["time_steps"], c.get("variant", "fixed"), c.get("odometry", "none")
-    m = re.search(r"-(ef|lf)-t(\d+)", name)
+    m = re.search(r"-(ef|mf|lf)-t(\d+)", name)
     if m:
-        return ("early" if m.group(1) == "ef" else "late"), int(m.group(2)), "fixed", "?"
+        return {"ef": "early", "mf": "mid", "lf": "late"}[m.group(1)], int(m.group(2)), "fixed", "?"
     return "none", 1, "fixed", "none"
 
 
@@ -198,7 +198,7 @@ def table2(dirs):
         if t == 1:
             fusion, cut = "none", "-"
         rows[(fusion, t, cut)] = ev
-    order = {"none": 0, "early": 1, "late": 2}
+    order = {"none": 0, "early": 1, "mid": 2, "late": 3}
     cuts = {"-": 0, "naive": 1, "fixed": 2, "odometry": 3}
     out = ["| fusion | T | cutouts | model | wc AUC | wa AUC | wp AUC | agnostic AUC | Leigh wp AUC | Leigh region wp AUC |",
            "|---|---|---|---|---|---|---|---|---|---|"]

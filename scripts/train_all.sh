@@ -15,7 +15,7 @@
 #   --runs DIR   work directory (default runs/); data in DIR/sim (per-profile test data in
 #                DIR/sim-profiles), shards in DIR/shards-*,
 #                models in DIR/MODEL/, evaluations in DIR/MODEL/eval[-int8]/
-#   --models L   comma list among drow3-t1, drow3-lf-t5, drow3-ef-t5 (default: drow3-t1,drow3-lf-t5);
+#   --models L   comma list among drow3-t1, drow3-lf-t5, drow3-mf-t5, drow3-ef-t5 (default: drow3-t1,drow3-lf-t5);
 #                each may end in -wNN (width NN/100, train.py --width) and then -kd (distilled from
 #                models/BASE.onnx, train.py --teacher): drow3-lf-t5-w25-kd
 #   --install    copy the results into models/ (the lead commits them)
@@ -93,8 +93,8 @@ shards_for() { # NAME -> shard dir, exporting it first if missing
   local t=1 flags=()
   case "$(base_of "$1")" in
     drow3-t1) ;;
-    drow3-lf-t5|drow3-ef-t5) t=5; flags=(--time-steps 5 --odometry rotation) ;;
-    *) echo "train_all.sh: unknown model '$1' (drow3-t1, drow3-lf-t5, drow3-ef-t5)" >&2; exit 2 ;;
+    drow3-lf-t5|drow3-mf-t5|drow3-ef-t5) t=5; flags=(--time-steps 5 --odometry rotation) ;;
+    *) echo "train_all.sh: unknown model '$1' (drow3-t1, drow3-lf-t5, drow3-mf-t5, drow3-ef-t5)" >&2; exit 2 ;;
   esac
   local dir="$runs/shards-t$t"
   if [ "$skip_sim" = 0 ] || [ ! -f "$dir/manifest.json" ]; then
@@ -109,7 +109,7 @@ IFS=, read -r -a names <<< "$models"
 for name in "${names[@]}"; do
   shards=$(shards_for "$name")
   fusion=none
-  case "$name" in *-lf-*) fusion=late ;; *-ef-*) fusion=early ;; esac
+  case "$name" in *-lf-*) fusion=late ;; *-mf-*) fusion=mid ;; *-ef-*) fusion=early ;; esac
   dir="$runs/$name"
 
   # 3. Training and export. drow3-t1 gained on every class and most on the real scans from 2000

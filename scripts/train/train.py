@@ -33,10 +33,10 @@ def parse_args(argv=None) -> TrainOptions:
     parser = cli.parser(__doc__)
     parser.add_argument("--shards", required=True, help="shard directory (manifest.json) to train on")
     parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument("--fusion", choices=["none", "early", "late", "spaam"],
+    parser.add_argument("--fusion", choices=["none", "early", "mid", "late", "spaam"],
                         help="temporal fusion (default: none for T=1, late for T>1, spaam for whole-scan shards: "
                              "DR-SPAAM's feature memory, `drow dataset export --scan-history T`)")
-    parser.add_argument("--name", help="model name (default: drow3-t1, drow3-ef-tT, drow3-lf-tT, dr-spaam-tT)")
+    parser.add_argument("--name", help="model name (default: drow3-t1, drow3-ef-tT, drow3-mf-tT, drow3-lf-tT, dr-spaam-tT)")
     parser.add_argument("--steps", type=int, help=f"training steps (default on CPU: {CPU_STEPS[1]} at T=1, "
                                                   f"{CPU_STEPS_TEMPORAL} at T>1; on CUDA: {CUDA_STEPS})")
     parser.add_argument("--batch", type=int, default=DEFAULTS.batch, help="batch size (default: %(default)s)")

@@ -14,7 +14,7 @@ import torch
 
 from drow_train.metadata import VOTING_DEFAULTS, read_metadata
 from drow_train.fake_shards import cutout_config, write_fake_shards
-from drow_train.metadata import build_metadata
+from drow_train.metadata import build_metadata, default_name
 from drow_train.model import Drow3
 from drow_train.onnx_export import export_fp32, parity_paths
 
@@ -93,7 +93,7 @@ def test_shipped_int8_models_have_7_bit_weights():
         assert -64 <= low and high <= 64, f"{name}: weights in [{low}, {high}], not 7 bits"
 
 
-@pytest.mark.parametrize("fusion,time_steps,precision", [("none", 1, "fp32"), ("late", 3, "fp32"), ("late", 3, "bf16")])
+@pytest.mark.parametrize("fusion,time_steps,precision", [("none", 1, "fp32"), ("late", 3, "fp32"), ("late", 3, "bf16"), ("mid", 3, "fp32")])
 def test_smoke_train_and_export(tmp_path, fusion, time_steps, precision):
     shards = write_fake_shards(str(tmp_path / "shards"), time_steps, ((600, "train", "sick-s300"),
                                                                       (200, "val", "sick-s300")))
@@ -101,7 +101,7 @@ def test_smoke_train_and_export(tmp_path, fusion, time_steps, precision):
     done = _script("train.py", "--shards", shards, "--out", out, "--fusion", fusion, "--smoke", "--seed", "3",
                    "--precision", precision)
     assert done.returncode == 0, done.stdout + done.stderr
-    name = "drow3-t1" if fusion == "none" else f"drow3-lf-t{time_steps}"
+    name = default_name(fusion, time_steps)
     assert "1,518,918 parameters" in done.stdout
 
     fp32 = _check_model(os.path.join(out, f"{name}.onnx"), cutout_config(time_steps), fusion, None, TOLERANCE)
@@ -238,16 +238,17 @@ def _check_requantization(fp32_path, shards):
     assert report["onnx"]["int8"]["parity_max_abs_deviation"] == int8["metrics"]["parity_max_abs_deviation"]
 
 
-def test_early_fusion_exports_with_parity(tmp_path):
+@pytest.mark.parametrize("fusion,name", [("early", "drow3-ef-t5"), ("mid", "drow3-mf-t5")])
+def test_early_and_mid_fusion_export_with_parity(tmp_path, fusion, name):
     torch.manual_seed(0)
-    network = Drow3("early", 5).eval()
-    meta = build_metadata("drow3-ef-t5", "early", cutout_config(5), VOTING_DEFAULTS,
+    network = Drow3(fusion, 5).eval()
+    meta = build_metadata(name, fusion, cutout_config(5), VOTING_DEFAULTS,
                           {"shards": [], "class_counts": [1, 0, 0, 0]},
                           {"steps": 0, "batch_size": 0, "wall_s": 0.0, "device": "cpu", "seed": 0, "precision": "fp32"}, {})
-    path = str(tmp_path / "drow3-ef-t5.onnx")
+    path = str(tmp_path / f"{name}.onnx")
     deviation = export_fp32(network, meta, path, np.random.default_rng(0).uniform(-1, 1, (64, 5, 48)).astype(np.float32))
     assert max(deviation.values()) <= TOLERANCE
-    assert read_metadata(path)["fusion"] == "early"
+    assert read_metadata(path)["fusion"] == fusion
 
 
 @pytest.mark.parametrize("args,message", [

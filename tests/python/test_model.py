@@ -19,9 +19,10 @@ def test_parameter_count_matches_paper():
 def test_early_fusion_only_widens_the_first_convolution():
     assert parameter_count(Drow3("early", 5)) - parameter_count(Drow3("none", 1)) == 4 * 64 * 3
     assert parameter_count(Drow3("late", 5)) == parameter_count(Drow3("none", 1))  # tied weights
+    assert parameter_count(Drow3("mid", 5)) == parameter_count(Drow3("none", 1))
 
 
-@pytest.mark.parametrize("fusion,steps", [("none", 1), ("early", 5), ("late", 5), ("late", 2)])
+@pytest.mark.parametrize("fusion,steps", [("none", 1), ("early", 5), ("mid", 5), ("late", 5), ("late", 2)])
 def test_forward_shapes(fusion, steps):
     network = Drow3(fusion, steps).eval()
     logits, votes = network(torch.rand(7, steps, 48) * 2 - 1)
@@ -41,6 +42,24 @@ def test_late_fusion_sums_per_scan_features():
         shuffled = network(cutouts[:, [2, 0, 1]])[0]
     assert torch.allclose(joint, scans, atol=1e-5)
     assert torch.allclose(network(cutouts)[0], shuffled, atol=1e-5)
+
+
+def test_mid_fusion_sums_per_scan_stage_1_features():
+    torch.manual_seed(0)
+    network = Drow3("mid", 3).eval()
+    cutouts = torch.rand(4, 3, 48) * 2 - 1
+    with torch.no_grad():
+        summed = sum(network.stage1(cutouts[:, t:t + 1].unsqueeze(2)) for t in range(3))
+        expected = network.classifier(network.global_pool(network.stage4(network.stage3(network.stage2(summed)))).flatten(1))
+        logits = network(cutouts)[0]
+        shuffled = network(cutouts[:, [2, 0, 1]])[0]
+        late = Drow3("late", 3).eval()
+        late.load_state_dict(network.state_dict())
+        other = late(cutouts)[0]
+    assert torch.allclose(logits, expected, atol=1e-5)
+    assert torch.allclose(logits, shuffled, atol=1e-5)
+    # The same weights summed after stage 2 instead make another network.
+    assert not torch.allclose(logits, other, atol=1e-4)
 
 
 def test_early_fusion_sees_scan_order():

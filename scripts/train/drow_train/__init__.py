@@ -7,7 +7,7 @@ cutouts and vote targets as shards (`shards`), the Rust runtime loads the ONNX m
 Modules, in data-flow order:
 - `shards`: read and validate `drow-shards/1` and `drow-scan-shards/1` directories (the exporter's contract).
 - `augment`: target noise and left-right flip ("Training" in the paper).
-- `model`: the DROW3 network and its early/late temporal fusion variants.
+- `model`: the DROW3 network and its early/mid/late temporal fusion variants.
 - `spaam`: DR-SPAAM, DROW3's stages with a per-beam feature memory fused by spatial attention.
 - `trainer`: loss, optimiser, sampling, the training loop.
 - `init_weights`: starting weights for fine-tuning, from a checkpoint or an fp32 ONNX model.

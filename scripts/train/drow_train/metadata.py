@@ -16,7 +16,7 @@ from .shards import CLASSES, validate_cutout
 FORMAT = "drow-model/1"
 ARCHITECTURE = "drow3"
 # The architecture of each fusion: DR-SPAAM's memory network is the successor of DROW3.
-ARCHITECTURES = {"none": ARCHITECTURE, "early": ARCHITECTURE, "late": ARCHITECTURE, "spaam": "dr-spaam"}
+ARCHITECTURES = {"none": ARCHITECTURE, "early": ARCHITECTURE, "mid": ARCHITECTURE, "late": ARCHITECTURE, "spaam": "dr-spaam"}
 # What the runtime needs of a DR-SPAAM model's memory (`spaam.memory_metadata`), and its kinds.
 MEMORY_FIELDS = {"channels": int, "samples": int, "window": int, "alpha": float, "embedding": int, "time_steps": int}
 METADATA_KEY = "drow"
@@ -46,12 +46,12 @@ MAX_WIDTH = 4.0
 
 
 def default_name(fusion: str, time_steps: int, width: float = 1.0) -> str:
-    """`drow3-t1`, `drow3-ef-t5`, `drow3-lf-t5`: architecture, fusion, scans; a narrower or
+    """`drow3-t1`, `drow3-ef-t5`, `drow3-mf-t5`, `drow3-lf-t5`: architecture, fusion, scans; a narrower or
     wider network says its width in per cent (`drow3-lf-t5-w50`)."""
     suffix = "" if width == 1.0 else f"-w{round(100 * width)}"
     if fusion == "spaam":
         return f"dr-spaam-t{time_steps}{suffix}"
-    tag = {"none": "", "early": "ef-", "late": "lf-"}[fusion]
+    tag = {"none": "", "early": "ef-", "mid": "mf-", "late": "lf-"}[fusion]
     return f"drow3-{tag}t{time_steps}{suffix}"
 
 

@@ -12,6 +12,9 @@ than for 1-D (the Rust runtime's hot path).
 Fusion variants (input always [N, T, L]):
 - `none`: one scan, T = 1.
 - `early`: the T scans are the T input channels of the first convolution.
+- `mid` (not in the paper): stage 1 runs on every scan with shared weights; its features are
+  summed over time before stage 2. Late fusion's per-scan features at 58% of its cost (26.0 M
+  multiply-adds per cutout at T=5 against 44.9 M; T=1 and early fusion 18.9 M), for issue 22.
 - `late`: stages 1-2 run on every scan with shared weights; their features are summed over
   time before stage 3.
 
@@ -27,7 +30,9 @@ from torch import nn
 from . import DrowTrainError
 from .metadata import MAX_WIDTH
 
-FUSIONS = ("none", "early", "late")
+FUSIONS = ("none", "early", "mid", "late")
+# The stages that run on every scan with tied weights before the sum over time, per fusion.
+TIED_STAGES = {"mid": 1, "late": 2}
 NUM_CLASSES = 4
 LEAKY_SLOPE = 0.1
 STAGE_CHANNELS = ((64, 64, 128), (128, 128, 256), (256, 256, 512), (256, 128))
@@ -75,7 +80,7 @@ class Drow3(nn.Module):
             raise DrowTrainError(f"time_steps must be >= 1, got {time_steps}")
         if fusion == "none" and time_steps != 1:
             raise DrowTrainError(
-                f"fusion 'none' takes one scan but the cutouts have T={time_steps}; use --fusion early or late"
+                f"fusion 'none' takes one scan but the cutouts have T={time_steps}; use --fusion early, mid or late"
             )
         if not 0.0 <= dropout < 1.0:
             raise DrowTrainError(f"dropout must be in [0, 1), got {dropout}")
@@ -108,13 +113,18 @@ class Drow3(nn.Module):
     def forward(self, cutouts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Class logits [N, 4] and window-frame votes [N, 2] for cutouts [N, T, L]."""
         samples = cutouts.shape[-1]
-        if self.fusion == "late":
-            # Every scan through stages 1-2 with tied weights, then sum over time.
-            per_scan = self.stage2(self.stage1(cutouts.reshape(-1, 1, 1, samples)))
-            features = per_scan.reshape(-1, self.time_steps, per_scan.shape[1], 1, per_scan.shape[-1]).sum(dim=1)
+        stages = (self.stage1, self.stage2, self.stage3, self.stage4)
+        tied = TIED_STAGES.get(self.fusion, 0)
+        if tied:
+            # Every scan through the first `tied` stages with tied weights, then sum over time.
+            features = cutouts.reshape(-1, 1, 1, samples)
+            for block in stages[:tied]:
+                features = block(features)
+            features = features.reshape(-1, self.time_steps, features.shape[1], 1, features.shape[-1]).sum(dim=1)
         else:
-            features = self.stage2(self.stage1(cutouts.unsqueeze(2)))
-        features = self.stage4(self.stage3(features))
+            features = cutouts.unsqueeze(2)
+        for block in stages[tied:]:
+            features = block(features)
         pooled = self.global_pool(features).flatten(1)
         return self.classifier(pooled), self.vote(pooled)
 

@@ -43,6 +43,9 @@ pub enum Fusion {
     None,
     /// T scans stacked as input channels.
     Early,
+    /// Stage 1 shared over time (tied weights), summed before stage 2 (not in the paper: late
+    /// fusion's per-scan features at 58% of its cost).
+    Mid,
     /// Stages 1-2 shared over time (tied weights), summed before stage 3.
     Late,
     /// DR-SPAAM: one scan per call, the past in a per-beam feature memory fused by spatial
@@ -56,6 +59,7 @@ impl Fusion {
         match self {
             Fusion::None => "none",
             Fusion::Early => "early",
+            Fusion::Mid => "mid",
             Fusion::Late => "late",
             Fusion::Spaam => "spaam",
         }
@@ -272,6 +276,9 @@ mod tests {
         let m = ModelMeta::from_json(&meta_json(5, "late"), p).unwrap();
         assert_eq!(m.fusion, Fusion::Late);
         assert_eq!(m.cutout.time_steps, 5);
+        for fusion in [Fusion::Early, Fusion::Mid] {
+            assert_eq!(ModelMeta::from_json(&meta_json(5, fusion.name()), p).unwrap().fusion, fusion);
+        }
         let e = ModelMeta::from_json(&meta_json(5, "none"), p).unwrap_err().to_string();
         assert!(e.contains("fusion 'none'"), "{e}");
         let e = ModelMeta::from_json("{}", p).unwrap_err().to_string();
