@@ -2,8 +2,9 @@
 over time runs as a time-major batch -> Split(axis 0) -> Sum instead of Reshape(5-D) -> ReduceSum.
 The arithmetic is the same (outputs identical); ONNX Runtime's NHWC rewrite can carry Split and Sum
 but not the 5-D Reshape, so the int8 MaxPool before the sum stays in the NHWC int8 pipeline instead
-of running as a slow uint8 NCHW kernel. The fix belongs in drow_train.model's forward; this script
-measured what it gains (README, "Early and mid fusion").
+of running as a slow uint8 NCHW kernel. This script measured what that gains (README, "Early and
+mid fusion"); the fix belongs in the exporter (drow_train.onnx_export), as a pass like this one,
+since the spellings tried in the PyTorch forward did not export to Split + Sum.
 
     .venv/bin/python scripts/experiments/time_major_sum.py IN.onnx OUT.onnx
 """
@@ -16,10 +17,11 @@ from onnx import helper
 
 
 def rewrite(model: onnx.ModelProto) -> onnx.ModelProto:
+    """The model with its sum over time as Split + Sum; ValueError for a model without one."""
     graph = model.graph
     meta = json.loads({p.key: p.value for p in model.metadata_props}["drow"])
     if meta["fusion"] not in ("mid", "late"):
-        sys.exit(f"{sys.argv[1]}: fusion '{meta['fusion']}' has no sum over time")
+        raise ValueError(f"fusion '{meta['fusion']}' has no sum over time")
     time_steps = meta["cutout"]["time_steps"]
     producer = {o: n for n in graph.node for o in n.output}
     # The network reads its cutouts [N, T, L] transposed, [T, N, L]: the batch is time-major.
@@ -52,5 +54,9 @@ def rewrite(model: onnx.ModelProto) -> onnx.ModelProto:
 if __name__ == "__main__":
     if len(sys.argv) != 3:
         sys.exit("usage: time_major_sum.py IN.onnx OUT.onnx")
-    onnx.save(rewrite(onnx.load(sys.argv[1])), sys.argv[2])
+    try:
+        rewritten = rewrite(onnx.load(sys.argv[1]))
+    except ValueError as err:
+        sys.exit(f"{sys.argv[1]}: {err}")
+    onnx.save(rewritten, sys.argv[2])
     print(sys.argv[2])
