@@ -16,7 +16,9 @@ from drow_train.metadata import VOTING_DEFAULTS, read_metadata
 from drow_train.fake_shards import cutout_config, write_fake_shards
 from drow_train.metadata import build_metadata, default_name
 from drow_train.model import Drow3
-from drow_train.onnx_export import export_fp32, parity_paths
+from drow_train import DrowTrainError
+from drow_train.evaluate import torch_predictor
+from drow_train.onnx_export import export_fp32, parity_paths, time_major_sum
 
 from conftest import REPO, TRAIN_SCRIPTS
 
@@ -115,7 +117,9 @@ def test_smoke_train_and_export(tmp_path, fusion, time_steps, precision):
     assert {k: v for k, v in int8.items() if k not in ("quantization", "metrics")} == \
         {k: v for k, v in fp32.items() if k not in ("quantization", "metrics")}
     assert set(int8["metrics"]) >= {"val", "fp32_val", "parity_max_abs_deviation"}
-    assert "QuantizeLinear" in {n.op_type for n in onnx.load(os.path.join(out, f"{name}-int8.onnx")).graph.node}
+    int8_ops = {n.op_type for n in onnx.load(os.path.join(out, f"{name}-int8.onnx")).graph.node}
+    assert "QuantizeLinear" in int8_ops
+    assert ("Split" in int8_ops and "ReduceSum" not in int8_ops) == (fusion != "none"), int8_ops
     low, high = _weight_range(os.path.join(out, f"{name}-int8.onnx"))
     assert -64 <= low and high <= 64 and high - low > 64, (low, high)
 
@@ -238,17 +242,32 @@ def _check_requantization(fp32_path, shards):
     assert report["onnx"]["int8"]["parity_max_abs_deviation"] == int8["metrics"]["parity_max_abs_deviation"]
 
 
-@pytest.mark.parametrize("fusion,name", [("early", "drow3-ef-t5"), ("mid", "drow3-mf-t5")])
-def test_early_and_mid_fusion_export_with_parity(tmp_path, fusion, name):
+@pytest.mark.parametrize("fusion,name", [("early", "drow3-ef-t5"), ("mid", "drow3-mf-t5"), ("late", "drow3-lf-t5")])
+def test_every_fusion_exports_with_parity(tmp_path, fusion, name):
+    """Late and mid fusion export their sum over time as a time-major Split + Sum (what ONNX
+    Runtime's int8 NHWC pipeline carries), with PyTorch's outputs on any batch size."""
     torch.manual_seed(0)
     network = Drow3(fusion, 5).eval()
     meta = build_metadata(name, fusion, cutout_config(5), VOTING_DEFAULTS,
                           {"shards": [], "class_counts": [1, 0, 0, 0]},
                           {"steps": 0, "batch_size": 0, "wall_s": 0.0, "device": "cpu", "seed": 0, "precision": "fp32"}, {})
     path = str(tmp_path / f"{name}.onnx")
-    deviation = export_fp32(network, meta, path, np.random.default_rng(0).uniform(-1, 1, (64, 5, 48)).astype(np.float32))
+    rng = np.random.default_rng(0)
+    deviation = export_fp32(network, meta, path, rng.uniform(-1, 1, (64, 5, 48)).astype(np.float32))
     assert max(deviation.values()) <= TOLERANCE
     assert read_metadata(path)["fusion"] == fusion
+    model = onnx.load(path)
+    ops = [n.op_type for n in model.graph.node]
+    summed = fusion != "early"
+    assert ("Split" in ops and "Sum" in ops and "ReduceSum" not in ops) == summed, ops
+    for beams in (1, 37):  # beams of different scans never mix, whatever N
+        cutouts = rng.uniform(-1, 1, (beams, 5, 48)).astype(np.float32)
+        expected = torch_predictor(network)(cutouts)
+        for got, want in zip(_run_onnx(path, cutouts), expected):
+            np.testing.assert_allclose(got, want, atol=TOLERANCE)
+    if summed:
+        with pytest.raises(DrowTrainError, match="expected one ReduceSum"):
+            time_major_sum(model, 5, path)
 
 
 @pytest.mark.parametrize("args,message", [

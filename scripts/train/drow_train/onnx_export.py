@@ -3,6 +3,11 @@ runtime: input `cutouts` float32 [N, T, L], outputs `probs` [N, 4] (softmax in t
 and `votes` [N, 2], the `drow` metadata, and parity files beside the model. A DR-SPAAM
 network exports its one-scan step instead (`spaam.DrSpaamStep`: `memory` in and out).
 
+A late- or mid-fusion network's sum over time is rewritten after the export (`time_major_sum`):
+the batch is read time-major and summed as Split + Sum, which ONNX Runtime's int8 NHWC pipeline
+carries (the 5-D Reshape + ReduceSum that PyTorch exports sends the int8 pool before it out to a
+slow NCHW kernel: 35% of `drow3-lf-t5-int8`'s time).
+
 Parity files `NAME.parity-{input,probs,votes}.npy` hold 64 cutouts (DR-SPAAM: one scan
 sequence [1, H, N, S], its last scan's outputs) and the PyTorch eval-mode outputs on them;
 the Rust runtime's equality test reads them (1e-4 for fp32).
@@ -16,6 +21,7 @@ import os
 
 import numpy as np
 import onnx
+from onnx import helper, numpy_helper
 
 from . import DrowTrainError
 from .metadata import set_metadata
@@ -25,6 +31,9 @@ INPUT_NAME = "cutouts"
 OUTPUT_NAMES = ("probs", "votes")
 PARITY_SAMPLES = 64
 FP32_TOLERANCE = 1e-4
+TIME_MAJOR_INPUT = "cutouts_time_major"
+# Fusions whose network sums features over time (`drow_train.model.TIED_STAGES`).
+SUMMED_FUSIONS = ("mid", "late")
 
 
 def parity_paths(model_path: str) -> dict[str, str]:
@@ -64,6 +73,66 @@ def parity_deviation(model_path: str, reference_path: str | None = None) -> dict
     }
 
 
+def time_major_sum(model: onnx.ModelProto, time_steps: int, where: str) -> onnx.ModelProto:
+    """Rewrites (in place, and returns) an exported late/mid-fusion graph, fp32 or int8 QDQ, so
+    that its sum over time runs as Transpose(cutouts to [T, N, L]) ... Split(axis 0, T chunks) ->
+    Sum instead of ... Reshape([-1, T, ...]) -> ReduceSum(axis 1). Same arithmetic, same
+    outputs. Done on the graph because no spelling of the PyTorch forward exports to Split +
+    Sum with a dynamic batch (torch.chunk fixes N; slices export as computed Slices and Adds,
+    which ONNX Runtime's NHWC rewrite does not carry either). DrowTrainError naming `where` for a
+    graph not of that form (already rewritten, or no sum over time)."""
+    graph = model.graph
+    constants = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
+    producer = {o: n for n in graph.node for o in n.output}
+    sums = [n for n in graph.node if n.op_type == "ReduceSum"]
+    if len(sums) != 1:
+        raise DrowTrainError(f"{where}: expected one ReduceSum (the sum over time), found {len(sums)}")
+    reduce = sums[0]
+    reshape = reduce
+    while reshape.op_type in ("ReduceSum", "QuantizeLinear", "DequantizeLinear"):
+        reshape = producer.get(reshape.input[0])
+        if reshape is None:
+            break
+    axes = constants.get(reduce.input[1]) if len(reduce.input) > 1 else None
+    shape = constants.get(reshape.input[1]) if reshape is not None and reshape.op_type == "Reshape" else None
+    if axes is None or list(axes) != [1] or shape is None or list(shape[:2]) != [-1, time_steps]:
+        raise DrowTrainError(f"{where}: the sum over time is not Reshape([-1, {time_steps}, ...]) -> ReduceSum(axis 1)")
+    # The batch [N*T] is N-major (beam n's scans at n*T + t) because the first Reshape flattens
+    # [N, T, L] with -1; read through [T, N, L] it is T-major, scan t's beams at t*N + n.
+    samples = next(i for i in graph.input if i.name == INPUT_NAME).type.tensor_type.shape.dim[2].dim_value
+    for node in graph.node:
+        if INPUT_NAME in node.input:
+            target = constants.get(node.input[1]) if node.op_type == "Reshape" else None
+            if target is None or target[0] != -1 or int(np.prod(target[1:])) != samples:
+                raise DrowTrainError(f"{where}: the cutouts feed a {node.op_type} the time-major batch cannot go through")
+            node.input[list(node.input).index(INPUT_NAME)] = TIME_MAJOR_INPUT
+    graph.node.insert(0, helper.make_node("Transpose", [INPUT_NAME], [TIME_MAJOR_INPUT], perm=[1, 0, 2],
+                                          name="time_major"))
+    parts = [f"time_step_{t}" for t in range(time_steps)]
+    at = list(graph.node).index(reduce)
+    graph.node.insert(at, helper.make_node("Split", [reshape.input[0]], parts, axis=0, num_outputs=time_steps,
+                                           name="split_time"))
+    graph.node.insert(at + 1, helper.make_node("Sum", parts, [reduce.output[0]], name="sum_time"))
+    graph.node.remove(reduce)
+    _drop_dead_nodes(graph)
+    onnx.checker.check_model(model)
+    return model
+
+
+def _drop_dead_nodes(graph: onnx.GraphProto) -> None:
+    """Removes the nodes (and initializers) that no longer feed an output."""
+    while True:
+        used = {i for n in graph.node for i in n.input} | {o.name for o in graph.output}
+        dead = [n for n in graph.node if not any(o in used for o in n.output)]
+        if not dead:
+            break
+        for node in dead:
+            graph.node.remove(node)
+    unused = [i for i in graph.initializer if i.name not in used]
+    for initializer in unused:
+        graph.initializer.remove(initializer)
+
+
 def export_fp32(network, meta: dict, model_path: str, parity_input: np.ndarray) -> dict[str, float]:
     """Exports `network` (any device) with `meta` as its `drow` metadata, writes the parity
     files and checks ONNX Runtime against PyTorch; returns the max parity deviations."""
@@ -101,6 +170,8 @@ def export_fp32(network, meta: dict, model_path: str, parity_input: np.ndarray) 
     )
     proto = program.model_proto
     proto.producer_name = "drow-train"
+    if meta["fusion"] in SUMMED_FUSIONS:
+        time_major_sum(proto, int(meta["cutout"]["time_steps"]), model_path)
     set_metadata(proto, meta)
     onnx.checker.check_model(proto)
     os.makedirs(os.path.dirname(os.path.abspath(model_path)), exist_ok=True)
