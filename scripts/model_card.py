@@ -152,8 +152,14 @@ def card(report, ev, ev8):
     onnx = report.get("onnx", {})
     if "int8" in onnx:
         dev = onnx["int8"].get("parity_max_abs_deviation", {})
-        lines.append(f"- **int8** (`{name}-int8.onnx`): max deviation from PyTorch fp32 probs {dev.get('probs', 0):.3g}, "
-                     f"votes {dev.get('votes', 0):.3g} m.")
+        # How its activation ranges were set, where the int8 model's metadata is at hand.
+        int8_meta = (ev8 or {}).get("meta")
+        percentile = (int8_meta or {}).get("metrics", {}).get("calibration_percentile")
+        ranges = "" if not int8_meta else (
+            f"activation ranges the {100 - percentile:.3g}th-{percentile:.4g}th percentiles of the calibration "
+            "activations; " if percentile else "activation ranges the calibration activations' min-max; ")
+        lines.append(f"- **int8** (`{name}-int8.onnx`): {ranges}max deviation from PyTorch fp32 probs "
+                     f"{dev.get('probs', 0):.3g}, votes {dev.get('votes', 0):.3g} m.")
     if meta and "voting_tuning" in meta.get("metrics", {}):
         vt = meta["metrics"]["voting_tuning"]
         lines.append(f"- **Voting**: tuned with `drow tune-voting` ({vt['trials']} trials, seed {vt['seed']}, "

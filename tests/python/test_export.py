@@ -116,7 +116,7 @@ def test_smoke_train_and_export(tmp_path, fusion, time_steps, precision):
     int8 = _check_model(os.path.join(out, f"{name}-int8.onnx"), cutout_config(time_steps), fusion, "int8-qdq", None)
     assert {k: v for k, v in int8.items() if k not in ("quantization", "metrics")} == \
         {k: v for k, v in fp32.items() if k not in ("quantization", "metrics")}
-    assert set(int8["metrics"]) >= {"val", "fp32_val", "parity_max_abs_deviation"}
+    assert set(int8["metrics"]) >= {"val", "fp32_val", "parity_max_abs_deviation", "calibration_percentile"}
     int8_ops = {n.op_type for n in onnx.load(os.path.join(out, f"{name}-int8.onnx")).graph.node}
     assert "QuantizeLinear" in int8_ops
     assert ("Split" in int8_ops and "ReduceSum" not in int8_ops) == (fusion != "none"), int8_ops
@@ -294,3 +294,37 @@ def test_smoke_on_real_shards(tmp_path):
     fusion = "none" if shards.time_steps == 1 else "late"
     (model,) = [f for f in os.listdir(tmp_path) if f.endswith(".onnx") and not f.endswith("-int8.onnx")]
     _check_model(str(tmp_path / model), shards.cutout, fusion, None, TOLERANCE)
+
+
+@pytest.mark.parametrize("model,message", [
+    ("drow3-t1", "fusion 'none' has no sum over time to rewrite"),
+    ("drow3-lf-t5", "expected one ReduceSum (the sum over time), found 0"),  # shipped already rewritten
+])
+def test_time_major_rewrite_refuses_what_it_cannot_rewrite(tmp_path, model, message):
+    done = _script("time_major_sum.py", "--model", os.path.join(REPO, "models", f"{model}.onnx"),
+                   "--out", str(tmp_path / "out.onnx"))
+    assert done.returncode == 2 and done.stderr.strip().count("\n") == 0, done.stderr
+    assert message in done.stderr and not os.path.exists(tmp_path / "out.onnx")
+
+
+def test_a_few_outliers_do_not_set_the_int8_ranges(tmp_path):
+    """Activation ranges are percentiles of the calibration activations: one extreme input value
+    among 245,760 leaves the input's quantisation step as fine as the others need."""
+    from onnx import numpy_helper
+
+    from drow_train.quantize import quantize_model
+
+    torch.manual_seed(0)
+    meta = build_metadata("drow3-lf-t5", "late", cutout_config(5), VOTING_DEFAULTS,
+                          {"shards": [], "class_counts": [1, 0, 0, 0]},
+                          {"steps": 0, "batch_size": 0, "wall_s": 0.0, "device": "cpu", "seed": 0, "precision": "fp32"}, {})
+    path = str(tmp_path / "drow3-lf-t5.onnx")
+    rng = np.random.default_rng(0)
+    export_fp32(Drow3("late", 5).eval(), meta, path, rng.uniform(-1, 1, (64, 5, 48)).astype(np.float32))
+    calibration = rng.uniform(-0.1, 0.1, (1024, 5, 48)).astype(np.float32)
+    calibration[7, 2, 30] = 1.0
+    model = onnx.load(quantize_model(path, calibration))
+    constants = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    quantize_input = next(n for n in model.graph.node if n.op_type == "QuantizeLinear")  # the cutouts'
+    step = float(constants[quantize_input.input[1]])
+    assert step < 0.25 / 255, f"input quantisation step {step:.2e}: the outlier set the range (min-max: {1.1 / 255:.2e})"

@@ -8,7 +8,10 @@ Only the convolutional trunk is quantised: the two small heads (Gemm) and the so
 in float, as they cost nothing and int8 steps on votes (metres) and probabilities (the
 voting thresholds) would show directly in the detections. Needs no PyTorch.
 
-Weights are quantised to 7 bits (`reduce_range`): on x86 CPUs without VNNI, ONNX Runtime's
+Activation ranges are the 0.01st to 99.99th percentiles of the calibration activations, not
+their extremes: a few outliers stretched the min-max ranges so far that `drow3-lf-t5-int8`
+lost 3.9 points of cutout-level person AP against fp32 on the validation cutouts (95.9 ->
+92.0); with the percentile ranges 0.1 (95.8). Weights are quantised to 7 bits (`reduce_range`): on x86 CPUs without VNNI, ONNX Runtime's
 int8 convolutions add pairs of u8 x s8 products in 16 bits (VPMADDUBSW), which saturates with
 8-bit weights. Measured on such a CPU (AVX-512, no VNNI), the 8-bit `drow3-lf-t5-int8` was off
 the PyTorch fp32 probabilities by up to 0.92 (0.41 on a VNNI CPU); with 7-bit weights 0.20.
@@ -22,7 +25,7 @@ import tempfile
 
 import numpy as np
 import onnx
-from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType, quantize_static
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from . import DrowTrainError
@@ -34,6 +37,9 @@ QUANTIZATION = "int8-qdq"
 # runs the whole trunk as QLinear kernels without float round trips.
 QUANTIZED_OPS = ["Conv", "LeakyRelu", "MaxPool", "Reshape", "ReduceSum"]
 CALIBRATION_BATCH = 64
+# Share of the calibration activations kept inside the range at each end (the rest saturate);
+# measured with the default 1024 calibration cutouts (a range is that count's percentile).
+CALIBRATION_PERCENTILE = 99.99
 
 
 def int8_path(fp32_path: str) -> str:
@@ -82,7 +88,9 @@ def quantize_model(fp32_path: str, calibration: np.ndarray, output_path: str | N
             reduce_range=True,
             activation_type=QuantType.QInt8,
             weight_type=QuantType.QInt8,
-            extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
+            calibrate_method=CalibrationMethod.Percentile,
+            extra_options={"ActivationSymmetric": False, "WeightSymmetric": True,
+                           "CalibPercentile": CALIBRATION_PERCENTILE},
         )
     quantized = onnx.load(output_path)
     _drop_unused_opsets(quantized)
