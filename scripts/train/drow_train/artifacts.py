@@ -11,7 +11,7 @@ import numpy as np
 
 from . import DrowTrainError, evaluate
 from .onnx_export import PARITY_SAMPLES, export_fp32
-from .quantize import CALIBRATION_PERCENTILE, int8_parity, quantize_model, update_metrics
+from .quantize import CALIBRATION_PERCENTILE, calibration_used, int8_parity, quantize_model, update_metrics
 from .shards import CLASSES, Pool, Shard, is_scan_layout, load_shards, same_cutout, split_data, subsampled_cutouts
 
 # Parity samples per foreground class, so the equality test exercises every head output.
@@ -77,7 +77,8 @@ def quantize_and_compare(fp32_path: str, calibration: np.ndarray, val_shards: Se
     path = quantize_model(fp32_path, calibration)
     deviation = int8_parity(path, fp32_path)
     result = {"path": path, "parity_max_abs_deviation": deviation}
-    metrics = {"calibration_samples": int(calibration.shape[0]), "calibration_percentile": CALIBRATION_PERCENTILE,
+    used = calibration_used(calibration.shape[0]) if calibration.ndim == 3 else calibration.shape[0]
+    metrics = {"calibration_samples": int(used), "calibration_percentile": CALIBRATION_PERCENTILE,
                "parity_max_abs_deviation": deviation}
     if val_shards:
         fp32 = evaluate.evaluate(evaluate.onnx_predictor(fp32_path), val_shards)

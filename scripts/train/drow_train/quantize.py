@@ -104,6 +104,13 @@ def quantize_model(fp32_path: str, calibration: np.ndarray, output_path: str | N
     return output_path
 
 
+def calibration_used(count: int) -> int:
+    """How many of `count` calibration cutouts are fed: whole batches only, since ONNX Runtime's
+    percentile calibrator stacks the batches' activations into one array (the remainder, fewer
+    than a batch, is left out; fewer than a batch in all go as one batch)."""
+    return count if count <= CALIBRATION_BATCH else count - count % CALIBRATION_BATCH
+
+
 def _calibration_feeds(fp32_path: str, meta: dict, calibration: np.ndarray) -> list[dict[str, np.ndarray]]:
     """Input feeds of the calibration data: batches of cutouts [M, T, S], or for a model with a
     memory (DR-SPAAM) every scan of the sequences [M, H, N, S] with the fp32 model's memory."""
@@ -114,8 +121,10 @@ def _calibration_feeds(fp32_path: str, meta: dict, calibration: np.ndarray) -> l
             raise DrowTrainError(
                 f"{fp32_path}: calibration cutouts have shape {tuple(calibration.shape[1:])}, the model takes {expected}"
             )
-        return [{INPUT_NAME: np.ascontiguousarray(calibration[i:i + CALIBRATION_BATCH], dtype=np.float32)}
-                for i in range(0, calibration.shape[0], CALIBRATION_BATCH)]
+        used = calibration_used(calibration.shape[0])
+        batch = min(CALIBRATION_BATCH, used)
+        return [{INPUT_NAME: np.ascontiguousarray(calibration[i:i + batch], dtype=np.float32)}
+                for i in range(0, used, batch)]
     if calibration.ndim != 4 or calibration.shape[-1] != samples:
         raise DrowTrainError(f"{fp32_path}: calibration for a DR-SPAAM model must be scan sequences [M, H, N, {samples}], "
                              f"got shape {tuple(calibration.shape)}")
