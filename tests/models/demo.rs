@@ -1,25 +1,48 @@
 //! `drow demo`, the README's first command: the four services on the live simulator with the
-//! shipped int8 model detect persons and report latency; a reader that goes away (`| head`)
-//! ends the demo cleanly, its services stopped.
+//! shipped temporal int8 model and its screen (or another model) detect persons and report
+//! latency; a reader that goes away (`| head`) ends the demo cleanly, its services stopped.
 
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 use super::common::{bin, processes_with, wait_with_timeout};
 
-#[test]
-fn the_demo_detects_persons_with_the_shipped_int8_model_and_reports_latency() {
-    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/drow3-t1-int8.onnx");
-    assert!(model.exists(), "{} is shipped with the repository", model.display());
-    let out = Command::new(bin("drow")).args(["demo", "--duration", "8"]).output().expect("drow demo runs");
-    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+/// `drow demo --duration 8 ARGS...` must succeed, name `model` first, show persons above the
+/// model's thresholds and confirmed tracks, and end with its latency report; its stdout.
+fn demo_detects_persons(args: &[&str], model: &str) -> String {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("models/{model}.onnx"));
+    assert!(path.exists(), "{} is shipped with the repository", path.display());
+    let out = Command::new(bin("drow")).args(["demo", "--duration", "8"]).args(args).output().expect("drow demo runs");
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "drow demo failed: {:?}\n{stderr}\n{stdout}", out.status);
-    assert!(stdout.lines().next().is_some_and(|l| l.contains("drow3-t1-int8.onnx")), "the demo names its model:\n{stdout}");
+    assert!(stdout.lines().next().is_some_and(|l| l.contains(&format!("{model}.onnx"))), "the demo names its model:\n{stdout}");
     let persons = stdout.lines().filter(|l| l.contains("above the model's thresholds (class ROS x, y m, p): person (")).count();
     assert!(persons > 0, "no frame with a person detection above the model's threshold in 8 s of the simulated care home:\n{stdout}");
     let tracked = stdout.lines().filter(|l| l.contains("tracks: #")).count();
     assert!(tracked > 0, "no frame with a confirmed track in 8 s of the simulated care home:\n{stdout}");
     assert!(stdout.contains("latency (ms)") && stdout.contains("detections (by voting-publisher)"), "latency report:\n{stdout}");
+    stdout
+}
+
+#[test]
+fn the_demo_detects_persons_with_the_screened_temporal_model_and_reports_latency() {
+    let stdout = demo_detects_persons(&[], "drow3-lf-t5-int8");
+    let screened = stdout.lines().find(|l| l.starts_with("inference-worker: beam gate off, screen ")).unwrap_or_default();
+    assert!(screened.contains("drow3-t1-w25.onnx at foreground 0.01"), "the worker ran config/demo.toml's screen:\n{stdout}");
+}
+
+#[test]
+fn another_model_runs_with_its_own_screen_unless_one_is_given() {
+    let stdout = demo_detects_persons(&["--model", "drow3-t1-int8", "--threads", "1"], "drow3-t1-int8");
+    assert!(!stdout.contains("inference-worker: beam gate off, screen"), "drow3-t1-int8 names no screen:\n{stdout}");
+}
+
+#[test]
+fn a_malformed_screen_is_a_usage_error_before_anything_starts() {
+    let out = Command::new(bin("drow")).args(["demo", "--screen", "drow3-t1-w25"]).output().expect("drow demo runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("expected model, off, or M.onnx,MIN_FG"), "{stderr}");
 }
 
 /// `drow demo --duration 60` as `configure` sets it up, run until it exits (at most 30 s,

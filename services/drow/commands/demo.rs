@@ -22,9 +22,17 @@ pub struct Args {
     /// How long to run, seconds (Ctrl-C ends early).
     #[arg(long, default_value_t = 15.0)]
     duration: f64,
-    /// Model instead of the shipped models/drow3-t1-int8.onnx.
+    /// Model instead of config/demo.toml's (the shipped drow3-lf-t5-int8, screened by
+    /// drow3-t1-w25 at 0.01); it runs with its own screen, if any, unless --screen is given.
     #[arg(long, value_name = "M.onnx")]
     model: Option<String>,
+    /// Screening network of the model, for the inference worker: `M.onnx,MIN_FG` (a file or a
+    /// shipped name), `off` (every beam through the model), or `model` (the model's own).
+    #[arg(long, value_name = "M.onnx,MIN_FG|off", value_parser = parse_screen)]
+    screen: Option<String>,
+    /// ONNX Runtime threads of the inference worker (default: config/demo.toml's).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    threads: Option<u16>,
     /// World preset of the simulator (care-home-aisle, office, open-hall).
     #[arg(long)]
     world: Option<String>,
@@ -47,12 +55,26 @@ pub struct Args {
     page: String,
 }
 
+/// `--screen` checked here, so that a malformed one is a usage error, not a failed service.
+fn parse_screen(text: &str) -> Result<String, String> {
+    text.parse::<drow_core::gate::ScreenChoice>().map(|_| text.to_string())
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.duration.is_finite() && args.duration > 0.0, "--duration {}: need seconds > 0", args.duration);
     let mut config = LaunchConfig::from_toml(DEMO_CONFIG, Path::new("config/demo.toml (embedded)"))?;
     config.prefix = format!("demo-{}", std::process::id());
     if let Some(w) = &args.world {
         config.source.world = Some(w.clone());
+    }
+    if let Some(threads) = args.threads {
+        config.threads = threads.into();
+    }
+    // The config's screen is for its model: another model runs with its own unless --screen says.
+    match (&args.screen, &args.model) {
+        (Some(screen), _) => config.screen = screen.clone(),
+        (None, Some(_)) => config.screen = "model".to_string(),
+        (None, None) => {}
     }
     // The demo's model is the one config/demo.toml names, found among the shipped models by its
     // name so the demo runs from any directory.
@@ -65,7 +87,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         // Without a model the demo still shows the live transport: the simulator's scans only.
         eprintln!(
-            "drow demo: model {} not found (the trained model is committed as models/drow3-t1-int8.onnx; or pass --model); \
+            "drow demo: model {} not found (the trained models are committed under models/; or pass --model); \
              running the scan stage alone — no detections",
             model.display()
         );

@@ -9,6 +9,7 @@
 //! mode = "realtime"             # or "lossless" (evaluation replays)
 //! model = "models/drow3.onnx"   # for {model}
 //! threads = 2                   # for {threads}
+//! screen = "model"              # for {screen}: the model's own screen, off, or M.onnx,MIN_FG
 //! stop_timeout_ms = 3000        # SIGTERM, then SIGKILL after this long
 //! spin_us = 0                   # low-latency wait of the stages' inputs (--spin-us), us
 //!
@@ -28,13 +29,13 @@
 //!
 //! [[stage]]
 //! binary = "inference-worker"
-//! args = ["--model", "{model}", "--threads", "{threads}"]
+//! args = ["--model", "{model}", "--threads", "{threads}", "--screen", "{screen}"]
 //! replicas = 2
 //! ```
 //!
 //! **The stage contract.** Every stage binary accepts `--prefix P --mode M`, which the launcher
 //! puts first. `args` may use the placeholders `{prefix} {mode} {sensor} {model} {threads}
-//! {replica} {replicas}`; an argument that is exactly `{source}` expands to the source's
+//! {screen} {replica} {replicas}`; an argument that is exactly `{source}` expands to the source's
 //! `scan-ingest` options. Children also get `DROW_PREFIX`, `DROW_MODE`, `DROW_REPLICA` (0-based),
 //! `DROW_REPLICAS`, `DROW_SPIN_US` (`spin_us`) and `DROW_RESTART` (0 at the first start, then
 //! how many times this process was restarted) in their environment: replicas of one stage
@@ -75,6 +76,10 @@ pub struct LaunchConfig {
     /// Threads per inference worker, for `{threads}`.
     #[serde(default = "default_threads")]
     pub threads: usize,
+    /// Screening network of the inference workers, for `{screen}` (their `--screen`): `model`
+    /// (the model's own, none where it names none), `off`, or `M.onnx,MIN_FG`.
+    #[serde(default = "default_screen")]
+    pub screen: String,
     /// Restart policy for every stage (a stage may override `when`).
     #[serde(default)]
     pub restart: RestartPolicy,
@@ -87,6 +92,10 @@ pub struct LaunchConfig {
     /// The stages, in start order.
     #[serde(rename = "stage", default)]
     pub stages: Vec<StageConfig>,
+}
+
+fn default_screen() -> String {
+    "model".to_string()
 }
 
 fn default_mode() -> Mode {
@@ -202,6 +211,7 @@ impl LaunchConfig {
         if self.threads == 0 {
             return Err(Error::config(path, "threads = 0 (need at least 1)"));
         }
+        self.screen.parse::<drow_core::gate::ScreenChoice>().map_err(|e| Error::config(path, format!("screen = {e}")))?;
         let r = &self.restart;
         if r.initial_backoff_ms == 0 || r.max_backoff_ms < r.initial_backoff_ms {
             return Err(Error::config(
@@ -238,6 +248,7 @@ impl LaunchConfig {
                     "mode" => self.mode.to_string(),
                     "sensor" => self.sensor.clone(),
                     "threads" => self.threads.to_string(),
+                    "screen" => self.screen.clone(),
                     "replica" => replica.to_string(),
                     "replicas" => stage.replicas.to_string(),
                     "model" => match &self.model {
@@ -247,7 +258,7 @@ impl LaunchConfig {
                     "source" => return Err("{source} must be an argument of its own".to_string()),
                     other => {
                         return Err(format!(
-                            "argument '{arg}': unknown placeholder {{{other}}} (known: prefix mode sensor model threads replica replicas source)"
+                            "argument '{arg}': unknown placeholder {{{other}}} (known: prefix mode sensor model threads screen replica replicas source)"
                         ))
                     }
                 };
@@ -627,6 +638,12 @@ loop = true
             args,
             ["--prefix", "front", "--mode", "realtime", "--model", "m.onnx", "--shard=1/2", "--kind", "sequence", "--loop", "--path", "data/x"]
         );
+        // `{screen}`: the model's own unless the config names one.
+        let stage = "[[stage]]\nbinary = \"inference-worker\"\nargs = [\"--screen\", \"{screen}\"]\n";
+        let c = config(stage).unwrap();
+        assert_eq!(c.render_args(&c.stages[0], 0).unwrap()[4..], ["--screen", "model"]);
+        let c = LaunchConfig::from_toml(&format!("screen = \"s.onnx,0.01\"\n{BASE}{stage}"), Path::new("l.toml")).unwrap();
+        assert_eq!(c.render_args(&c.stages[0], 0).unwrap()[4..], ["--screen", "s.onnx,0.01"]);
     }
 
     #[test]
@@ -643,6 +660,8 @@ loop = true
         assert!(e.contains("replicas = 1000000000000") && e.contains("256"), "{e}");
         let e = config("").unwrap_err().to_string();
         assert!(e.contains("no [[stage]]"), "{e}");
+        let e = LaunchConfig::from_toml(&format!("screen = \"s.onnx\"\n{BASE}[[stage]]\nbinary = \"x\"\n"), Path::new("l.toml")).unwrap_err().to_string();
+        assert!(e.contains("l.toml") && e.contains("screen = 's.onnx'") && e.contains("M.onnx,MIN_FG"), "{e}");
         let e = LaunchConfig::from_toml(&format!("{}[[stage]]\nbinary = \"x\"\n", BASE.replace("front", "a b")), Path::new("l.toml")).unwrap_err().to_string();
         assert!(e.contains("prefix"), "{e}");
         let e = LaunchConfig::from_toml(&format!("{}\n[[stage]]\nbinary = \"x\"\n", BASE.replace("model = \"m.onnx\"", "")), Path::new("l.toml"))
