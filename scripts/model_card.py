@@ -156,8 +156,8 @@ def card(report, ev, ev8):
         int8_meta = (ev8 or {}).get("meta")
         percentile = (int8_meta or {}).get("metrics", {}).get("calibration_percentile")
         ranges = "" if not int8_meta else (
-            f"activation ranges the {100 - percentile:.3g}th-{percentile:.4g}th percentiles of the calibration "
-            "activations; " if percentile else "activation ranges the calibration activations' min-max; ")
+            f"activation ranges the calibration activations' percentiles {100 - percentile:.3g} to {percentile:.4g}; "
+            if percentile else "activation ranges the calibration activations' min-max; ")
         lines.append(f"- **int8** (`{name}-int8.onnx`): {ranges}max deviation from PyTorch fp32 probs "
                      f"{dev.get('probs', 0):.3g}, votes {dev.get('votes', 0):.3g} m.")
     if meta and "voting_tuning" in meta.get("metrics", {}):

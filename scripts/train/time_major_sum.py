@@ -51,10 +51,12 @@ def main() -> None:
             if any(abs(before[k] - after[k]) > 1e-6 for k in before):
                 raise DrowTrainError(f"{args.model}: the rewrite changed the outputs on the parity input "
                                      f"({before} -> {after}); nothing written")
-            for kind, path in parity_paths(rewritten).items():
-                shutil.copyfile(path, parity_paths(out)[kind])
+            if out != args.model:
+                for kind, path in parity_paths(args.model).items():
+                    shutil.copyfile(path, parity_paths(out)[kind])
         shutil.move(rewritten, out)
     print(out + (f": parity deviation {after} (unchanged)" if has_parity else ""), flush=True)
+
 
 if __name__ == "__main__":
     cli.run("time_major_sum", main)

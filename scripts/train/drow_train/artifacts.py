@@ -77,8 +77,7 @@ def quantize_and_compare(fp32_path: str, calibration: np.ndarray, val_shards: Se
     path = quantize_model(fp32_path, calibration)
     deviation = int8_parity(path, fp32_path)
     result = {"path": path, "parity_max_abs_deviation": deviation}
-    used = calibration_used(calibration.shape[0]) if calibration.ndim == 3 else calibration.shape[0]
-    metrics = {"calibration_samples": int(used), "calibration_percentile": CALIBRATION_PERCENTILE,
+    metrics = {"calibration_samples": calibration_used(calibration), "calibration_percentile": CALIBRATION_PERCENTILE,
                "parity_max_abs_deviation": deviation}
     if val_shards:
         fp32 = evaluate.evaluate(evaluate.onnx_predictor(fp32_path), val_shards)

@@ -11,7 +11,8 @@ voting thresholds) would show directly in the detections. Needs no PyTorch.
 Activation ranges are the 0.01st to 99.99th percentiles of the calibration activations, not
 their extremes: a few outliers stretched the min-max ranges so far that `drow3-lf-t5-int8`
 lost 3.9 points of cutout-level person AP against fp32 on the validation cutouts (95.9 ->
-92.0); with the percentile ranges 0.1 (95.8). Weights are quantised to 7 bits (`reduce_range`): on x86 CPUs without VNNI, ONNX Runtime's
+92.0); with the percentile ranges 0.1 (95.8), for one draw of the calibration cutouts: other
+draws moved its test-split person AUC by up to 1.8 points (README, "int8 at fp32's figures"). Weights are quantised to 7 bits (`reduce_range`): on x86 CPUs without VNNI, ONNX Runtime's
 int8 convolutions add pairs of u8 x s8 products in 16 bits (VPMADDUBSW), which saturates with
 8-bit weights. Measured on such a CPU (AVX-512, no VNNI), the 8-bit `drow3-lf-t5-int8` was off
 the PyTorch fp32 probabilities by up to 0.92 (0.41 on a VNNI CPU); with 7-bit weights 0.20.
@@ -104,11 +105,15 @@ def quantize_model(fp32_path: str, calibration: np.ndarray, output_path: str | N
     return output_path
 
 
-def calibration_used(count: int) -> int:
-    """How many of `count` calibration cutouts are fed: whole batches only, since ONNX Runtime's
+def calibration_used(calibration: np.ndarray) -> int:
+    """How many rows of `calibration` are fed: every scan sequence [M, H, N, S] (a DR-SPAAM
+    model's, fed scan by scan), and of cutouts [M, T, S] whole batches only, since ONNX Runtime's
     percentile calibrator stacks the batches' activations into one array (the remainder, fewer
     than a batch, is left out; fewer than a batch in all go as one batch)."""
-    return count if count <= CALIBRATION_BATCH else count - count % CALIBRATION_BATCH
+    count = calibration.shape[0]
+    if calibration.ndim == 4 or count <= CALIBRATION_BATCH:
+        return count
+    return count - count % CALIBRATION_BATCH
 
 
 def _calibration_feeds(fp32_path: str, meta: dict, calibration: np.ndarray) -> list[dict[str, np.ndarray]]:
@@ -121,7 +126,7 @@ def _calibration_feeds(fp32_path: str, meta: dict, calibration: np.ndarray) -> l
             raise DrowTrainError(
                 f"{fp32_path}: calibration cutouts have shape {tuple(calibration.shape[1:])}, the model takes {expected}"
             )
-        used = calibration_used(calibration.shape[0])
+        used = calibration_used(calibration)
         batch = min(CALIBRATION_BATCH, used)
         return [{INPUT_NAME: np.ascontiguousarray(calibration[i:i + batch], dtype=np.float32)}
                 for i in range(0, used, batch)]
