@@ -13,7 +13,11 @@
 //! `cargo bench --bench pipeline` (needs the models and ONNX Runtime, e.g.
 //! `ORT_DYLIB_PATH=.venv/libonnxruntime.so`; `PIPELINE_FRAMES=N` to change the 300 frames (enough
 //! that a p99 is not the maximum; 10 when `cargo test` runs it as a smoke test), `PIPELINE_SPIN_US=N` the 1000 us low-latency window,
-//! `PIPELINE_MODELS=drow3-t1` for fewer models). About 13 minutes on a 2-core machine.
+//! `PIPELINE_MODELS=drow3-t1` for fewer models, `PIPELINE_WATCH=all` to subscribe to every topic
+//! as `drow profile` does instead of to the detections only). About 13 minutes on a 2-core machine.
+//! The bench watches only the detections, whose headers carry every stage's stamps: a subscriber
+//! on each topic is one more listener to wake on every publish, and on 2 cores those wake-ups
+//! land in the hops being measured.
 //! Goals: every IPC hop < 50 us at p99; end to end < 2 ms beyond the model's inference.
 
 use drow_core::cutout::CutoutBuilder;
@@ -111,8 +115,11 @@ struct Services {
 fn services(dir: &Path, model_path: &Path, seq_prefix: &Path, speed: f64, spin_us: u64, frames: usize, period_s: f64) -> Services {
     let prefix = format!("bench-pipeline-{}-{}", std::process::id(), drow_ipc::contract::monotonic_ns());
     let config = dir.join(format!("{prefix}.toml"));
-    // Every output waits for its subscribers, this bench's collector among them: the scans go to
-    // the cutout builder and the voting publisher (its scan history), the tensors to one stage.
+    let watch_all = std::env::var("PIPELINE_WATCH").is_ok_and(|v| v == "all");
+    let watching_all = usize::from(watch_all);
+    // Every output waits for its subscribers (with PIPELINE_WATCH=all this bench's collector
+    // among them): the scans go to the cutout builder and the voting publisher (its scan
+    // history), the tensors to one stage.
     std::fs::write(
         &config,
         format!(
@@ -130,13 +137,13 @@ speed = {speed}
 when = "never"
 [[stage]]
 binary = "{}"
-args = ["{{source}}", "--sensor", "{{sensor}}", "--min-subscribers", "3"]
+args = ["{{source}}", "--sensor", "{{sensor}}", "--min-subscribers", "{}"]
 [[stage]]
 binary = "{}"
-args = ["--model", "{{model}}", "--min-subscribers", "2"]
+args = ["--model", "{{model}}", "--min-subscribers", "{}"]
 [[stage]]
 binary = "{}"
-args = ["--model", "{{model}}", "--threads", "{{threads}}", "--min-subscribers", "2"]
+args = ["--model", "{{model}}", "--threads", "{{threads}}", "--min-subscribers", "{}"]
 [[stage]]
 binary = "{}"
 args = ["--model", "{{model}}"]
@@ -144,20 +151,24 @@ args = ["--model", "{{model}}"]
             model_path.display(),
             seq_prefix.display(),
             bin("scan-ingest").display(),
+            2 + watching_all,
             bin("cutout-builder").display(),
+            1 + watching_all,
             bin("inference-worker").display(),
+            1 + watching_all,
             bin("voting-publisher").display(),
         ),
     )
     .unwrap();
-    let (collectors, rx) = spawn_collectors(&prefix, Mode::Lossless, &Stage::PIPELINE).expect("subscribed");
+    let watched: &[Stage] = if watch_all { &Stage::PIPELINE } else { &[Stage::VotingPublisher] };
+    let (collectors, rx) = spawn_collectors(&prefix, Mode::Lossless, watched).expect("subscribed");
     let mut launcher = Command::new(bin("drow"))
         .args(["launch", "--config", config.to_str().unwrap()])
         .env("DROW_LOG", "warn")
         .stdout(Stdio::null())
         .spawn()
         .expect("drow launch");
-    let mut profiler = Profiler::new(false);
+    let mut profiler = Profiler::observing(false, watched);
     let mut beyond_inference = Vec::new();
     let mut ready_hops: [Vec<u64>; 3] = Default::default();
     let mut previous: Option<drow_ipc::contract::FrameHeader> = None;

@@ -82,3 +82,42 @@ fn the_rust_and_python_consumers_receive_tracks_and_detections() {
         }
     }
 }
+
+/// `drow profile` beside a running set, every topic and `--light` (the outputs only): both give
+/// every stage and hop, from the headers' stamps; only the full one has the upstream topics' rates.
+#[test]
+fn drow_profile_reads_every_stage_from_every_topic_or_from_the_outputs_only() {
+    if model_path().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let prefix = unique_prefix("profile");
+    let config = launch_config(dir.path(), &prefix, Mode::Realtime, "kind = \"sim\"\nprofile = \"sick-s300\"\nseed = 3", "", 1);
+    let mut launcher = Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
+    // Side by side, so that the test stays short.
+    let profile = |light: bool| {
+        let mut cmd = Command::new(bin("drow"));
+        cmd.args(["profile", "--prefix", &prefix, "--duration", "4"]).stdout(Stdio::piped()).stderr(Stdio::piped());
+        if light {
+            cmd.arg("--light");
+        }
+        cmd.spawn().unwrap()
+    };
+    let (full, light) = (profile(false), profile(true));
+    let (full, light) = (full.wait_with_output().unwrap(), light.wait_with_output().unwrap());
+    signal(launcher.id(), libc::SIGTERM);
+    wait_with_timeout(&mut launcher, Duration::from_secs(8)).expect("launcher stops");
+
+    for (what, out) in [("drow profile", &full), ("drow profile --light", &light)] {
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{what}: {}{text}", String::from_utf8_lossy(&out.stderr));
+        for row in ["scan-ingest", "hop scans -> cutout-builder", "cutout-builder", "hop cutouts -> inference-worker", "inference-worker", "hop predictions -> voting-publisher", "voting-publisher", "end to end (scan read -> detections out)"] {
+            let frames = text.lines().find(|l| l.trim_start().starts_with(row) && l.trim_start()[row.len()..].starts_with(' '));
+            let frames: usize = frames.and_then(|l| l[42..].split_whitespace().next()?.parse().ok()).unwrap_or_else(|| panic!("{what}: no row {row:?}:\n{text}"));
+            assert!(frames >= 5, "{what}: {row} over {frames} frames in 4 s of a 12.5 Hz scanner:\n{text}");
+        }
+        let has_topic = |topic: &str| text.lines().any(|l| l.starts_with(topic));
+        assert!(has_topic("detections (by voting-publisher)"), "{what}:\n{text}");
+        assert_eq!(has_topic("cutouts (by cutout-builder)"), what == "drow profile", "{what}: upstream rates only when watched:\n{text}");
+    }
+}

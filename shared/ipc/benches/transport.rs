@@ -6,6 +6,8 @@
 //!   thread sleeps in `Input::next` (event listener, no spinning); the latency is the
 //!   subscriber's receive stamp minus the publisher's send stamp (both CLOCK_MONOTONIC).
 //!   Printed as p50 / p99 / max; the target is p99 < 50 us per hop.
+//! - The same at a sensor's period (80 ms, 150 frames), sleeping and with the low-latency wait
+//!   (`spin` 1 ms): what a stage of a real set sees, whose cores idle between frames.
 
 use criterion::Criterion;
 use drow_core::sensor::SensorProfile;
@@ -45,13 +47,13 @@ fn same_thread(c: &mut Criterion) {
     });
 }
 
-fn wake_up_latency(mode: Mode, frames: u64) {
+fn wake_up_latency(mode: Mode, frames: u64, period: Duration, spin: Duration) {
     let prefix = prefix("wake");
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let subscriber = {
         let prefix = prefix.clone();
         std::thread::spawn(move || {
-            let node = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions::with_mode(mode)).unwrap();
+            let node = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions { spin, ..TransportOptions::with_mode(mode) }).unwrap();
             let mut input = node.input::<Scans>().unwrap();
             ready_tx.send(()).unwrap();
             let mut latencies = Vec::with_capacity(frames as usize);
@@ -71,13 +73,13 @@ fn wake_up_latency(mode: Mode, frames: u64) {
     let ranges = vec![1.5f32; BEAMS];
     for frame in 0..frames {
         output.publish_slice(&header(frame), &ranges).unwrap();
-        std::thread::sleep(Duration::from_micros(500));
+        std::thread::sleep(period);
     }
     let mut l = subscriber.join().unwrap();
     l.sort_unstable();
     let pct = |p: f64| l[((l.len() - 1) as f64 * p) as usize] as f64 / 1000.0;
     println!(
-        "hop latency with wake-up ({mode}, {} frames of {BEAMS} beams): p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+        "hop latency with wake-up ({mode}, every {period:?}, spin {spin:?}, {} frames of {BEAMS} beams): p50 {:.1} us, p99 {:.1} us, max {:.1} us",
         l.len(),
         pct(0.5),
         pct(0.99),
@@ -88,7 +90,11 @@ fn wake_up_latency(mode: Mode, frames: u64) {
 fn main() {
     let mut c = Criterion::default().configure_from_args();
     same_thread(&mut c);
-    wake_up_latency(Mode::Realtime, 2000);
-    wake_up_latency(Mode::Lossless, 2000);
+    let fast = Duration::from_micros(500);
+    wake_up_latency(Mode::Realtime, 2000, fast, Duration::ZERO);
+    wake_up_latency(Mode::Lossless, 2000, fast, Duration::ZERO);
+    let sensor = Duration::from_millis(80);
+    wake_up_latency(Mode::Lossless, 150, sensor, Duration::ZERO);
+    wake_up_latency(Mode::Lossless, 150, sensor, Duration::from_millis(1));
     c.final_summary();
 }

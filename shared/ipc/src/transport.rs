@@ -69,6 +69,7 @@ use crate::contract::{
 use drow_core::error::{Error, Result};
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -988,12 +989,33 @@ impl<T: Topic> Input<T> {
                 Wait::Sleep(Some(open)) => slice = slice.min(open - now),
                 Wait::Sleep(None) => {}
             }
-            match self.listener.timed_wait(|_| {}, slice) {
-                // A signal cut the wait short: SIGINT/SIGTERM is seen at the top of the loop
-                // (`Next::Shutdown`); any other signal only restarts the wait.
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(transport_error(&self.name, format!("waiting for a notification failed: {e:?}"))),
+            self.wait_for_notification(slice)?;
+        }
+    }
+
+    /// Sleeps until the listener has a notification or `slice` passed, to the microsecond, and
+    /// consumes what is pending. Why not the listener's own timed wait: it is a socket receive
+    /// with SO_RCVTIMEO, which the kernel counts in scheduler ticks (4 ms at HZ=250), so a stage
+    /// that slept until the low-latency window opened woke a tick late, after the frame had
+    /// come, and every frame paid the wake-up the window is there to avoid. ppoll(2) on the
+    /// listener's descriptor sleeps on a high-resolution timer and still wakes on a notification.
+    fn wait_for_notification(&self, slice: Duration) -> Result<()> {
+        // SAFETY: the descriptor stays open while `self.listener` lives; it is only polled.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        let mut pending = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+        let timeout = libc::timespec { tv_sec: slice.as_secs() as libc::time_t, tv_nsec: slice.subsec_nanos() as libc::c_long };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+        if unsafe { libc::ppoll(&mut pending, 1, &timeout, std::ptr::null()) } < 0 {
+            let e = std::io::Error::last_os_error();
+            // A signal cut the wait short: SIGINT/SIGTERM is seen at the top of the loop
+            // (`Next::Shutdown`); any other signal only restarts the wait.
+            if e.kind() != std::io::ErrorKind::Interrupted {
+                return Err(transport_error(&self.name, format!("waiting for a notification failed: {e}")));
             }
+        }
+        match self.listener.try_wait(|_| {}) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(transport_error(&self.name, format!("reading its notifications failed: {e:?}"))),
         }
     }
 }

@@ -267,6 +267,9 @@ pub fn percentile(sorted: &[u64], q: f64) -> u64 {
 /// Accumulates observations into latency series, rates and (optionally) trace slices.
 #[derive(Default)]
 pub struct Profiler {
+    /// Per topic k, the first stage whose figures its samples give (k itself unless the topics
+    /// below it are not watched: a header carries every upstream stage's stamps).
+    accounted_from: Option<[usize; STAGE_COUNT]>,
     series: BTreeMap<usize, (String, Vec<u64>)>,
     topics: BTreeMap<usize, (Stage, u64, u64, u64)>,
     dropped: [u64; STAGE_COUNT],
@@ -287,8 +290,26 @@ struct TraceSlice {
 
 impl Profiler {
     /// A profiler; `trace` keeps per-frame slices for [`Self::write_trace`].
+    /// Assumes every stage's topic is watched ([`spawn_collectors`] with [`Stage::PIPELINE`]).
     pub fn new(trace: bool) -> Self {
         Profiler { trace: trace.then(Vec::new), ..Default::default() }
+    }
+
+    /// A profiler fed by collectors on `topics` only: a topic's samples also give the figures of
+    /// the unwatched stages before it, from the stamps their headers carry. Watching only the
+    /// last topic leaves the services one subscriber each, so the hops measured are the ones a
+    /// set without a profiler has (each extra subscriber is one more wake-up on every publish);
+    /// what it cannot give is the rate of the unwatched topics and the frames dropped after them.
+    pub fn observing(trace: bool, topics: &[Stage]) -> Self {
+        let mut from = [0; STAGE_COUNT];
+        let mut next = 0;
+        for k in 0..STAGE_COUNT {
+            from[k] = next;
+            if topics.iter().any(|s| s.index() == Some(k)) {
+                next = k + 1;
+            }
+        }
+        Profiler { accounted_from: Some(from), ..Profiler::new(trace) }
     }
 
     fn record(&mut self, order: usize, name: &str, value: u64) {
@@ -309,17 +330,22 @@ impl Profiler {
         for (j, rec) in h.stages.iter().enumerate().take(k + 1) {
             self.dropped[j] = rec.dropped;
         }
-        let rec = h.stages[k];
-        if rec.received_ns == 0 || rec.published_ns < rec.received_ns {
+        let stamped = |j: usize| h.stages[j].received_ns != 0 && h.stages[j].published_ns >= h.stages[j].received_ns;
+        if !stamped(k) {
             return;
         }
-        if k > 0 {
-            let prev = h.stages[k - 1].published_ns;
-            if prev != 0 && rec.received_ns >= prev {
-                self.record(2 * k, HOPS[k], rec.received_ns - prev);
+        let from = self.accounted_from.map_or(k, |f| f[k]);
+        for j in (from..=k).filter(|&j| stamped(j)) {
+            let rec = h.stages[j];
+            if j > 0 {
+                let prev = h.stages[j - 1].published_ns;
+                if prev != 0 && rec.received_ns >= prev {
+                    self.record(2 * j, HOPS[j], rec.received_ns - prev);
+                }
             }
+            self.record(2 * j + 1, Stage::PIPELINE[j].name(), rec.published_ns - rec.received_ns);
         }
-        self.record(2 * k + 1, obs.stage.name(), rec.published_ns - rec.received_ns);
+        let rec = h.stages[k];
         let last_hops = match obs.stage {
             Stage::VotingPublisher => Some((0, END_TO_END, DELIVERY)),
             Stage::Tracker => Some((1, END_TO_END_TRACKS, TRACK_DELIVERY)),
@@ -457,5 +483,25 @@ mod tests {
         let slices: Vec<&serde_json::Value> = doc["traceEvents"].as_array().unwrap().iter().filter(|e| e["ph"] == "X").collect();
         assert_eq!(slices.len(), 10 * 5, "one slice per stage per frame, none twice");
         assert_eq!(slices.iter().find(|s| s["cat"] == "inference-worker").unwrap()["dur"], 1000.0);
+    }
+
+    #[test]
+    fn a_profiler_watching_fewer_topics_reads_the_others_from_the_headers() {
+        let mut p = Profiler::observing(false, &[Stage::ScanIngest, Stage::VotingPublisher]);
+        for f in 0..10u64 {
+            let h = header(f, 1_000_000_000 + f * 100_000_000);
+            let seen = |stage: Stage, after_ns: u64| Observation { stage, header: h, received_ns: after_ns, detections: vec![], tracks: vec![], ranges: vec![] };
+            p.observe(&seen(Stage::ScanIngest, h.stages[0].published_ns + 2000));
+            p.observe(&seen(Stage::VotingPublisher, h.stages[3].published_ns + 3000));
+        }
+        let r = p.report();
+        let stage_ms = |s: Stage| r.stage(s).map(|row| (row.count, row.p50_ns));
+        assert_eq!(stage_ms(Stage::ScanIngest), Some((10, 10_000)), "from its own topic, once per frame");
+        assert_eq!(stage_ms(Stage::CutoutBuilder), Some((10, 20_000)), "from the detections' headers");
+        assert_eq!(stage_ms(Stage::InferenceWorker), Some((10, 1_000_000)));
+        assert_eq!(stage_ms(Stage::Tracker), None, "downstream of every watched topic");
+        let hops: Vec<(usize, u64)> = r.hops().map(|h| (h.count, h.p50_ns)).collect();
+        assert_eq!(hops, [(10, 5000), (10, 5000), (10, 10_000), (10, 3000)], "scans -> cutouts, cutouts -> inference, predictions -> voting, delivery");
+        assert_eq!(r.topics.len(), 2, "rates only of the watched topics");
     }
 }
