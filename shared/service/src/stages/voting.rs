@@ -489,6 +489,9 @@ fn spawn_scan_receiver(prefix: &str, mut options: TransportOptions, history: Sha
         Mode::Realtime => REALTIME_MAX_BUFFER,
         Mode::Lossless => LOSSLESS_BUFFER,
     });
+    // A scan is needed only when its predictions come, an inference later: polling for it in the
+    // low-latency window would only take a core from the cutout builder polling for the same scan.
+    options.spin = Duration::ZERO;
     let prefix = prefix.to_string();
     let (ready_tx, ready_rx) = crossbeam::channel::bounded::<Result<()>>(1);
     let handle = std::thread::Builder::new()
