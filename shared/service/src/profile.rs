@@ -3,9 +3,10 @@
 //! time, per hop transport latency, end to end latency, throughput per topic and drop counters;
 //! optionally a Chrome/Perfetto trace (JSON trace events, one slice per stage per frame).
 //!
-//! [`spawn_collectors`] subscribes to every topic of a prefix (one thread and node each, so that
-//! no topic waits for another) and streams [`Observation`]s; [`Profiler`] turns them into a
-//! [`Report`]. `drow profile`, `drow demo` and the pipeline bench use them.
+//! [`spawn_collectors`] subscribes to topics of a prefix (one thread and node each, so that no
+//! topic waits for another) and streams [`Observation`]s; [`Profiler`] turns them into a
+//! [`Report`], from every topic or ([`Profiler::observing`]) from the outputs alone. `drow
+//! profile`, `drow demo` and the pipeline bench use them.
 
 use crossbeam::channel::{self, Receiver, Sender};
 use drow_core::error::{Error, Result};
