@@ -286,6 +286,7 @@ impl StageNode {
             listener,
             gaps: GapTracker::default(),
             malformed: 0,
+            polled: 0,
             last_activity: Instant::now(),
             last_cleanup: Instant::now(),
             pace: Pace::new(self.options.spin),
@@ -731,6 +732,10 @@ pub struct InputStats {
     pub replayed: u64,
     /// Samples dropped as malformed, never trusted (see [`Input::next`]).
     pub malformed: u64,
+    /// With the low-latency wait ([`TransportOptions::spin`]): frames that a poll inside the
+    /// window found, without a wake-up (the rest woke the listener or were waiting already);
+    /// `None` without it. Few of `received` at a steady rate means the window misses: widen `spin`.
+    pub polled: Option<u64>,
 }
 
 /// Drop accounting from the `(stream_id, frame)` sequence of received headers.
@@ -813,6 +818,8 @@ pub struct Input<T: Topic> {
     /// Samples dropped as malformed (another contract version in the header, a payload that
     /// contradicts its shape).
     malformed: u64,
+    /// Frames found by a poll of the low-latency window.
+    polled: u64,
     last_activity: Instant,
     last_cleanup: Instant,
     pace: Pace,
@@ -912,7 +919,8 @@ impl<T: Topic> Input<T> {
 
     /// Counters so far.
     pub fn stats(&self) -> InputStats {
-        InputStats { malformed: self.malformed, ..self.gaps.stats() }
+        let polled = (!self.pace.spin.is_zero()).then_some(self.polled);
+        InputStats { malformed: self.malformed, polled, ..self.gaps.stats() }
     }
 
     /// Publishers connected now.
@@ -928,6 +936,8 @@ impl<T: Topic> Input<T> {
     /// the moment the next frame is due (the last arrival plus the smoothed period).
     pub fn next(&mut self, timeout: Duration) -> Result<Next<T>> {
         let end = Instant::now().checked_add(timeout).unwrap_or_else(|| Instant::now() + Duration::from_secs(86_400 * 365));
+        // The last step of the wait was a poll of the low-latency window.
+        let mut polling = false;
         loop {
             if shutdown_requested() {
                 return Ok(Next::Shutdown);
@@ -968,6 +978,7 @@ impl<T: Topic> Input<T> {
                     return Ok(Next::EndOfStream(header));
                 }
                 let dropped = self.gaps.stats().dropped;
+                self.polled += u64::from(polling);
                 return Ok(Next::Frame(Frame { sample, stage: self.stage, received_ns, dropped }));
             }
             let now = Instant::now();
@@ -980,7 +991,9 @@ impl<T: Topic> Input<T> {
                 self.service.try_cleanup_dead_nodes();
             }
             let mut slice = (end - now).min(WAIT_SLICE);
-            match self.pace.plan(now) {
+            let plan = self.pace.plan(now);
+            polling = matches!(plan, Wait::Poll);
+            match plan {
                 Wait::Poll => {
                     // Other runnable threads (the upstream stage, on few cores) go first.
                     std::thread::yield_now();
@@ -1109,6 +1122,45 @@ mod tests {
 
     fn unique_prefix(tag: &str) -> String {
         format!("unit-{tag}-{}-{}", std::process::id(), monotonic_ns())
+    }
+
+    #[test]
+    fn the_low_latency_wait_finds_steady_frames_by_polling() {
+        // Frames every 20 ms; the subscriber polls 3 ms either side of the due time. Until its
+        // wait slept on a high-resolution timer it woke a scheduler tick late and found none.
+        let receive = |spin: Duration| {
+            let prefix = unique_prefix("poll");
+            let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+            let subscriber = {
+                let prefix = prefix.clone();
+                std::thread::spawn(move || {
+                    let node = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions { spin, ..TransportOptions::default() }).unwrap();
+                    let mut input = node.input::<Scans>().unwrap();
+                    ready_tx.send(()).unwrap();
+                    while input.stats().received < 25 {
+                        if matches!(input.next(Duration::from_secs(2)).unwrap(), Next::Timeout) {
+                            break;
+                        }
+                    }
+                    input.stats()
+                })
+            };
+            ready_rx.recv().unwrap();
+            let node = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::default()).unwrap();
+            let mut output = node.output::<Scans>(3).unwrap();
+            for f in 0..25 {
+                let mut h = header(7, f);
+                h.shape = TensorShape::scan(3);
+                output.publish_slice(&h, &[1.0, 2.0, 3.0]).unwrap();
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            subscriber.join().unwrap()
+        };
+        let polling = receive(Duration::from_millis(3));
+        assert_eq!(polling.received, 25);
+        let polled = polling.polled.expect("counted with a spin window");
+        assert!((1..=25).contains(&polled), "no frame of 25 found by polling: the window is slept through ({polling:?})");
+        assert_eq!(receive(Duration::ZERO).polled, None, "not counted without the low-latency wait");
     }
 
     #[test]

@@ -174,6 +174,9 @@ impl std::fmt::Display for StageSummary {
             self.rejected,
             self.input.restarts,
         )?;
+        if let Some(polled) = self.input.polled {
+            write!(f, ", low-latency wait caught {polled} of {} by polling", self.input.received)?;
+        }
         if self.other_shards > 0 {
             write!(f, ", left to other replicas {}", self.other_shards)?;
         }
