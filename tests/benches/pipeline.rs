@@ -112,11 +112,20 @@ struct Services {
 }
 
 /// Launches the four services lossless on `seq_prefix` at `speed` times the recorded pace.
-fn services(dir: &Path, model_path: &Path, seq_prefix: &Path, speed: f64, spin_us: u64, frames: usize, period_s: f64) -> Services {
+/// Collectors of the bench: on the detections only, or on every topic (`PIPELINE_WATCH=all`).
+fn watched(watch_all: bool) -> &'static [Stage] {
+    if watch_all {
+        &Stage::PIPELINE
+    } else {
+        &[Stage::VotingPublisher]
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn services(dir: &Path, model_path: &Path, seq_prefix: &Path, speed: f64, spin_us: u64, frames: usize, period_s: f64, watch_all: bool) -> Services {
     let prefix = format!("bench-pipeline-{}-{}", std::process::id(), drow_ipc::contract::monotonic_ns());
     let config = dir.join(format!("{prefix}.toml"));
-    let watch_all = std::env::var("PIPELINE_WATCH").is_ok_and(|v| v == "all");
-    let watching_all = usize::from(watch_all);
+    let collector = usize::from(watch_all);
     // Every output waits for its subscribers (with PIPELINE_WATCH=all this bench's collector
     // among them): the scans go to the cutout builder and the voting publisher (its scan
     // history), the tensors to one stage.
@@ -151,16 +160,16 @@ args = ["--model", "{{model}}"]
             model_path.display(),
             seq_prefix.display(),
             bin("scan-ingest").display(),
-            2 + watching_all,
+            2 + collector,
             bin("cutout-builder").display(),
-            1 + watching_all,
+            1 + collector,
             bin("inference-worker").display(),
-            1 + watching_all,
+            1 + collector,
             bin("voting-publisher").display(),
         ),
     )
     .unwrap();
-    let watched: &[Stage] = if watch_all { &Stage::PIPELINE } else { &[Stage::VotingPublisher] };
+    let watched = watched(watch_all);
     let (collectors, rx) = spawn_collectors(&prefix, Mode::Lossless, watched).expect("subscribed");
     let mut launcher = Command::new(bin("drow"))
         .args(["launch", "--config", config.to_str().unwrap()])
@@ -242,6 +251,7 @@ fn main() {
     let measuring = std::env::args().any(|a| a == "--bench");
     let frames: usize = env_or("PIPELINE_FRAMES", if measuring { 300 } else { 10 });
     let spin_us: u64 = env_or("PIPELINE_SPIN_US", 1000);
+    let watch_all = env_or("PIPELINE_WATCH", String::new()) == "all";
     let dir = tempfile::tempdir().unwrap();
     let (seq, seq_prefix) = simulated_sequence(dir.path(), frames);
     let n = seq.sensor.n_beams;
@@ -252,8 +262,8 @@ fn main() {
         let inference_p50 = percentile(&sorted(offline.inference.clone()), 50.0);
         let period_s = (inference_p50 as f64 * 1e-9 * 1.5).max(1.0 / seq.sensor.rate_hz);
         let speed = (1.0 / seq.sensor.rate_hz) / period_s;
-        let sleeping = services(dir.path(), path, &seq_prefix, speed, 0, frames, period_s);
-        let polling = services(dir.path(), path, &seq_prefix, speed, spin_us, frames, period_s);
+        let sleeping = services(dir.path(), path, &seq_prefix, speed, 0, frames, period_s, watch_all);
+        let polling = services(dir.path(), path, &seq_prefix, speed, spin_us, frames, period_s, watch_all);
 
         let t = offline.time_steps;
         println!("\npipeline bench: {frames} frames of a {n}-beam scan (SICK S300, simulated, with odometry), model {} (T={t})", path.display());
@@ -265,7 +275,8 @@ fn main() {
         row("voting", offline.voting);
         row("total per frame", offline.total);
         row("total beyond inference", detect_beyond);
-        let paced = format!("lossless, paced at {:.0} ms per frame, first {WARMUP} frames left out", period_s * 1e3);
+        let topics = if watch_all { "every topic" } else { "the detections" };
+        let paced = format!("lossless, paced at {:.0} ms per frame, first {WARMUP} frames left out, watching {topics}", period_s * 1e3);
         print_services(&format!("services, default wait (sleep on the event listener; {paced})"), &sleeping);
         print_services(&format!("services, low-latency wait (spin_us = {spin_us}; {paced})"), &polling);
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();

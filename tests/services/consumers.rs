@@ -4,8 +4,8 @@
 use crate::common::*;
 use crate::pipeline::launch_config;
 use drow_ipc::contract::Mode;
-use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 #[allow(dead_code)]
@@ -21,15 +21,26 @@ fn python() -> Option<PathBuf> {
     })
 }
 
+/// A real-time set on the live simulated S300 under a prefix of its own: the prefix and `drow launch`.
+fn launch_live_simulator(dir: &Path, tag: &str) -> (String, Child) {
+    let prefix = unique_prefix(tag);
+    let config = launch_config(dir, &prefix, Mode::Realtime, "kind = \"sim\"\nprofile = \"sick-s300\"\nseed = 3", "", 1);
+    let launcher = Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
+    (prefix, launcher)
+}
+
+fn stop(launcher: &mut Child) {
+    signal(launcher.id(), libc::SIGTERM);
+    wait_with_timeout(launcher, Duration::from_secs(8)).expect("launcher stops");
+}
+
 #[test]
 fn the_rust_and_python_consumers_receive_tracks_and_detections() {
     if model_path().is_none() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let prefix = unique_prefix("consumers");
-    let config = launch_config(dir.path(), &prefix, Mode::Realtime, "kind = \"sim\"\nprofile = \"sick-s300\"\nseed = 3", "", 1);
-    let mut launcher = Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
+    let (prefix, mut launcher) = launch_live_simulator(dir.path(), "consumers");
 
     let python = python();
     let py: Vec<_> = ["tracks", "detections"]
@@ -62,8 +73,7 @@ fn the_rust_and_python_consumers_receive_tracks_and_detections() {
             (topic, status.success(), out, err)
         })
         .collect();
-    signal(launcher.id(), libc::SIGTERM);
-    wait_with_timeout(&mut launcher, Duration::from_secs(8)).expect("launcher stops");
+    stop(&mut launcher);
 
     for (topic, result) in rust_results {
         result.unwrap_or_else(|e| panic!("the Rust consumer of {topic} did not receive 3 frames: {e}"));
@@ -91,9 +101,7 @@ fn drow_profile_reads_every_stage_from_every_topic_or_from_the_outputs_only() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let prefix = unique_prefix("profile");
-    let config = launch_config(dir.path(), &prefix, Mode::Realtime, "kind = \"sim\"\nprofile = \"sick-s300\"\nseed = 3", "", 1);
-    let mut launcher = Command::new(bin("drow")).args(["launch", "--config", config.to_str().unwrap()]).stderr(Stdio::null()).spawn().unwrap();
+    let (prefix, mut launcher) = launch_live_simulator(dir.path(), "profile");
     // Side by side, so that the test stays short.
     let profile = |light: bool| {
         let mut cmd = Command::new(bin("drow"));
@@ -105,15 +113,21 @@ fn drow_profile_reads_every_stage_from_every_topic_or_from_the_outputs_only() {
     };
     let (full, light) = (profile(false), profile(true));
     let (full, light) = (full.wait_with_output().unwrap(), light.wait_with_output().unwrap());
-    signal(launcher.id(), libc::SIGTERM);
-    wait_with_timeout(&mut launcher, Duration::from_secs(8)).expect("launcher stops");
+    stop(&mut launcher);
 
     for (what, out) in [("drow profile", &full), ("drow profile --light", &light)] {
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(out.status.success(), "{what}: {}{text}", String::from_utf8_lossy(&out.stderr));
+        // A latency row is its name, then frames, p50, p90, p99 and max.
+        let frames_of = |row: &str| {
+            text.lines().find_map(|l| {
+                let fields: Vec<&str> = l.split_whitespace().collect();
+                let name = fields.len().checked_sub(5).map(|n| fields[..n].join(" "))?;
+                (name == row).then(|| fields[fields.len() - 5].parse::<usize>().ok()).flatten()
+            })
+        };
         for row in ["scan-ingest", "hop scans -> cutout-builder", "cutout-builder", "hop cutouts -> inference-worker", "inference-worker", "hop predictions -> voting-publisher", "voting-publisher", "end to end (scan read -> detections out)"] {
-            let frames = text.lines().find(|l| l.trim_start().starts_with(row) && l.trim_start()[row.len()..].starts_with(' '));
-            let frames: usize = frames.and_then(|l| l[42..].split_whitespace().next()?.parse().ok()).unwrap_or_else(|| panic!("{what}: no row {row:?}:\n{text}"));
+            let frames = frames_of(row).unwrap_or_else(|| panic!("{what}: no row {row:?}:\n{text}"));
             assert!(frames >= 5, "{what}: {row} over {frames} frames in 4 s of a 12.5 Hz scanner:\n{text}");
         }
         let has_topic = |topic: &str| text.lines().any(|l| l.starts_with(topic));

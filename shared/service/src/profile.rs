@@ -266,11 +266,10 @@ pub fn percentile(sorted: &[u64], q: f64) -> u64 {
 }
 
 /// Accumulates observations into latency series, rates and (optionally) trace slices.
-#[derive(Default)]
 pub struct Profiler {
     /// Per topic k, the first stage whose figures its samples give (k itself unless the topics
     /// below it are not watched: a header carries every upstream stage's stamps).
-    accounted_from: Option<[usize; STAGE_COUNT]>,
+    accounted_from: [usize; STAGE_COUNT],
     series: BTreeMap<usize, (String, Vec<u64>)>,
     topics: BTreeMap<usize, (Stage, u64, u64, u64)>,
     dropped: [u64; STAGE_COUNT],
@@ -293,7 +292,7 @@ impl Profiler {
     /// A profiler; `trace` keeps per-frame slices for [`Self::write_trace`].
     /// Assumes every stage's topic is watched ([`spawn_collectors`] with [`Stage::PIPELINE`]).
     pub fn new(trace: bool) -> Self {
-        Profiler { trace: trace.then(Vec::new), ..Default::default() }
+        Self::observing(trace, &Stage::PIPELINE)
     }
 
     /// A profiler fed by collectors on `topics` only: a topic's samples also give the figures of
@@ -310,7 +309,14 @@ impl Profiler {
                 next = k + 1;
             }
         }
-        Profiler { accounted_from: Some(from), ..Profiler::new(trace) }
+        Profiler {
+            accounted_from: from,
+            series: BTreeMap::new(),
+            topics: BTreeMap::new(),
+            dropped: [0; STAGE_COUNT],
+            trace: trace.then(Vec::new),
+            traced: HashSet::new(),
+        }
     }
 
     fn record(&mut self, order: usize, name: &str, value: u64) {
@@ -335,8 +341,7 @@ impl Profiler {
         if !stamped(k) {
             return;
         }
-        let from = self.accounted_from.map_or(k, |f| f[k]);
-        for j in (from..=k).filter(|&j| stamped(j)) {
+        for j in (self.accounted_from[k]..=k).filter(|&j| stamped(j)) {
             let rec = h.stages[j];
             if j > 0 {
                 let prev = h.stages[j - 1].published_ns;
