@@ -3,7 +3,8 @@
 # a project-local venv (.venv) with ONNX Runtime, whose shared library the Rust code loads.
 #   scripts/setup.sh           runtime only (ONNX Runtime, iceoryx2 bindings, pytest)
 #   scripts/setup.sh --train   also the training stack (PyTorch, ONNX tools)
-#   scripts/setup.sh --test    also the viewer's test clients (npm packages, Debian's chromium)
+#   scripts/setup.sh --test    also the test suite's peers: the viewer's test clients (npm packages,
+#                              Debian's chromium) and Debian's qemu-user (an emulated AVX2-only CPU)
 # Idempotent: a second run only checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -89,14 +90,23 @@ install_test_clients() {
     cp "$clients/package-lock.json" "$clients/node_modules/.drow-installed-lock"
   fi
   if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null; then
-    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-      echo "setup.sh: installing Debian's chromium for the viewer's browser test" >&2
-      export DEBIAN_FRONTEND=noninteractive
-      apt-get install -y -q chromium >/dev/null 2>&1 || { apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null; } \
-        || echo "setup.sh: chromium could not be installed; the browser test will skip" >&2
-    else
-      echo "setup.sh: no chromium (sudo apt-get install chromium); the viewer's browser test will skip" >&2
-    fi
+    apt_install chromium "the viewer's browser test"
+  fi
+  # QEMU's user-mode emulator: tests/models also checks the int8 models on an emulated CPU
+  # without AVX-512 or VNNI, whatever CPU the suite runs on.
+  if ! command -v qemu-x86_64 >/dev/null; then
+    apt_install qemu-user "the int8 check on an emulated AVX2-only CPU"
+  fi
+}
+# Installs Debian's PACKAGE where this runs as root with apt-get; else says which test skips: PACKAGE WHAT.
+apt_install() {
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "setup.sh: installing Debian's $1 for $2" >&2
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -q "$1" >/dev/null 2>&1 || { apt-get update -q >/dev/null && apt-get install -y -q "$1" >/dev/null; } \
+      || echo "setup.sh: $1 could not be installed; $2 will skip" >&2
+  else
+    echo "setup.sh: no $1 (sudo apt-get install $1); $2 will skip" >&2
   fi
 }
 if [ "$want_test" = 1 ]; then

@@ -44,13 +44,17 @@ fn adapting_to_a_new_world_lowers_the_score_of_its_scenery() {
     drow_ok(&[
         "adapt", "--model", "drow3-t1", "--reuse-pseudo-labels", &s(&out.join("pseudo-labels")), "--sim", &s(&out.join("sim")),
         "--out", &s(&again), "--steps", "2", "--batch", "32", "--threads", "2", "--python", &py, "--name", "again", "--hard-negatives", "0.5",
+        "--hard-negative-score", "0.05",
     ]);
     let reused = load(&again.join("again.onnx")).unwrap();
     let record = reused.meta().adaptation.clone().unwrap();
     assert!(record["mining_model"].as_str().unwrap().starts_with("the pseudo-labels in"), "{record}");
     assert_eq!(record["recordings"][0]["person_labels"], mined["person_labels"]);
-    // Half the drawn background came from leg-sized blobs (the office's chair and table legs).
-    assert!(record["hard_negatives"].as_u64().unwrap() > 0, "{record}");
+    // Half the drawn background came first from the scenery beams the model scored 0.05 or more
+    // (the office's chair and table legs), then from leg-sized blobs (the exporter's unit tests
+    // check the order).
+    let scored = record["recordings"][0]["scored_hard_beams"].as_u64().unwrap();
+    assert!(scored > 0 && record["hard_negatives"].as_u64().unwrap() > 0 && record["hard_negative_score"] == 0.05, "{record}");
     // Hand labels alone (`--labelled`, the recording's own labels read): no pseudo-labels, and
     // the card says so instead of an empty table of recordings.
     let hand = dir.path().join("hand");
@@ -82,4 +86,8 @@ fn bad_inputs_are_refused_by_name() {
     assert!(e.contains("/nonexistent/rec"), "{e}");
     let e = drow_err(&["adapt", "--model", "drow3-t1", "--recordings", &s(&short), "--out", &out, "--hard-negatives", "1.5"]);
     assert!(e.contains("--hard-negatives 1.5"), "{e}");
+    let e = drow_err(&["adapt", "--model", "drow3-t1", "--recordings", &s(&short), "--out", &out, "--hard-negative-score", "0.3"]);
+    assert!(e.contains("--hard-negative-score 0.3") && e.contains("--hard-negatives"), "{e}");
+    let e = drow_err(&["adapt", "--model", "drow3-t1", "--recordings", &s(&short), "--out", &out, "--hard-negatives", "0.5", "--hard-negative-score", "2"]);
+    assert!(e.contains("--hard-negative-score 2: a probability"), "{e}");
 }

@@ -79,6 +79,8 @@ fn shipped_models_match_their_pytorch_outputs() {
         .map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "onnx")).collect())
         .unwrap_or_default();
     models.sort();
+    // Which kernels ONNX Runtime could pick here (the emulated run below reads this line).
+    eprintln!("{CPU_LINE} {}", cpu_features());
     if models.is_empty() {
         eprintln!("SKIPPED shipped_models_match_their_pytorch_outputs: no *.onnx in {}", dir.display());
         return;
@@ -87,4 +89,45 @@ fn shipped_models_match_their_pytorch_outputs() {
         let (p, v) = check_parity(model);
         eprintln!("{}: parity probs {p:.2e}, votes {v:.2e}", model.display());
     }
+}
+
+/// Starts the line that names the CPU features the parity run saw.
+const CPU_LINE: &str = "parity CPU features:";
+
+fn cpu_features() -> String {
+    let f = [
+        ("avx2", std::arch::is_x86_feature_detected!("avx2")),
+        ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
+        ("avx512vnni", std::arch::is_x86_feature_detected!("avx512vnni")),
+        ("avxvnni", std::arch::is_x86_feature_detected!("avxvnni")),
+    ];
+    f.iter().map(|(name, on)| format!("{name}={on}")).collect::<Vec<_>>().join(" ")
+}
+
+/// The emulated CPU: AMD's Zen 2 as QEMU models it (AVX2 and FMA, no AVX-512, no VNNI), the
+/// kind of robot PC whose int8 kernels saturate 8-bit weights.
+const EMULATED_CPU: &str = "EPYC-Rome";
+
+#[test]
+fn shipped_models_match_their_pytorch_outputs_on_a_cpu_without_avx512_or_vnni() {
+    let Some(qemu) = std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default()).map(|d| d.join("qemu-x86_64")).find(|p| p.exists()) else {
+        eprintln!("SKIPPED the emulated-CPU parity check: no qemu-x86_64 on PATH (scripts/setup.sh --test installs Debian's qemu-user)");
+        return;
+    };
+    // This test binary again, the one test above, every instruction emulated (about a minute).
+    let out = std::process::Command::new(&qemu)
+        .args(["-cpu", EMULATED_CPU])
+        .arg(std::env::current_exe().unwrap())
+        .args(["--exact", "parity::shipped_models_match_their_pytorch_outputs", "--nocapture", "--test-threads", "1"])
+        .output()
+        .expect("qemu-x86_64 runs");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    let features = text.lines().find(|l| l.starts_with(CPU_LINE)).unwrap_or_else(|| panic!("the emulated run printed no '{CPU_LINE}' line:\n{text}"));
+    for absent in ["avx512f=false", "avx512vnni=false", "avxvnni=false"] {
+        assert!(features.contains(absent), "qemu -cpu {EMULATED_CPU} still offers more than AVX2 ({features})");
+    }
+    assert!(features.contains("avx2=true"), "qemu -cpu {EMULATED_CPU}: {features}");
+    let report: Vec<&str> = text.lines().filter(|l| l.contains(": parity probs") || l.contains("deviates")).collect();
+    assert!(out.status.success() && text.contains("1 passed"), "on an emulated {EMULATED_CPU} ({features}):\n{}\n{text}", report.join("\n"));
+    eprintln!("emulated {EMULATED_CPU} ({features}):\n{}", report.join("\n"));
 }

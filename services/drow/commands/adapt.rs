@@ -16,7 +16,7 @@ use drow_core::dataset::{load_sequences, with_ext, Sequence};
 use drow_core::model::resolve_model_path;
 use drow_core::sensor::SensorProfile;
 use drow_core::track::{track_sequence, TrackerParams};
-use drow_io::shards::{export_masked, BackgroundMask, ExportOptions};
+use drow_io::shards::{export_masked, Background, BackgroundMask, ExportOptions};
 use drow_runtime::detector::Detector;
 use drow_runtime::model::DrowModel;
 use drow_runtime::runtime::RuntimeOptions;
@@ -76,6 +76,12 @@ pub struct Args {
     /// they cover, so the walls' beams crowd out the furniture the model mistakes for legs.
     #[arg(long, value_name = "FRACTION", default_value_t = 0.0)]
     hard_negatives: f64,
+    /// Draw those hard negatives, on the recordings' frames, from the scenery beams on which the
+    /// mining model's foreground probability is at least P instead of from the leg-sized blobs:
+    /// the site's furniture that model still takes for people, whatever its shape. With an
+    /// adapted model as --mining-model, a second round aimed at what the first one kept.
+    #[arg(long, value_name = "P")]
+    hard_negative_score: Option<f32>,
     /// Fine-tuning steps.
     #[arg(long, default_value_t = 300)]
     steps: usize,
@@ -137,6 +143,10 @@ struct RecordingReport {
     /// Mean foreground probability of the source model on the scenery beams of the labelled
     /// frames (up to 100 of them, evenly spaced).
     scenery_foreground_before: f64,
+    /// With --hard-negative-score: the scenery beams (of all labelled frames) the mining model
+    /// scored at or above it, which the hard negatives are drawn from.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    scored_hard_beams: Option<usize>,
 }
 
 #[derive(Serialize)]
@@ -148,6 +158,8 @@ struct AdaptationRecord<'a> {
     params: &'a AdaptParams,
     negatives_per_frame: usize,
     hard_negatives: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    hard_negative_score: Option<f32>,
     class_counts: [usize; 4],
     mining_wall_s: f64,
 }
@@ -175,6 +187,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Checked before the minutes of mining, not only when the shards are written.
     let export = ExportOptions { cutout: meta.cutout.clone(), negatives_per_frame: Some(args.negatives_per_frame), hard_negative_fraction: args.hard_negatives, seed: 0, shard_size: 100_000 };
     export.validate().with_context(|| format!("--hard-negatives {}", args.hard_negatives))?;
+    if let Some(p) = args.hard_negative_score {
+        if !(0.0..=1.0).contains(&p) {
+            bail!("--hard-negative-score {p}: a probability, in [0, 1]");
+        }
+        if args.hard_negatives == 0.0 {
+            bail!("--hard-negative-score {p} picks where the hard negatives come from, but --hard-negatives (their share) is 0");
+        }
+    }
     let python = args.python.clone().or_else(|| std::env::var_os("DROW_PYTHON").map(PathBuf::from)).unwrap_or_else(|| checkout().join(".venv/bin/python"));
     let trainer = checkout().join("scripts/train/train.py");
     if !python.exists() || !trainer.exists() {
@@ -191,11 +211,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sensor = args.sensor.as_deref().map(SensorProfile::load).transpose()?;
     let mut sources: Vec<Sequence> = Vec::new();
     let mut masks: Vec<Option<BackgroundMask>> = Vec::new();
+    let mut hard_masks: Vec<Option<BackgroundMask>> = Vec::new();
     let mut reports = Vec::new();
+    let mining_path = args.mining_model.as_deref().map_or_else(|| model_path.clone(), resolve_model_path);
     let mined = match &args.reuse_pseudo_labels {
         Some(dir) => read_pseudo_labels(dir)?,
         None => {
-            let mining_path = args.mining_model.as_deref().map_or_else(|| model_path.clone(), resolve_model_path);
             let mut detector = Detector::new(DrowModel::load(&mining_path, &opts)?, None)?;
             let mut mined = Vec::new();
             for seq in unlabelled(&args, sensor.as_ref())? {
@@ -211,8 +232,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             mined
         }
     };
+    let mut scorer = match args.hard_negative_score {
+        Some(_) => Some(DrowModel::load(&mining_path, &opts)?),
+        None => None,
+    };
     for m in mined {
         let before = scenery_foreground(&mut source, &m.seq, &m.scenery)?;
+        let hard = match (&mut scorer, args.hard_negative_score) {
+            (Some(model), Some(p)) => {
+                let hard = scored_beams(model, &m.seq, &m.scenery, p)?;
+                let n: usize = hard.values().map(|beams| beams.iter().filter(|&&b| b).count()).sum();
+                eprintln!(
+                    "drow adapt: {}: {n} scenery beams ({:.2}%) where {} puts a foreground of {p} or more: the hard negatives",
+                    m.seq.name,
+                    100.0 * n as f64 / m.counts.scenery_beams.max(1) as f64,
+                    mining_path.display()
+                );
+                Some(hard)
+            }
+            _ => None,
+        };
         let c = &m.counts;
         eprintln!(
             "drow adapt: {}: {:.0} s, {} labelled frames; scenery: {} cells, {:.0}% of the returns, {} beams (source model's foreground on them {:.4}); movers: {} of {} confirmed tracks, {} person labels",
@@ -227,9 +266,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             c.tracks,
             c.person_labels
         );
-        reports.push(RecordingReport { recording: m.recording, counts: m.counts, scenery_foreground_before: before });
+        let scored_hard_beams = hard.as_ref().map(|h| h.values().map(|beams| beams.iter().filter(|&&b| b).count()).sum());
+        reports.push(RecordingReport { recording: m.recording, counts: m.counts, scenery_foreground_before: before, scored_hard_beams });
         sources.push(m.seq);
         masks.push(Some(m.scenery));
+        hard_masks.push(hard);
     }
     // 2. Hand labels, where given, and the simulator's data.
     let labelled = if args.labelled.is_empty() { Vec::new() } else { load_sequences(&args.labelled, sensor.as_ref())? };
@@ -240,14 +281,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let simulated = load_sequences(std::slice::from_ref(&sim_dir), None)?;
     let labelled_names = labelled.iter().map(|s| s.prefix.display().to_string()).collect();
     masks.extend((0..labelled.len() + simulated.len()).map(|_| None));
+    hard_masks.extend((0..labelled.len() + simulated.len()).map(|_| None));
     sources.extend(labelled);
     sources.extend(simulated);
 
     // 3. Shards, then the trainer.
     let shards = args.out.join("shards");
-    let mask_refs: Vec<Option<&BackgroundMask>> = masks.iter().map(Option::as_ref).collect();
-    let manifest = export_masked(&sources, &mask_refs, &export, &shards)?;
-    eprintln!("drow adapt: {}: per class {:?} (bg, wc, wa, wp), {} of the background from leg-sized blobs", shards.display(), manifest.class_counts, manifest.hard_negatives);
+    let backgrounds: Vec<Background> = masks.iter().zip(&hard_masks).map(|(allowed, hard)| Background { allowed: allowed.as_ref(), hard: hard.as_ref() }).collect();
+    let manifest = export_masked(&sources, &backgrounds, &export, &shards)?;
+    eprintln!("drow adapt: {}: per class {:?} (bg, wc, wa, wp), {} of the background from {}", shards.display(), manifest.class_counts, manifest.hard_negatives, hard_source(&args));
     let mining_wall_s = started.elapsed().as_secs_f64();
     let record = AdaptationRecord {
         mining_model: match &args.reuse_pseudo_labels {
@@ -260,6 +302,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         params: &params,
         negatives_per_frame: args.negatives_per_frame,
         hard_negatives: manifest.hard_negatives,
+        hard_negative_score: args.hard_negative_score,
         class_counts: manifest.class_counts,
         mining_wall_s: (mining_wall_s * 10.0).round() / 10.0,
     };
@@ -394,28 +437,59 @@ const SCORED_FRAMES: usize = 100;
 /// Mean foreground probability (1 - background) of `model` on the scenery beams of (up to
 /// [`SCORED_FRAMES`] of) `seq`'s labelled frames.
 fn scenery_foreground(model: &mut DrowModel, seq: &Sequence, scenery: &BackgroundMask) -> anyhow::Result<f64> {
+    let every = scenery.len().div_ceil(SCORED_FRAMES).max(1);
+    let (mut sum, mut count) = (0.0, 0usize);
+    for_scenery_scores(model, seq, scenery, every, |_, scores| {
+        sum += scores.iter().map(|&(_, p)| p as f64).sum::<f64>();
+        count += scores.len();
+    })?;
+    Ok(sum / count.max(1) as f64)
+}
+
+/// The scenery beams of every labelled frame of `seq` on which `model`'s foreground probability
+/// is at least `min_foreground`.
+fn scored_beams(model: &mut DrowModel, seq: &Sequence, scenery: &BackgroundMask, min_foreground: f32) -> anyhow::Result<BackgroundMask> {
+    let mut hard = BackgroundMask::new();
+    for_scenery_scores(model, seq, scenery, 1, |row, scores| {
+        let mut beams = vec![false; seq.sensor.n_beams];
+        scores.iter().filter(|&&(_, p)| p >= min_foreground).for_each(|&(i, _)| beams[i] = true);
+        hard.insert(row, beams);
+    })?;
+    Ok(hard)
+}
+
+/// Runs `model` on the scenery beams of every `every`-th labelled frame of `seq` and hands each
+/// frame's row and (beam, foreground probability) pairs to `each`.
+fn for_scenery_scores(model: &mut DrowModel, seq: &Sequence, scenery: &BackgroundMask, every: usize, mut each: impl FnMut(usize, &[(usize, f32)])) -> anyhow::Result<()> {
     let mut builder = CutoutBuilder::new(&model.meta().cutout, &seq.sensor)?;
     let per_beam = builder.output_len() / seq.sensor.n_beams;
-    let (mut frame, mut picked, mut probs, mut votes) = (vec![0.0; builder.output_len()], Vec::new(), Vec::new(), Vec::new());
-    let (mut sum, mut count) = (0.0, 0usize);
-    let every = scenery.len().div_ceil(SCORED_FRAMES).max(1);
+    let (mut frame, mut picked, mut probs, mut votes, mut scores) = (vec![0.0; builder.output_len()], Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (&row, mask) in scenery.iter().step_by(every) {
-        builder.sequence_row_into(seq, row, &mut frame)?;
-        picked.clear();
         let beams: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
-        for &i in &beams {
-            picked.extend_from_slice(&frame[i * per_beam..(i + 1) * per_beam]);
-        }
         if beams.is_empty() {
             continue;
+        }
+        builder.sequence_row_into(seq, row, &mut frame)?;
+        picked.clear();
+        for &i in &beams {
+            picked.extend_from_slice(&frame[i * per_beam..(i + 1) * per_beam]);
         }
         probs.resize(4 * beams.len(), 0.0);
         votes.resize(2 * beams.len(), 0.0);
         model.infer(&picked, beams.len(), &mut probs, &mut votes)?;
-        sum += probs.chunks(4).map(|p| 1.0 - p[0] as f64).sum::<f64>();
-        count += beams.len();
+        scores.clear();
+        scores.extend(beams.iter().zip(probs.chunks(4)).map(|(&i, p)| (i, 1.0 - p[0])));
+        each(row, &scores);
     }
-    Ok(sum / count.max(1) as f64)
+    Ok(())
+}
+
+/// Where the hard negatives came from, in words.
+fn hard_source(args: &Args) -> String {
+    match args.hard_negative_score {
+        Some(p) => format!("the scenery beams {} scored {p} or more as foreground (the simulated frames': leg-sized blobs)", args.mining_model.as_deref().unwrap_or(&args.model)),
+        None => "leg-sized blobs".into(),
+    }
 }
 
 fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f64], record: &AdaptationRecord, args: &Args, wall_s: f64) -> String {
@@ -453,12 +527,13 @@ fn model_card(name: &str, source: &str, reports: &[RecordingReport], after: &[f6
         );
     }
     card += &format!(
-        "\nHand-labelled sequences: {}. Simulated data mixed in: `{}`. Exported samples per class (bg, wc, wa, wp): {:?}, {} of the background from leg-sized blobs.\n\
+        "\nHand-labelled sequences: {}. Simulated data mixed in: `{}`. Exported samples per class (bg, wc, wa, wp): {:?}, {} of the background from {}.\n\
          Voting: the source model's.{}\n",
         if record.labelled.is_empty() { "none".to_string() } else { record.labelled.join(", ") },
         record.simulated,
         record.class_counts,
         record.hard_negatives,
+        hard_source(args),
         if mined { " The pseudo-labelling parameters are in the model's metadata (`adaptation`)." } else { "" }
     );
     card

@@ -289,18 +289,29 @@ fn write_manifest(out_dir: &Path, manifest: &impl Serialize) -> Result<()> {
 
 /// Exports the labelled frames of `sequences` into `out_dir` and returns the manifest.
 pub fn export(sequences: &[Sequence], opts: &ExportOptions, out_dir: &Path) -> Result<Manifest> {
-    export_masked(sequences, &vec![None; sequences.len()], opts, out_dir)
+    export_masked(sequences, &vec![Background::default(); sequences.len()], opts, out_dir)
 }
 
-/// Which beams of each labelled frame (by row) may be exported as background, of one sequence:
-/// `drow adapt`'s scenery beams. A labelled row it does not hold exports no background.
+/// A set of beams of each labelled frame (by row) of one sequence, e.g. `drow adapt`'s scenery
+/// beams. A labelled row it does not hold has none.
 pub type BackgroundMask = std::collections::BTreeMap<usize, Vec<bool>>;
 
-/// [`export`], with the background of the sequences that have a mask (`masks` is aligned with
-/// `sequences`) drawn only from the beams it allows.
-pub fn export_masked(sequences: &[Sequence], masks: &[Option<&BackgroundMask>], opts: &ExportOptions, out_dir: &Path) -> Result<Manifest> {
-    if masks.len() != sequences.len() {
-        return Err(Error::Invalid(format!("{} background masks for {} sequences", masks.len(), sequences.len())));
+/// Where one sequence's background samples may come from, for [`export_masked`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Background<'a> {
+    /// The beams that may be exported as background (`None`: every background beam).
+    pub allowed: Option<&'a BackgroundMask>,
+    /// Beams the hard negatives are drawn from first, before each frame's [`leg_sized_blobs`]
+    /// fill the rest of their share: `drow adapt --hard-negative-score` passes the scenery beams
+    /// a model still scores as foreground.
+    pub hard: Option<&'a BackgroundMask>,
+}
+
+/// [`export`], with each sequence's background (`backgrounds` is aligned with `sequences`)
+/// drawn from the beams its [`Background`] allows, and its hard negatives from its hard beams.
+pub fn export_masked(sequences: &[Sequence], backgrounds: &[Background], opts: &ExportOptions, out_dir: &Path) -> Result<Manifest> {
+    if backgrounds.len() != sequences.len() {
+        return Err(Error::Invalid(format!("{} background masks for {} sequences", backgrounds.len(), sequences.len())));
     }
     opts.validate()?;
     let (t, s) = (opts.cutout.time_steps, opts.cutout.samples);
@@ -322,7 +333,7 @@ pub fn export_masked(sequences: &[Sequence], masks: &[Option<&BackgroundMask>], 
             let labels = seq.labels_at(row).expect("labelled row has labels");
             builder.sequence_row_into(seq, row, &mut frame)?;
             let targets = vote_targets(&seq.sensor, &seq.scans[row].ranges, labels)?;
-            let allowed = masks[k].map(|m| m.get(&row).map(Vec::as_slice).unwrap_or(&[]));
+            let allowed = backgrounds[k].allowed.map(|m| m.get(&row).map(Vec::as_slice).unwrap_or(&[]));
             let background: Vec<usize> = (0..seq.sensor.n_beams)
                 .filter(|&i| targets.classes[i] == Class::Background && allowed.is_none_or(|a| a.get(i).copied().unwrap_or(false)))
                 .collect();
@@ -334,15 +345,23 @@ pub fn export_masked(sequences: &[Sequence], masks: &[Option<&BackgroundMask>], 
                     let mut pool = background;
                     let mut h = 0;
                     if opts.hard_negative_fraction > 0.0 {
+                        // The given hard beams first (e.g. a model's own mistakes), then the
+                        // leg-sized blobs fill the quota.
+                        let mut quota = (opts.hard_negative_fraction * n as f64).round() as usize;
+                        let given = backgrounds[k].hard.map(|m| m.get(&row).cloned().unwrap_or_default());
                         let blobs = leg_sized_blobs(&seq.sensor, &seq.scans[row].ranges);
-                        let (hard, easy): (Vec<usize>, Vec<usize>) = pool.iter().partition(|&&i| blobs[i]);
-                        h = ((opts.hard_negative_fraction * n as f64).round() as usize).min(hard.len());
-                        let picked = sample(&mut rng, hard.len(), h).into_vec();
-                        let mut taken = vec![false; hard.len()];
-                        picked.iter().for_each(|&j| taken[j] = true);
-                        chosen.extend(picked.iter().map(|&j| hard[j]));
-                        // The rest are drawn uniformly from what is left, blobs included.
-                        pool = easy.into_iter().chain(hard.iter().zip(&taken).filter(|(_, &t)| !t).map(|(&i, _)| i)).collect();
+                        for tier in given.iter().chain(std::iter::once(&blobs)) {
+                            let (hard, easy): (Vec<usize>, Vec<usize>) = pool.iter().partition(|&&i| tier.get(i).copied().unwrap_or(false));
+                            let take = quota.min(hard.len());
+                            let picked = sample(&mut rng, hard.len(), take).into_vec();
+                            let mut taken = vec![false; hard.len()];
+                            picked.iter().for_each(|&j| taken[j] = true);
+                            chosen.extend(picked.iter().map(|&j| hard[j]));
+                            // What is left stays in the pool: the next tier's and the uniform draws'.
+                            pool = easy.into_iter().chain(hard.iter().zip(&taken).filter(|(_, &t)| !t).map(|(&i, _)| i)).collect();
+                            quota -= take;
+                            h += take;
+                        }
                         hard_negatives += h;
                     }
                     chosen.extend(sample(&mut rng, pool.len(), n - h).into_iter().map(|j| pool[j]));
@@ -491,7 +510,7 @@ mod tests {
         let opts = ExportOptions { cutout: CutoutParams::default(), negatives_per_frame: None, hard_negative_fraction: 0.0, seed: 0, shard_size: 1000 };
         // Row 2: beams 0-9 allowed; row 3 absent from the mask: no background at all.
         let mask: BackgroundMask = [(2, (0..60).map(|i| i < 10).collect())].into_iter().collect();
-        let m = export_masked(std::slice::from_ref(&seq), &[Some(&mask)], &opts, &dir.path().join("out")).unwrap();
+        let m = export_masked(std::slice::from_ref(&seq), &[Background { allowed: Some(&mask), hard: None }], &opts, &dir.path().join("out")).unwrap();
         let fg = vote_targets(&seq.sensor, &seq.scans[2].ranges, seq.labels_at(2).unwrap()).unwrap();
         let allowed_bg = (0..10).filter(|&i| fg.classes[i] == Class::Background).count();
         assert_eq!(m.class_counts, [allowed_bg, 0, 0, fg.foreground_count()]);
@@ -544,6 +563,28 @@ mod tests {
         assert_eq!((m.hard_negatives, m.class_counts[0]), (4, 8));
         let m0 = export(std::slice::from_ref(&seq), &uniform, &dir.path().join("uniform")).unwrap();
         assert_eq!((m0.hard_negatives, m0.class_counts[0]), (0, 8));
+        // Given hard beams come first: beams 50-51 of each labelled frame, a step in the wall no
+        // blob rule marks, whose cutouts no other beam has; with one of them given, a blob of
+        // the post fills the frame's second hard negative.
+        let mut stepped = seq.clone();
+        for scan in &mut stepped.scans {
+            scan.ranges[50..52].copy_from_slice(&[3.3, 3.6]);
+        }
+        let cutouts = scan_cutouts(&stepped, 2);
+        let of_beams = |beams: std::ops::Range<usize>, a: &npy::Array| a.data.chunks(48).filter(|c| beams.clone().any(|b| *c == &cutouts[b * 48..(b + 1) * 48])).count();
+        let given = |beams: std::ops::Range<usize>| -> BackgroundMask { [2, 3].into_iter().map(|row| (row, (0..60).map(|i| beams.contains(&i)).collect())).collect() };
+        // (Uniform draws may pick a post's beam as well: at least the quota's count is asserted.)
+        for (beams, from_given, from_post) in [(50..52, 4, 0), (50..51, 2, 2)] {
+            let out = dir.path().join(format!("given{}", beams.len()));
+            let m = export_masked(std::slice::from_ref(&stepped), &[Background { allowed: None, hard: Some(&given(beams.clone())) }], &hard, &out).unwrap();
+            assert_eq!((m.hard_negatives, m.class_counts[0]), (4, 8));
+            let a = npy::read(out.join(&m.shards[0].cutouts)).unwrap();
+            assert_eq!(of_beams(beams.clone(), &a), from_given, "given beams {beams:?}");
+            assert!(of_beams(40..42, &a) >= from_post, "given beams {beams:?}");
+        }
+        let m = export(std::slice::from_ref(&stepped), &hard, &dir.path().join("blobs")).unwrap();
+        let a = npy::read(dir.path().join("blobs").join(&m.shards[0].cutouts)).unwrap();
+        assert!(of_beams(50..52, &a) < 4 && of_beams(40..42, &a) == 4, "without them, the post's blobs");
         let bad = ExportOptions { hard_negative_fraction: 1.5, ..uniform };
         let e = export(&[seq], &bad, &dir.path().join("bad")).unwrap_err().to_string();
         assert!(e.contains("hard-negative fraction 1.5"), "{e}");
