@@ -487,7 +487,7 @@ fn for_scenery_scores(model: &mut DrowModel, seq: &Sequence, scenery: &Backgroun
 /// Where the hard negatives came from, in words.
 fn hard_source(args: &Args) -> String {
     match args.hard_negative_score {
-        Some(p) => format!("the scenery beams {} scored {p} or more as foreground (the simulated frames': leg-sized blobs)", args.mining_model.as_deref().unwrap_or(&args.model)),
+        Some(p) => format!("the scenery beams {} scored {p} or more as foreground, then leg-sized blobs", args.mining_model.as_deref().unwrap_or(&args.model)),
         None => "leg-sized blobs".into(),
     }
 }
