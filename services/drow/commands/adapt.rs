@@ -76,10 +76,11 @@ pub struct Args {
     /// they cover, so the walls' beams crowd out the furniture the model mistakes for legs.
     #[arg(long, value_name = "FRACTION", default_value_t = 0.0)]
     hard_negatives: f64,
-    /// Draw those hard negatives, on the recordings' frames, from the scenery beams on which the
-    /// mining model's foreground probability is at least P instead of from the leg-sized blobs:
-    /// the site's furniture that model still takes for people, whatever its shape. With an
-    /// adapted model as --mining-model, a second round aimed at what the first one kept.
+    /// Draw those hard negatives, on the recordings' frames, first from the scenery beams on which
+    /// the mining model's foreground probability is at least P (the leg-sized blobs fill the rest
+    /// of the share): the site's furniture that model still takes for people, whatever its
+    /// shape. With an adapted model as --mining-model, a second round aimed at what the first one
+    /// kept.
     #[arg(long, value_name = "P")]
     hard_negative_score: Option<f32>,
     /// Fine-tuning steps.
@@ -144,7 +145,7 @@ struct RecordingReport {
     /// frames (up to 100 of them, evenly spaced).
     scenery_foreground_before: f64,
     /// With --hard-negative-score: the scenery beams (of all labelled frames) the mining model
-    /// scored at or above it, which the hard negatives are drawn from.
+    /// scored at or above it, which the hard negatives are drawn from first.
     #[serde(skip_serializing_if = "Option::is_none")]
     scored_hard_beams: Option<usize>,
 }
@@ -232,26 +233,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             mined
         }
     };
+    // The mining model again, for its per-beam scores (the detector above yields detections).
     let mut scorer = match args.hard_negative_score {
-        Some(_) => Some(DrowModel::load(&mining_path, &opts)?),
+        Some(p) => Some((DrowModel::load(&mining_path, &opts)?, p)),
         None => None,
     };
     for m in mined {
         let before = scenery_foreground(&mut source, &m.seq, &m.scenery)?;
-        let hard = match (&mut scorer, args.hard_negative_score) {
-            (Some(model), Some(p)) => {
-                let hard = scored_beams(model, &m.seq, &m.scenery, p)?;
-                let n: usize = hard.values().map(|beams| beams.iter().filter(|&&b| b).count()).sum();
-                eprintln!(
-                    "drow adapt: {}: {n} scenery beams ({:.2}%) where {} puts a foreground of {p} or more: the hard negatives",
-                    m.seq.name,
-                    100.0 * n as f64 / m.counts.scenery_beams.max(1) as f64,
-                    mining_path.display()
-                );
-                Some(hard)
-            }
-            _ => None,
+        let hard = match &mut scorer {
+            Some((model, p)) => Some(scored_beams(model, &m.seq, &m.scenery, *p)?),
+            None => None,
         };
+        let scored_hard_beams = hard.as_ref().map(|h| h.values().map(|beams| beams.iter().filter(|&&b| b).count()).sum::<usize>());
+        if let (Some(n), Some(p)) = (scored_hard_beams, args.hard_negative_score) {
+            eprintln!(
+                "drow adapt: {}: {n} scenery beams ({:.2}%) where {} puts a foreground of {p} or more: the hard negatives first",
+                m.seq.name,
+                100.0 * n as f64 / m.counts.scenery_beams.max(1) as f64,
+                mining_path.display()
+            );
+        }
         let c = &m.counts;
         eprintln!(
             "drow adapt: {}: {:.0} s, {} labelled frames; scenery: {} cells, {:.0}% of the returns, {} beams (source model's foreground on them {:.4}); movers: {} of {} confirmed tracks, {} person labels",
@@ -266,7 +267,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             c.tracks,
             c.person_labels
         );
-        let scored_hard_beams = hard.as_ref().map(|h| h.values().map(|beams| beams.iter().filter(|&&b| b).count()).sum());
         reports.push(RecordingReport { recording: m.recording, counts: m.counts, scenery_foreground_before: before, scored_hard_beams });
         sources.push(m.seq);
         masks.push(Some(m.scenery));
