@@ -44,7 +44,7 @@ fn adapting_to_a_new_world_lowers_the_score_of_its_scenery() {
     drow_ok(&[
         "adapt", "--model", "drow3-t1", "--reuse-pseudo-labels", &s(&out.join("pseudo-labels")), "--sim", &s(&out.join("sim")),
         "--out", &s(&again), "--steps", "2", "--batch", "32", "--threads", "2", "--python", &py, "--name", "again", "--hard-negatives", "0.5",
-        "--hard-negative-score", "0.05",
+        "--hard-negative-score", "0.05", "--hard-negative-copies", "3",
     ]);
     let reused = load(&again.join("again.onnx")).unwrap();
     let record = reused.meta().adaptation.clone().unwrap();
@@ -55,6 +55,10 @@ fn adapting_to_a_new_world_lowers_the_score_of_its_scenery() {
     // check the order).
     let scored = record["recordings"][0]["scored_hard_beams"].as_u64().unwrap();
     assert!(scored > 0 && record["hard_negatives"].as_u64().unwrap() > 0 && record["hard_negative_score"] == 0.05, "{record}");
+    // Each of those scored beams drawn was written three times (counted by the exporter's unit test).
+    assert_eq!(record["hard_negative_copies"], 3, "{record}");
+    let card = std::fs::read_to_string(again.join("again.card.md")).unwrap();
+    assert!(card.contains("0.05 or more as foreground (each written 3 times), then leg-sized blobs"), "{card}");
     // Hand labels alone (`--labelled`, the recording's own labels read): no pseudo-labels, and
     // the card says so instead of an empty table of recordings.
     let hand = dir.path().join("hand");
@@ -90,4 +94,8 @@ fn bad_inputs_are_refused_by_name() {
     assert!(e.contains("--hard-negative-score 0.3") && e.contains("--hard-negatives"), "{e}");
     let e = drow_err(&["adapt", "--model", "drow3-t1", "--recordings", &s(&short), "--out", &out, "--hard-negatives", "0.5", "--hard-negative-score", "2"]);
     assert!(e.contains("--hard-negative-score 2: a probability"), "{e}");
+    let e = drow_err(&["adapt", "--model", "drow3-t1", "--recordings", &s(&short), "--out", &out, "--hard-negatives", "0.5", "--hard-negative-copies", "4"]);
+    assert!(e.contains("--hard-negative-copies 4") && e.contains("--hard-negative-score"), "{e}");
+    let e = drow_err(&["adapt", "--model", "drow3-t1", "--recordings", &s(&short), "--out", &out, "--hard-negatives", "0.5", "--hard-negative-score", "0.3", "--hard-negative-copies", "0"]);
+    assert!(e.contains("copies of each given hard negative: at least 1"), "{e}");
 }

@@ -83,6 +83,12 @@ pub struct Args {
     /// kept.
     #[arg(long, value_name = "P")]
     hard_negative_score: Option<f32>,
+    /// With --hard-negative-score: write each of those scored hard negatives N times. They are
+    /// about 1% of a recording's scenery beams and, with uniform batches, each is shown less
+    /// than once in a run of a few thousand steps: too rarely to unlearn a mistake the
+    /// simulator taught (the leg-like fragments of a dark wall).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    hard_negative_copies: usize,
     /// Fine-tuning steps.
     #[arg(long, default_value_t = 300)]
     steps: usize,
@@ -161,6 +167,7 @@ struct AdaptationRecord<'a> {
     hard_negatives: usize,
     #[serde(skip_serializing_if = "Option::is_none")]
     hard_negative_score: Option<f32>,
+    hard_negative_copies: usize,
     class_counts: [usize; 4],
     mining_wall_s: f64,
 }
@@ -186,8 +193,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("{}: adapting a DR-SPAAM model (its pseudo-labels are single beams, it trains on whole scans) is not built yet", model_path.display());
     }
     // Checked before the minutes of mining, not only when the shards are written.
-    let export = ExportOptions { cutout: meta.cutout.clone(), negatives_per_frame: Some(args.negatives_per_frame), hard_negative_fraction: args.hard_negatives, seed: 0, shard_size: 100_000 };
-    export.validate().with_context(|| format!("--hard-negatives {}", args.hard_negatives))?;
+    let export = ExportOptions { cutout: meta.cutout.clone(), negatives_per_frame: Some(args.negatives_per_frame), hard_negative_fraction: args.hard_negatives, given_hard_copies: args.hard_negative_copies, seed: 0, shard_size: 100_000 };
+    export.validate().with_context(|| format!("--hard-negatives {} --hard-negative-copies {}", args.hard_negatives, args.hard_negative_copies))?;
+    if args.hard_negative_copies != 1 && args.hard_negative_score.is_none() {
+        bail!("--hard-negative-copies {} copies the beams --hard-negative-score picks, but it is not given", args.hard_negative_copies);
+    }
     if let Some(p) = args.hard_negative_score {
         if !(0.0..=1.0).contains(&p) {
             bail!("--hard-negative-score {p}: a probability, in [0, 1]");
@@ -303,6 +313,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         negatives_per_frame: args.negatives_per_frame,
         hard_negatives: manifest.hard_negatives,
         hard_negative_score: args.hard_negative_score,
+        hard_negative_copies: args.hard_negative_copies,
         class_counts: manifest.class_counts,
         mining_wall_s: (mining_wall_s * 10.0).round() / 10.0,
     };
@@ -487,7 +498,13 @@ fn for_scenery_scores(model: &mut DrowModel, seq: &Sequence, scenery: &Backgroun
 /// Where the hard negatives came from, in words.
 fn hard_source(args: &Args) -> String {
     match args.hard_negative_score {
-        Some(p) => format!("the scenery beams {} scored {p} or more as foreground, then leg-sized blobs", args.mining_model.as_deref().unwrap_or(&args.model)),
+        Some(p) => {
+            let copies = match args.hard_negative_copies {
+                1 => String::new(),
+                n => format!(" (each written {n} times)"),
+            };
+            format!("the scenery beams {} scored {p} or more as foreground{copies}, then leg-sized blobs", args.mining_model.as_deref().unwrap_or(&args.model))
+        }
         None => "leg-sized blobs".into(),
     }
 }

@@ -78,7 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             bail!("--odometry rotation needs odometry, but {} does not exist", with_ext(&s.prefix, "odom2").display());
         }
     }
-    let opts = ExportOptions { cutout, negatives_per_frame: args.negatives_per_frame, hard_negative_fraction: args.hard_negatives, seed: args.seed, shard_size: args.shard_size.unwrap_or(100_000) };
+    let opts = ExportOptions { cutout, negatives_per_frame: args.negatives_per_frame, hard_negative_fraction: args.hard_negatives, given_hard_copies: 1, seed: args.seed, shard_size: args.shard_size.unwrap_or(100_000) };
     let m = export(&sequences, &opts, &args.out)?;
     let (total, frames) = totals(&m.shards, &m.sources);
     println!(

@@ -41,6 +41,10 @@ pub struct ExportOptions {
     pub negatives_per_frame: Option<usize>,
     /// Share of the drawn background taken from leg-sized blobs (0: uniform draws only).
     pub hard_negative_fraction: f64,
+    /// Times each hard negative drawn from a sequence's given hard beams ([`Background::hard`])
+    /// is written (>= 1): uniform batches would otherwise show the few beams a model still gets
+    /// wrong less than once per epoch.
+    pub given_hard_copies: usize,
     pub seed: u64,
     /// Samples per shard file (the last shard of a group is smaller).
     pub shard_size: usize,
@@ -52,6 +56,9 @@ impl ExportOptions {
         self.cutout.validate()?;
         if !(0.0..=1.0).contains(&self.hard_negative_fraction) {
             return Err(Error::Invalid(format!("hard-negative fraction {} is not in [0, 1]", self.hard_negative_fraction)));
+        }
+        if self.given_hard_copies == 0 {
+            return Err(Error::Invalid("copies of each given hard negative: at least 1".into()));
         }
         Ok(())
     }
@@ -90,8 +97,8 @@ pub struct Manifest {
     pub classes: Vec<String>,
     pub shards: Vec<ShardEntry>,
     pub class_counts: [usize; 4],
-    /// Background samples drawn as hard negatives (uniform draws that hit a blob not counted;
-    /// absent in older manifests).
+    /// Background samples drawn as hard negatives, each copy of a given hard beam counted
+    /// (uniform draws that hit a blob not counted; absent in older manifests).
     #[serde(default)]
     pub hard_negatives: usize,
     pub sources: Vec<SourceEntry>,
@@ -350,19 +357,20 @@ pub fn export_masked(sequences: &[Sequence], backgrounds: &[Background], opts: &
                         let mut quota = (opts.hard_negative_fraction * n as f64).round() as usize;
                         let given = backgrounds[k].hard.map(|m| m.get(&row).cloned().unwrap_or_default());
                         let blobs = leg_sized_blobs(&seq.sensor, &seq.scans[row].ranges);
-                        for tier in given.iter().chain(std::iter::once(&blobs)) {
+                        let tiers = given.iter().map(|m| (m, opts.given_hard_copies)).chain(std::iter::once((&blobs, 1)));
+                        for (tier, copies) in tiers {
                             let (hard, easy): (Vec<usize>, Vec<usize>) = pool.iter().partition(|&&i| tier.get(i).copied().unwrap_or(false));
                             let take = quota.min(hard.len());
                             let picked = sample(&mut rng, hard.len(), take).into_vec();
                             let mut taken = vec![false; hard.len()];
                             picked.iter().for_each(|&j| taken[j] = true);
-                            chosen.extend(picked.iter().map(|&j| hard[j]));
+                            chosen.extend(picked.iter().flat_map(|&j| std::iter::repeat_n(hard[j], copies)));
                             // What is left stays in the pool: the next tier's and the uniform draws'.
                             pool = easy.into_iter().chain(hard.iter().zip(&taken).filter(|(_, &t)| !t).map(|(&i, _)| i)).collect();
                             quota -= take;
                             h += take;
+                            hard_negatives += take * copies;
                         }
-                        hard_negatives += h;
                     }
                     chosen.extend(sample(&mut rng, pool.len(), n - h).into_iter().map(|j| pool[j]));
                 }
@@ -484,7 +492,7 @@ mod tests {
     fn exports_all_foreground_and_sampled_background() {
         let dir = tempfile::tempdir().unwrap();
         let seq = sequence(dir.path());
-        let opts = ExportOptions { cutout: CutoutParams { time_steps: 2, ..Default::default() }, negatives_per_frame: Some(5), hard_negative_fraction: 0.0, seed: 1, shard_size: 8 };
+        let opts = ExportOptions { cutout: CutoutParams { time_steps: 2, ..Default::default() }, negatives_per_frame: Some(5), hard_negative_fraction: 0.0, seed: 1, given_hard_copies: 1, shard_size: 8 };
         let m = export(std::slice::from_ref(&seq), &opts, &dir.path().join("out")).unwrap();
         let fg = vote_targets(&seq.sensor, &seq.scans[2].ranges, seq.labels_at(2).unwrap()).unwrap().foreground_count();
         assert!(fg > 0);
@@ -507,7 +515,7 @@ mod tests {
     fn a_background_mask_limits_the_negatives_to_its_beams() {
         let dir = tempfile::tempdir().unwrap();
         let seq = sequence(dir.path());
-        let opts = ExportOptions { cutout: CutoutParams::default(), negatives_per_frame: None, hard_negative_fraction: 0.0, seed: 0, shard_size: 1000 };
+        let opts = ExportOptions { cutout: CutoutParams::default(), negatives_per_frame: None, hard_negative_fraction: 0.0, given_hard_copies: 1, seed: 0, shard_size: 1000 };
         // Row 2: beams 0-9 allowed; row 3 absent from the mask: no background at all.
         let mask: BackgroundMask = [(2, (0..60).map(|i| i < 10).collect())].into_iter().collect();
         let m = export_masked(std::slice::from_ref(&seq), &[Background { allowed: Some(&mask), hard: None }], &opts, &dir.path().join("out")).unwrap();
@@ -523,7 +531,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let mut seq = sequence(dir.path());
         seq.labels.clear();
-        let opts = ExportOptions { cutout: CutoutParams::default(), negatives_per_frame: None, hard_negative_fraction: 0.0, seed: 0, shard_size: 100 };
+        let opts = ExportOptions { cutout: CutoutParams::default(), negatives_per_frame: None, hard_negative_fraction: 0.0, given_hard_copies: 1, seed: 0, shard_size: 100 };
         let e = export(&[seq], &opts, &dir.path().join("o")).unwrap_err().to_string();
         assert!(e.contains("no labelled frame"), "{e}");
     }
@@ -556,7 +564,7 @@ mod tests {
         let blobs = leg_sized_blobs(&seq.sensor, &seq.scans[2].ranges);
         assert!(blobs[40] && blobs[41] && blobs.iter().filter(|&&b| b).count() == 2);
         let cutout = CutoutParams::default();
-        let uniform = ExportOptions { cutout: cutout.clone(), negatives_per_frame: Some(4), hard_negative_fraction: 0.0, seed: 3, shard_size: 100 };
+        let uniform = ExportOptions { cutout: cutout.clone(), negatives_per_frame: Some(4), hard_negative_fraction: 0.0, given_hard_copies: 1, seed: 3, shard_size: 100 };
         let hard = ExportOptions { hard_negative_fraction: 0.5, ..uniform.clone() };
         let m = export(std::slice::from_ref(&seq), &hard, &dir.path().join("hard")).unwrap();
         // Two labelled frames, two of four negatives from the post in each.
@@ -582,6 +590,15 @@ mod tests {
             assert_eq!(of_beams(beams.clone(), &a), from_given, "given beams {beams:?}");
             assert!(of_beams(40..42, &a) >= from_post, "given beams {beams:?}");
         }
+        // Copies: each given hard negative written three times, the blobs and uniform draws once.
+        let copied = ExportOptions { given_hard_copies: 3, ..hard.clone() };
+        let out = dir.path().join("copied");
+        let m = export_masked(std::slice::from_ref(&stepped), &[Background { allowed: None, hard: Some(&given(50..51)) }], &copied, &out).unwrap();
+        assert_eq!((m.hard_negatives, m.class_counts[0]), (2 * (3 + 1), 2 * (4 + 2)));
+        let a = npy::read(out.join(&m.shards[0].cutouts)).unwrap();
+        assert_eq!(of_beams(50..51, &a), 6);
+        let e = export(std::slice::from_ref(&seq), &ExportOptions { given_hard_copies: 0, ..hard.clone() }, &dir.path().join("none")).unwrap_err().to_string();
+        assert!(e.contains("copies of each given hard negative"), "{e}");
         let m = export(std::slice::from_ref(&stepped), &hard, &dir.path().join("blobs")).unwrap();
         let a = npy::read(dir.path().join("blobs").join(&m.shards[0].cutouts)).unwrap();
         assert!(of_beams(50..52, &a) < 4 && of_beams(40..42, &a) == 4, "without them, the post's blobs");
