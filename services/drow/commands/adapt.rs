@@ -83,10 +83,10 @@ pub struct Args {
     /// kept.
     #[arg(long, value_name = "P")]
     hard_negative_score: Option<f32>,
-    /// With --hard-negative-score: write each of those scored hard negatives N times. They are
-    /// about 1% of a recording's scenery beams and, with uniform batches, each is shown less
-    /// than once in a run of a few thousand steps: too rarely to unlearn a mistake the
-    /// simulator taught (the leg-like fragments of a dark wall).
+    /// With --hard-negative-score: write each of those scored hard negatives N times. On the
+    /// Leigh recordings they are about 1% of the scenery beams, and uniform batches showed each
+    /// less than once in a run of 2000 steps: too rarely to unlearn a mistake the simulator
+    /// taught (the leg-like fragments of a dark wall).
     #[arg(long, value_name = "N", default_value_t = 1)]
     hard_negative_copies: usize,
     /// Fine-tuning steps.
