@@ -154,10 +154,15 @@ def card(report, ev, ev8):
         dev = onnx["int8"].get("parity_max_abs_deviation", {})
         # How its activation ranges were set, where the int8 model's metadata is at hand.
         int8_meta = (ev8 or {}).get("meta")
-        percentile = (int8_meta or {}).get("metrics", {}).get("calibration_percentile")
+        int8_metrics = (int8_meta or {}).get("metrics", {})
+        percentile = int8_metrics.get("calibration_percentile")
+        draws = int8_metrics.get("calibration_draws", 1)
+        unit = "scan sequences" if "memory" in (int8_meta or {}) else "cutouts"
+        median = (f", each the median over {draws} draws of {int8_metrics.get('calibration_samples', 0) // draws} "
+                  f"calibration {unit}" if draws > 1 else "")
         ranges = "" if not int8_meta else (
-            f"activation ranges the calibration activations' percentiles {100 - percentile:.3g} to {percentile:.4g}; "
-            if percentile else "activation ranges the calibration activations' min-max; ")
+            f"activation ranges the calibration activations' percentiles {100 - percentile:.3g} to {percentile:.4g}"
+            f"{median}; " if percentile else "activation ranges the calibration activations' min-max; ")
         lines.append(f"- **int8** (`{name}-int8.onnx`): {ranges}max deviation from PyTorch fp32 probs "
                      f"{dev.get('probs', 0):.3g}, votes {dev.get('votes', 0):.3g} m.")
     if meta and "voting_tuning" in meta.get("metrics", {}):

@@ -54,7 +54,8 @@ def main() -> None:
         train, val = artifacts.shards_for_model(args.shards, args.val_shards, args.val_fraction,
                                                 meta["cutout"], args.checkpoint, args.val_max, "memory" in meta)
         parity_input = artifacts.pick_parity(val or train, rng)
-        calibration = artifacts.pick_calibration(train, args.calibration, rng) if args.int8 else None
+        calibration = artifacts.pick_calibration(train, args.calibration * args.calibration_draws,
+                                                 rng) if args.int8 else None
     else:
         val = []
         parity_input = checkpoint["parity_input"].numpy()
@@ -63,7 +64,7 @@ def main() -> None:
             raise DrowTrainError(f"{args.checkpoint}: holds no calibration cutouts; pass --shards or --no-int8")
         calibration = stored.numpy() if args.int8 else None
     torch.set_num_threads(os.cpu_count() or 1)
-    artifacts.export_models(network, meta, args.out, parity_input, calibration, val)
+    artifacts.export_models(network, meta, args.out, parity_input, calibration, val, args.calibration_draws)
 
 
 if __name__ == "__main__":

@@ -35,8 +35,9 @@ def main() -> None:
     meta = read_metadata(args.model)
     train, val = artifacts.shards_for_model(args.shards, args.val_shards, args.val_fraction, meta["cutout"], args.model,
                                             args.val_max, "memory" in meta)
-    calibration = artifacts.pick_calibration(train, args.calibration, np.random.default_rng(args.seed))
-    result = artifacts.quantize_and_compare(args.model, calibration, val)
+    calibration = artifacts.pick_calibration(train, args.calibration * args.calibration_draws,
+                                             np.random.default_rng(args.seed))
+    result = artifacts.quantize_and_compare(args.model, calibration, val, args.calibration_draws)
     report_path = args.model[:-len(".onnx")] + ".report.json" if args.model.endswith(".onnx") else None
     if report_path and os.path.exists(report_path):
         with open(report_path, encoding="utf-8") as handle:

@@ -117,6 +117,8 @@ def test_smoke_train_and_export(tmp_path, fusion, time_steps, precision):
     assert {k: v for k, v in int8.items() if k not in ("quantization", "metrics")} == \
         {k: v for k, v in fp32.items() if k not in ("quantization", "metrics")}
     assert set(int8["metrics"]) >= {"val", "fp32_val", "parity_max_abs_deviation", "calibration_percentile"}
+    # The smoke run asks for five draws of 64 cutouts and has 256: five parts, each fed whole.
+    assert (int8["metrics"]["calibration_draws"], int8["metrics"]["calibration_samples"]) == (5, 256)
     int8_ops = {n.op_type for n in onnx.load(os.path.join(out, f"{name}-int8.onnx")).graph.node}
     assert "QuantizeLinear" in int8_ops
     assert ("Split" in int8_ops and "ReduceSum" not in int8_ops) == (fusion != "none"), int8_ops
@@ -307,24 +309,55 @@ def test_time_major_rewrite_refuses_what_it_cannot_rewrite(tmp_path, model, mess
     assert message in done.stderr and not os.path.exists(tmp_path / "out.onnx")
 
 
+def _untrained_export(tmp_path, name, fusion, time_steps, rng):
+    """An untrained network of `fusion` exported as `tmp_path/NAME.onnx` (its parity input drawn
+    from `rng`); returns the path."""
+    torch.manual_seed(0)
+    meta = build_metadata(name, fusion, cutout_config(time_steps), VOTING_DEFAULTS,
+                          {"shards": [], "class_counts": [1, 0, 0, 0]},
+                          {"steps": 0, "batch_size": 0, "wall_s": 0.0, "device": "cpu", "seed": 0, "precision": "fp32"}, {})
+    path = str(tmp_path / f"{name}.onnx")
+    export_fp32(Drow3(fusion, time_steps).eval(), meta, path, rng.uniform(-1, 1, (64, time_steps, 48)).astype(np.float32))
+    return path
+
+
+def _input_step(int8_path):
+    """The quantisation step of an int8 model's input (the cutouts)."""
+    from onnx import numpy_helper
+
+    model = onnx.load(int8_path)
+    constants = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    quantize_input = next(n for n in model.graph.node if n.op_type == "QuantizeLinear")  # the cutouts'
+    return float(constants[quantize_input.input[1]])
+
+
 def test_a_few_outliers_do_not_set_the_int8_ranges(tmp_path):
     """Activation ranges are percentiles of the calibration activations: one extreme input value
     among 245,760 leaves the input's quantisation step as fine as the others need."""
-    from onnx import numpy_helper
-
     from drow_train.quantize import quantize_model
 
-    torch.manual_seed(0)
-    meta = build_metadata("drow3-lf-t5", "late", cutout_config(5), VOTING_DEFAULTS,
-                          {"shards": [], "class_counts": [1, 0, 0, 0]},
-                          {"steps": 0, "batch_size": 0, "wall_s": 0.0, "device": "cpu", "seed": 0, "precision": "fp32"}, {})
-    path = str(tmp_path / "drow3-lf-t5.onnx")
     rng = np.random.default_rng(0)
-    export_fp32(Drow3("late", 5).eval(), meta, path, rng.uniform(-1, 1, (64, 5, 48)).astype(np.float32))
+    path = _untrained_export(tmp_path, "drow3-lf-t5", "late", 5, rng)
     calibration = rng.uniform(-0.1, 0.1, (1024, 5, 48)).astype(np.float32)
     calibration[7, 2, 30] = 1.0
-    model = onnx.load(quantize_model(path, calibration))
-    constants = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
-    quantize_input = next(n for n in model.graph.node if n.op_type == "QuantizeLinear")  # the cutouts'
-    step = float(constants[quantize_input.input[1]])
+    step = _input_step(quantize_model(path, calibration))
     assert step < 0.25 / 255, f"input quantisation step {step:.2e}: the outlier set the range (min-max: {1.1 / 255:.2e})"
+
+
+def test_one_unusual_calibration_draw_does_not_set_the_int8_ranges(tmp_path):
+    """Each range is the median over the draws: one draw of wider inputs among five leaves the
+    input's quantisation step at what the other four need; calibrated as one draw, it sets it."""
+    from drow_train.quantize import calibration_parts, quantize_model
+
+    rng = np.random.default_rng(0)
+    path = _untrained_export(tmp_path, "drow3-t1", "none", 1, rng)
+    calibration = rng.uniform(-0.1, 0.1, (640, 1, 48)).astype(np.float32)
+    calibration[3::5] *= 10  # the fourth draw's rows: inputs ten times wider
+    parts = calibration_parts(calibration, 5)
+    assert [len(p) for p in parts] == [128] * 5 and np.abs(parts[3]).max() > 0.5 >= np.abs(parts[2]).max()
+
+    def input_step(draws):
+        return _input_step(quantize_model(path, calibration, str(tmp_path / f"int8-{draws}.onnx"), draws=draws))
+
+    assert input_step(5) < 0.25 / 255, "the median of five draws follows the four alike"
+    assert input_step(1) > 1.5 / 255, "one draw of the same cutouts takes the wide rows' range"

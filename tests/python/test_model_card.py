@@ -82,3 +82,18 @@ def test_card_names_the_tuned_vote_support():
     meta = {"fusion": "none", "cutout": {"time_steps": 1}, "voting": {}, "metrics": {"voting_tuning": tuning}}
     _, text = model_card.card(report, {"meta": meta, "sets": {}}, None)
     assert "200.0 → 250.0 at 0.5 m." in text
+
+
+def test_int8_line_says_how_its_ranges_were_calibrated():
+    report = {"name": "drow3-t1", "onnx": {"int8": {"parity_max_abs_deviation": {"probs": 0.06, "votes": 0.05}}}}
+    meta = {"fusion": "none", "cutout": {"time_steps": 1, "variant": "fixed", "odometry": "none"}}
+
+    def int8_line(metrics):
+        ev8 = {"name": "drow3-t1-int8", "meta": dict(meta, metrics=metrics), "sets": {}}
+        return next(line for line in model_card.card(report, None, ev8)[1].splitlines() if line.startswith("- **int8**"))
+
+    median = int8_line({"calibration_percentile": 99.99, "calibration_draws": 5, "calibration_samples": 5120})
+    assert "percentiles 0.01 to 99.99, each the median over 5 draws of 1024 calibration cutouts;" in median
+    single = int8_line({"calibration_percentile": 99.99, "calibration_samples": 1024})
+    assert "percentiles 0.01 to 99.99;" in single and "median" not in single
+    assert "min-max" in int8_line({})

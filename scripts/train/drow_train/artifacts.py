@@ -11,7 +11,7 @@ import numpy as np
 
 from . import DrowTrainError, evaluate
 from .onnx_export import PARITY_SAMPLES, export_fp32
-from .quantize import CALIBRATION_PERCENTILE, calibration_used, int8_parity, quantize_model, update_metrics
+from .quantize import CALIBRATION_DRAWS, CALIBRATION_PERCENTILE, calibration_parts, calibration_used, int8_parity, quantize_model, update_metrics
 from .shards import CLASSES, Pool, Shard, is_scan_layout, load_shards, same_cutout, split_data, subsampled_cutouts
 
 # Parity samples per foreground class, so the equality test exercises every head output.
@@ -72,13 +72,16 @@ def pick_calibration(shards: Sequence[Shard], count: int, rng: np.random.Generat
     return pool.gather(np.sort(rows))[0]
 
 
-def quantize_and_compare(fp32_path: str, calibration: np.ndarray, val_shards: Sequence[Shard]) -> dict:
-    """Writes `NAME-int8.onnx` and compares it with fp32 (ONNX Runtime, both) on `val_shards`."""
-    path = quantize_model(fp32_path, calibration)
+def quantize_and_compare(fp32_path: str, calibration: np.ndarray, val_shards: Sequence[Shard],
+                         draws: int = CALIBRATION_DRAWS) -> dict:
+    """Writes `NAME-int8.onnx` (its ranges the medians over `draws` parts of `calibration`) and
+    compares it with fp32 (ONNX Runtime, both) on `val_shards`."""
+    path = quantize_model(fp32_path, calibration, draws=draws)
     deviation = int8_parity(path, fp32_path)
     result = {"path": path, "parity_max_abs_deviation": deviation}
-    metrics = {"calibration_samples": calibration_used(calibration), "calibration_percentile": CALIBRATION_PERCENTILE,
-               "parity_max_abs_deviation": deviation}
+    metrics = {"calibration_samples": calibration_used(calibration, draws),
+               "calibration_draws": len(calibration_parts(calibration, draws)),
+               "calibration_percentile": CALIBRATION_PERCENTILE, "parity_max_abs_deviation": deviation}
     if val_shards:
         fp32 = evaluate.evaluate(evaluate.onnx_predictor(fp32_path), val_shards)
         int8 = evaluate.evaluate(evaluate.onnx_predictor(path), val_shards)
@@ -100,15 +103,17 @@ def export_models(
     parity_input: np.ndarray,
     calibration: np.ndarray | None,
     val_shards: Sequence[Shard],
+    draws: int = CALIBRATION_DRAWS,
 ) -> dict:
-    """Exports fp32 (and int8 unless `calibration` is None) as `out_dir/NAME[-int8].onnx`."""
+    """Exports fp32 (and int8 unless `calibration` is None, calibrated on `draws` parts of it)
+    as `out_dir/NAME[-int8].onnx`."""
     fp32_path = os.path.join(out_dir, f"{meta['name']}.onnx")
     deviation = export_fp32(network, meta, fp32_path, parity_input)
     print(f"[export] {fp32_path}: ONNX Runtime vs PyTorch max deviation "
           f"probs {deviation['probs']:.2e}, votes {deviation['votes']:.2e}", flush=True)
     result = {"fp32": {"path": fp32_path, "parity_max_abs_deviation": deviation}}
     if calibration is not None:
-        result["int8"] = quantize_and_compare(fp32_path, calibration, val_shards)
+        result["int8"] = quantize_and_compare(fp32_path, calibration, val_shards, draws)
     return result
 
 

@@ -34,6 +34,10 @@ def add_data_args(parser: argparse.ArgumentParser, calibration: int = 1024) -> N
                         help="hold-out fraction when there is no validation split (default: %(default)s)")
     parser.add_argument("--val-max", type=int, default=100_000,
                         help="validation cutouts evaluated at most, an even subsample (0: all; default: %(default)s)")
+    from .quantize import CALIBRATION_DRAWS
+
     parser.add_argument("--calibration", type=int, default=calibration,
-                        help="training cutouts for int8 calibration (default: %(default)s)")
+                        help="training cutouts of each int8 calibration draw (default: %(default)s)")
+    parser.add_argument("--calibration-draws", type=int, default=CALIBRATION_DRAWS,
+                        help="calibration draws; each activation range is the median of theirs (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)")

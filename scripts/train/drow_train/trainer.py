@@ -21,6 +21,7 @@ from .init_weights import freeze_batchnorm, load_source
 from .metadata import build_metadata, default_name, load_voting, read_json_object
 from . import spaam
 from .model import MIN_SAMPLES, Drow3, network_config, parameter_count
+from .quantize import CALIBRATION_DRAWS
 from .shards import CLASSES, Pool, Shard, load_shards, same_cutout, split_data, subsampled_cutouts, truncated
 
 CHECKPOINT_FORMAT = "drow-checkpoint/1"
@@ -59,6 +60,7 @@ class TrainOptions:
     log_every: int = 50
     voting: str | None = None
     calibration: int = 1024
+    calibration_draws: int = CALIBRATION_DRAWS
     int8: bool = True
     threads: int | None = None
     precision: str = "fp32"
@@ -213,8 +215,9 @@ def train(options: TrainOptions) -> dict:
         raise DrowTrainError(f"need --steps >= 1 and --batch >= 2, got {steps} and {batch}")
     if not 0.0 <= options.fg_fraction <= 1.0:
         raise DrowTrainError(f"--fg-fraction must be in [0, 1], got {options.fg_fraction}")
-    if options.int8 and options.calibration < 1:
-        raise DrowTrainError(f"--calibration must be >= 1 (or --no-int8), got {options.calibration}")
+    if options.int8 and (options.calibration < 1 or options.calibration_draws < 1):
+        raise DrowTrainError(f"--calibration and --calibration-draws must be >= 1 (or --no-int8), "
+                             f"got {options.calibration} and {options.calibration_draws}")
     # A fine-tuned model keeps the voting tuned for its source unless told otherwise.
     voting = source_meta["voting"] if source_meta and not options.voting else load_voting(options.voting)
     if options.adaptation and not options.init:
@@ -259,12 +262,14 @@ def train(options: TrainOptions) -> dict:
     os.makedirs(options.out, exist_ok=True)
     parity_input = artifacts.pick_parity(val_shards or train_shards, rng)
     calibration_count = SMOKE_CALIBRATION if options.smoke else options.calibration
-    calibration = artifacts.pick_calibration(train_shards, calibration_count, rng) if options.int8 else None
+    calibration = (artifacts.pick_calibration(train_shards, calibration_count * options.calibration_draws, rng)
+                   if options.int8 else None)
     checkpoint_path = os.path.join(options.out, f"{name}.pt")
     save_checkpoint(checkpoint_path, network, meta, parity_input, calibration)
     print(f"[train] checkpoint {checkpoint_path}", flush=True)
 
-    exported = artifacts.export_models(network, meta, options.out, parity_input, calibration, val_shards)
+    exported = artifacts.export_models(network, meta, options.out, parity_input, calibration, val_shards,
+                                       options.calibration_draws)
     report = {
         "name": name,
         "options": asdict(options),
