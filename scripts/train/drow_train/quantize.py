@@ -12,11 +12,11 @@ Activation ranges are the 0.01st to 99.99th percentiles of the calibration activ
 their extremes: a few outliers stretched the min-max ranges so far that `drow3-lf-t5-int8`
 lost 3.9 points of cutout-level person AP against fp32 on the validation cutouts (95.9 ->
 92.0); with the percentile ranges 0.1 (95.8). A percentile of one draw of 1024 cutouts still
-depends on the draw (the last trunk layer's upper end moved between 5.7 and 6.25 over ten
-draws, and the test-split person AUC with it, 73.6 to 75.4 against fp32's 75.7), so each range
-is the median over CALIBRATION_DRAWS draws, which narrows that spread without removing it: most
-of what is left is one tensor, the first convolution's output, whose int8 model is twice as far
-from fp32 when its range ends above about 6.97 as below (README, "int8 at fp32's figures").
+depends on the draw (ranges moved by up to a tenth over ten draws, and the test-split person
+AUC with them, 73.6 to 75.4 against fp32's 75.7), so each range is the median over
+CALIBRATION_DRAWS draws, which narrows that spread without removing it (one tensor, the first
+convolution's output, makes most of the int8 model's distance from fp32: twice as far when its
+range ends above about 6.97 as below; README, "int8 at fp32's figures").
 
 Weights are quantised to 7 bits (`reduce_range`): on x86 CPUs without VNNI, ONNX Runtime's
 int8 convolutions add pairs of u8 x s8 products in 16 bits (VPMADDUBSW), which saturates with
@@ -46,7 +46,7 @@ QUANTIZATION = "int8-qdq"
 QUANTIZED_OPS = ["Conv", "LeakyRelu", "MaxPool", "Reshape", "ReduceSum"]
 CALIBRATION_BATCH = 64
 # Share of the calibration activations kept inside the range at each end (the rest saturate);
-# measured with the default 1024 calibration cutouts (a range is that count's percentile).
+# measured with the default 1024 calibration cutouts per draw (a range is that count's percentile).
 CALIBRATION_PERCENTILE = 99.99
 # Calibration draws whose ranges are combined (their median per tensor), each of the calibration
 # count. Over `drow3-lf-t5-int8`'s test-split person AUC (fp32 75.7): one draw 73.6-75.4 (4 of
