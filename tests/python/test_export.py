@@ -340,7 +340,8 @@ def test_a_few_outliers_do_not_set_the_int8_ranges(tmp_path):
     path = _untrained_export(tmp_path, "drow3-lf-t5", "late", 5, rng)
     calibration = rng.uniform(-0.1, 0.1, (1024, 5, 48)).astype(np.float32)
     calibration[7, 2, 30] = 1.0
-    step = _input_step(quantize_model(path, calibration))
+    # One draw: the percentile alone must leave the outlier out (a median over draws would too).
+    step = _input_step(quantize_model(path, calibration, draws=1))
     assert step < 0.25 / 255, f"input quantisation step {step:.2e}: the outlier set the range (min-max: {1.1 / 255:.2e})"
 
 

@@ -28,14 +28,14 @@ def parser(doc: str) -> argparse.ArgumentParser:
 
 def add_data_args(parser: argparse.ArgumentParser, calibration: int = 1024) -> None:
     """Where validation cutouts come from, int8 calibration size and the seed of the draws."""
+    from .quantize import CALIBRATION_DRAWS  # here: it loads onnx and ONNX Runtime, which cli.run does not need
+
     parser.add_argument("--val-shards", help="separate validation shards (default: the manifest's 'val' split, "
                                              "else the last --val-fraction of every training shard)")
     parser.add_argument("--val-fraction", type=float, default=0.1,
                         help="hold-out fraction when there is no validation split (default: %(default)s)")
     parser.add_argument("--val-max", type=int, default=100_000,
                         help="validation cutouts evaluated at most, an even subsample (0: all; default: %(default)s)")
-    from .quantize import CALIBRATION_DRAWS
-
     parser.add_argument("--calibration", type=int, default=calibration,
                         help="training cutouts of each int8 calibration draw (default: %(default)s)")
     parser.add_argument("--calibration-draws", type=int, default=CALIBRATION_DRAWS,
