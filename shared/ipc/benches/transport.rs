@@ -2,25 +2,37 @@
 //!
 //! - `publish+receive 768-beam scan`: one hop without waking anyone (publisher and subscriber
 //!   in one thread): the cost of loaning, writing, sending and receiving a sample.
-//! - Hop latency with wake-up: a publisher thread sends a scan every 500 us, a subscriber
+//! - Hop latency with wake-up: a publisher thread sends a scan every 500 us (on a schedule, as
+//!   a sensor ticks, after the subscriber's attach grace, as a source waits), a subscriber
 //!   thread sleeps in `Input::next` (event listener, no spinning); the latency is the
 //!   subscriber's receive stamp minus the publisher's send stamp (both CLOCK_MONOTONIC).
-//!   Printed as p50 / p99 / max; the target is p99 < 50 us per hop.
-//! - The same at a sensor's period (80 ms, 150 frames), sleeping and with the low-latency wait
-//!   (`spin` 1 ms): what a stage of a real set sees, whose cores idle between frames.
+//!   Printed as p50 / p99 / max after the first 3 frames; the target is p99 < 50 us per hop.
+//! - The same at a sensor's period (80 ms, 400 frames, `TRANSPORT_FRAMES=N` for others), sleeping
+//!   and with the low-latency wait (`spin` 1 ms): what a stage of a real set sees, whose cores
+//!   idle between frames; then with each frame 0-3 ms after its tick, as the input of a stage
+//!   behind an inference whose time varies (the low-latency window widens to cover it). With a
+//!   window, the line counts the frames a poll received: the others paid a wake-up.
 
 use criterion::Criterion;
 use drow_core::sensor::SensorProfile;
 use drow_ipc::contract::{monotonic_ns, FrameHeader, Mode, Scans, SensorGeometry, Stage, TensorShape};
 use drow_ipc::transport::{Next, StageNode, TransportOptions};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 const BEAMS: usize = 768;
+
+/// Frames of each row left out of its figures.
+const WARMUP: u64 = 3;
 
 fn header(frame: u64) -> FrameHeader {
     let mut h = FrameHeader::new(1, frame, frame, 0, SensorGeometry::from_profile(&SensorProfile::load("hokuyo-leigh").unwrap()));
     h.shape = TensorShape::scan(BEAMS);
     h
+}
+
+/// Frames of each row at the sensor's period.
+fn env_frames() -> u64 {
+    std::env::var("TRANSPORT_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(400)
 }
 
 fn prefix(tag: &str) -> String {
@@ -47,7 +59,9 @@ fn same_thread(c: &mut Criterion) {
     });
 }
 
-fn wake_up_latency(mode: Mode, frames: u64, period: Duration, spin: Duration) {
+/// Frames published every `period` on an absolute schedule (as a sensor ticks), each `late(frame)`
+/// after its tick (an upstream stage whose time varies), to a subscriber that sleeps in `Input::next`.
+fn wake_up_latency(mode: Mode, frames: u64, period: Duration, spin: Duration, late: (&str, fn(u64) -> Duration)) {
     let prefix = prefix("wake");
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let subscriber = {
@@ -57,33 +71,44 @@ fn wake_up_latency(mode: Mode, frames: u64, period: Duration, spin: Duration) {
             let mut input = node.input::<Scans>().unwrap();
             ready_tx.send(()).unwrap();
             let mut latencies = Vec::with_capacity(frames as usize);
-            while (latencies.len() as u64) < frames {
+            let mut warm_polled = None;
+            while (latencies.len() as u64) < frames - WARMUP {
                 match input.next(Duration::from_secs(2)).unwrap() {
+                    // The first frames come before the input knows the stream's period.
+                    Next::Frame(f) if f.header().frame < WARMUP => warm_polled = input.stats().polled,
                     Next::Frame(f) => latencies.push(f.received_ns() - f.header().stages[0].published_ns),
                     Next::Timeout => break,
                     _ => {}
                 }
             }
-            latencies
+            (latencies, input.stats().polled.map(|n| n - warm_polled.unwrap_or_default()))
         })
     };
     ready_rx.recv().unwrap();
     let node = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::with_mode(mode)).unwrap();
     let mut output = node.output::<Scans>(BEAMS).unwrap();
+    // As a source does before its first scan: the subscriber's attach grace is not the first
+    // frame's (which would send the next few as a burst when the grace is over).
+    output.prepare().unwrap();
     let ranges = vec![1.5f32; BEAMS];
+    let start = Instant::now();
     for frame in 0..frames {
+        let at = start + period * frame as u32 + (late.1)(frame);
+        std::thread::sleep(at.saturating_duration_since(Instant::now()));
         output.publish_slice(&header(frame), &ranges).unwrap();
-        std::thread::sleep(period);
     }
-    let mut l = subscriber.join().unwrap();
+    let (mut l, polled) = subscriber.join().unwrap();
     l.sort_unstable();
     let pct = |p: f64| l[((l.len() - 1) as f64 * p) as usize] as f64 / 1000.0;
     println!(
-        "hop latency with wake-up ({mode}, every {period:?}, spin {spin:?}, {} frames of {BEAMS} beams): p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+        "hop latency with wake-up ({mode}, every {period:?}{}, spin {spin:?}, {} frames of {BEAMS} beams after the first {WARMUP}): p50 {:.1} us, p99 {:.1} us, max {:.1} us{}",
+        late.0,
         l.len(),
         pct(0.5),
         pct(0.99),
-        pct(1.0)
+        pct(1.0),
+        // Frames that a poll inside the low-latency window received: the rest paid a wake-up.
+        polled.map_or(String::new(), |n| format!(", {n} received by a poll"))
     );
 }
 
@@ -91,10 +116,16 @@ fn main() {
     let mut c = Criterion::default().configure_from_args();
     same_thread(&mut c);
     let fast = Duration::from_micros(500);
-    wake_up_latency(Mode::Realtime, 2000, fast, Duration::ZERO);
-    wake_up_latency(Mode::Lossless, 2000, fast, Duration::ZERO);
+    let on_tick: (&str, fn(u64) -> Duration) = ("", |_| Duration::ZERO);
+    // 0-3 ms after the tick, spread evenly (a stage behind an inference whose time varies).
+    let varying: (&str, fn(u64) -> Duration) = (", each 0-3 ms late", |f| Duration::from_micros(f * 7919 % 31 * 100));
+    wake_up_latency(Mode::Realtime, 2000, fast, Duration::ZERO, on_tick);
+    wake_up_latency(Mode::Lossless, 2000, fast, Duration::ZERO, on_tick);
     let sensor = Duration::from_millis(80);
-    wake_up_latency(Mode::Lossless, 150, sensor, Duration::ZERO);
-    wake_up_latency(Mode::Lossless, 150, sensor, Duration::from_millis(1));
+    let frames = env_frames();
+    wake_up_latency(Mode::Lossless, frames, sensor, Duration::ZERO, on_tick);
+    wake_up_latency(Mode::Lossless, frames, sensor, Duration::from_millis(1), on_tick);
+    wake_up_latency(Mode::Lossless, frames, sensor, Duration::ZERO, varying);
+    wake_up_latency(Mode::Lossless, frames, sensor, Duration::from_millis(1), varying);
     c.final_summary();
 }

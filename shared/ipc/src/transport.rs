@@ -51,7 +51,7 @@
 //! spinning (see the `transport` bench for the hop latency). The low-latency wait
 //! ([`TransportOptions::spin`], `--spin-us`, the launch config's `spin_us`) polls, yielding the
 //! core, for a short window around the moment the next frame is due: no wake-up on the hop, for
-//! about `2 * spin / period` of a core.
+//! about `2 * spin / period` of a core (up to 4 times that while frames come off their tick).
 //!
 //! **Rejoining.** A stage restarted after a crash opens the same services again; [`StageNode::new`]
 //! first reclaims the resources of dead nodes, and an input that hears nothing for a second does so
@@ -78,6 +78,7 @@ use iceoryx2::sample::Sample;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use iceoryx2::service::builder::publish_subscribe::{PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError};
 use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as pubsub_factory};
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -164,7 +165,8 @@ pub struct TransportOptions {
     pub buffer: Option<usize>,
     /// Low-latency wait: how long an input polls (yielding the core between polls) on either
     /// side of the moment its next frame is due, instead of sleeping on the event listener
-    /// ([`Duration::ZERO`], the default: always sleep). See [`Input::next`].
+    /// ([`Duration::ZERO`], the default: always sleep); up to 4 x `spin` while recent frames
+    /// came off their tick. See [`Input::next`].
     pub spin: Duration,
 }
 
@@ -827,31 +829,150 @@ pub struct Input<T: Topic> {
 
 /// When the next frame of an input is due, for the low-latency wait: frames of a sensor stream
 /// come periodically, so the input sleeps until shortly before the next one is due and polls
-/// through a window of `spin` either side of it. Waking from the listener costs a scheduler
-/// round trip (tens of us idle, milliseconds on a loaded machine); a polling thread is already
-/// running when the sample lands. A frame outside the window still wakes the listener.
+/// through a window around it. Waking from the listener costs a scheduler round trip (tens of
+/// us idle, milliseconds on a loaded machine); a polling thread is already running when the
+/// sample lands. A frame outside the window still wakes the listener.
+///
+/// The due time comes from a robust line fit of the last [`FIT_FRAMES`] arrival times against
+/// their frame numbers (Theil-Sen: the median of the pairwise slopes is the period, the median
+/// of the residuals the phase): a sensor ticks on its own clock, so a frame that came late (a
+/// busy upstream stage, a slow inference, the first frame of a set that is starting) moves
+/// neither, and frames lost upstream (a gap in the frame numbers) skip whole periods. (The
+/// interval smoothed by 1/8, the first version, took 50 frames to find the ticks again after
+/// a stream began with a burst of six.) The window is `spin` either side at its narrowest and widens to
+/// cover the largest arrival error of the last [`ERROR_FRAMES`] frames, up to [`WIDEST_WINDOW`]
+/// x `spin` and a quarter of the period: an input behind an inference whose time varies by
+/// milliseconds would miss a fixed 1 ms window on many frames, and a steady one pays only for
+/// `spin`. (A peak that decayed by 1/16 a frame, tried first, shrank between the rare extreme
+/// frames and missed 1 in 10 of a stream 0-3 ms late.)
 #[derive(Clone, Debug)]
 struct Pace {
+    /// The narrowest half-width of the window; zero turns the low-latency wait off.
     spin: Duration,
-    last: Option<Instant>,
-    /// Smoothed time between frames.
+    /// The latest arrivals and their frame numbers, oldest first.
+    recent: VecDeque<(Instant, u64)>,
+    /// When the frame after the last one is due, and the period; `None` until two frames (one
+    /// after a restarted upstream, whose rate is assumed unchanged).
+    fit: Option<(Instant, Duration)>,
+    /// `recent` changed since the fit, which is made when the input next waits, off the path
+    /// of a frame.
+    stale: bool,
+    /// The period of the last fit.
     period: Option<Duration>,
+    /// |arrival - due| of the last frames (at most [`ERROR_FRAMES`], each capped at the widest
+    /// window), and the largest of them.
+    errors: VecDeque<Duration>,
+    error: Duration,
     /// The window around the current due time passed without a frame: sleep until one comes.
     missed: bool,
 }
 
+/// Arrivals the fit of [`Pace`] goes by: a single late frame is one of them, so it moves
+/// neither period nor phase, and a changed rate is followed within half as many frames.
+const FIT_FRAMES: usize = 8;
+
+/// Frames whose arrival error the window covers.
+const ERROR_FRAMES: usize = 32;
+
+/// How far the low-latency window may widen, in multiples of `spin` (so it costs at most
+/// `2 * WIDEST_WINDOW * spin / period` of a core).
+const WIDEST_WINDOW: u32 = 4;
+
+/// Frames lost upstream beyond which the input starts its estimate of the phase afresh.
+const RESYNC_GAP: u64 = 16;
+
+/// The middle of `values` (the upper one of an even count), which it sorts.
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_unstable_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
 impl Pace {
     fn new(spin: Duration) -> Self {
-        Pace { spin, last: None, period: None, missed: false }
+        Pace {
+            spin,
+            recent: VecDeque::with_capacity(FIT_FRAMES),
+            fit: None,
+            stale: false,
+            period: None,
+            errors: VecDeque::with_capacity(ERROR_FRAMES),
+            error: Duration::ZERO,
+            missed: false,
+        }
     }
 
-    fn arrived(&mut self, now: Instant) {
-        if let Some(last) = self.last {
-            let dt = now - last;
-            // 1/8 smoothing: follows a changed rate within a few frames, ignores one late frame.
-            self.period = Some(self.period.map_or(dt, |p| (p * 7 + dt) / 8));
+    /// Fits the period and phase to `recent` if it changed (Theil-Sen, see [`Pace`]).
+    fn refit(&mut self) {
+        if !std::mem::take(&mut self.stale) {
+            return;
         }
-        self.last = Some(now);
+        self.fit = None;
+        let (Some(&(t0, f0)), Some(&(_, last))) = (self.recent.front(), self.recent.back()) else { return };
+        let point = |&(t, f): &(Instant, u64)| ((f - f0) as f64, (t - t0).as_secs_f64());
+        let mut slopes = [0f64; FIT_FRAMES * (FIT_FRAMES - 1) / 2];
+        let mut n = 0;
+        for (i, a) in self.recent.iter().map(point).enumerate() {
+            for b in self.recent.iter().skip(i + 1).map(point) {
+                slopes[n] = (b.1 - a.1) / (b.0 - a.0);
+                n += 1;
+            }
+        }
+        let period = match (n, self.period) {
+            (0, Some(p)) => p.as_secs_f64(),
+            (0, None) => return,
+            _ => median(&mut slopes[..n]),
+        };
+        // Frames that came all at once (a backlog drained) give no rate to go by.
+        if !(period > 0.0 && period < 3600.0) {
+            return;
+        }
+        let mut residuals = [0f64; FIT_FRAMES];
+        for (r, (x, y)) in residuals.iter_mut().zip(self.recent.iter().map(point)) {
+            *r = y - period * x;
+        }
+        let phase = median(&mut residuals[..self.recent.len()]);
+        let due = phase + period * (last + 1 - f0) as f64;
+        let period = Duration::from_secs_f64(period);
+        self.fit = Some((t0 + Duration::from_secs_f64(due.max(0.0)), period));
+        self.period = Some(period);
+    }
+
+    /// The window's half-width now.
+    fn half_width(&mut self) -> Duration {
+        self.refit();
+        let widest = (self.spin * WIDEST_WINDOW).min(self.period.map_or(Duration::MAX, |p| p / 4));
+        // Margin of a quarter over the largest error seen: the next outlier is rarely exactly the last.
+        (self.error * 5 / 4).clamp(self.spin.min(widest), widest)
+    }
+
+    /// Frame `frame` arrived at `now`.
+    fn arrived(&mut self, now: Instant, frame: u64) {
+        if self.spin.is_zero() {
+            return;
+        }
+        let last = self.recent.back().map(|&(_, f)| f);
+        match last.and_then(|l| frame.checked_sub(l)).filter(|s| (1..=RESYNC_GAP).contains(s)) {
+            Some(steps) => {
+                // Normally fitted while the input waited; here only when frames come back to back.
+                self.refit();
+                if let Some((next, period)) = self.fit {
+                    let due = next + period * (steps - 1) as u32;
+                    let error = if now >= due { now - due } else { due - now };
+                    if self.errors.len() == ERROR_FRAMES {
+                        self.errors.pop_front();
+                    }
+                    self.errors.push_back(error.min(self.spin * WIDEST_WINDOW));
+                    self.error = self.errors.iter().copied().max().unwrap_or_default();
+                }
+                if self.recent.len() == FIT_FRAMES {
+                    self.recent.pop_front();
+                }
+            }
+            // The first frame, a new stream or a long gap: start again from this arrival.
+            None => self.recent.clear(),
+        }
+        self.recent.push_back((now, frame));
+        self.stale = true;
         self.missed = false;
     }
 
@@ -860,9 +981,9 @@ impl Pace {
         if self.spin.is_zero() || self.missed {
             return Wait::Sleep(None);
         }
-        let (Some(last), Some(period)) = (self.last, self.period) else { return Wait::Sleep(None) };
-        let due = last + period;
-        let (open, close) = (due.checked_sub(self.spin).unwrap_or(due), due + self.spin);
+        let half = self.half_width();
+        let Some((due, _)) = self.fit else { return Wait::Sleep(None) };
+        let (open, close) = (due.checked_sub(half).unwrap_or(due), due + half);
         if now < open {
             Wait::Sleep(Some(open))
         } else if now < close {
@@ -932,8 +1053,9 @@ impl<T: Topic> Input<T> {
     /// A sample whose header has another contract version or whose payload contradicts its
     /// shape is dropped, logged (the first 5) and counted ([`InputStats::malformed`]).
     ///
-    /// With [`TransportOptions::spin`] set, the wait polls instead of sleeping within `spin` of
-    /// the moment the next frame is due (the last arrival plus the smoothed period).
+    /// With [`TransportOptions::spin`] set, the wait polls instead of sleeping in a window around
+    /// the moment the next frame is due (the stream's phase, see `Pace`): `spin` either side,
+    /// wider while recent frames came off their tick.
     pub fn next(&mut self, timeout: Duration) -> Result<Next<T>> {
         let end = Instant::now().checked_add(timeout).unwrap_or_else(|| Instant::now() + Duration::from_secs(86_400 * 365));
         // The last step of the wait was a poll of the low-latency window.
@@ -949,7 +1071,6 @@ impl<T: Topic> Input<T> {
             if let Some(sample) = received {
                 let received_ns = monotonic_ns();
                 self.last_activity = Instant::now();
-                self.pace.arrived(self.last_activity);
                 let header = *sample.user_header();
                 // A malformed sample from a broken or foreign publisher is counted and dropped,
                 // never trusted, and the stage runs on.
@@ -977,6 +1098,7 @@ impl<T: Topic> Input<T> {
                 if header.is_end_of_stream() {
                     return Ok(Next::EndOfStream(header));
                 }
+                self.pace.arrived(self.last_activity, header.frame);
                 let dropped = self.gaps.stats().dropped;
                 self.polled += u64::from(polling);
                 return Ok(Next::Frame(Frame { sample, stage: self.stage, received_ns, dropped }));
@@ -1247,25 +1369,101 @@ mod tests {
 
     #[test]
     fn the_low_latency_wait_polls_only_around_the_due_time() {
-        let ms = Duration::from_millis;
+        let (ms, us) = (Duration::from_millis, Duration::from_micros);
         let t0 = Instant::now();
         let mut never = Pace::new(Duration::ZERO);
-        never.arrived(t0);
-        never.arrived(t0 + ms(10));
+        never.arrived(t0, 0);
+        never.arrived(t0 + ms(10), 1);
         assert!(matches!(never.plan(t0 + ms(20)), Wait::Sleep(None)), "spin 0: always sleep");
 
         let mut p = Pace::new(ms(1));
-        p.arrived(t0);
+        p.arrived(t0, 0);
         assert!(matches!(p.plan(t0 + ms(1)), Wait::Sleep(None)), "no period known yet");
-        p.arrived(t0 + ms(10));
-        assert!(matches!(p.plan(t0 + ms(12)), Wait::Sleep(Some(open)) if open == t0 + ms(19)), "sleep until the window opens");
-        assert!(matches!(p.plan(t0 + ms(19)), Wait::Poll));
-        assert!(matches!(p.plan(t0 + ms(20) + Duration::from_micros(900)), Wait::Poll));
-        assert!(matches!(p.plan(t0 + ms(21)), Wait::Sleep(None)), "window passed");
+        p.arrived(t0 + ms(10), 1);
+        assert!(matches!(p.plan(t0 + ms(12)), Wait::Sleep(Some(open)) if near(open, t0 + ms(19))), "sleep until the window opens");
+        assert!(matches!(p.plan(t0 + ms(19) + us(1)), Wait::Poll));
+        assert!(matches!(p.plan(t0 + ms(20) + us(900)), Wait::Poll));
+        assert!(matches!(p.plan(t0 + ms(21) + us(1)), Wait::Sleep(None)), "window passed");
         assert!(matches!(p.plan(t0 + ms(20)), Wait::Sleep(None)), "a missed window stays missed");
-        p.arrived(t0 + ms(26));
-        // Period smoothed: (10 * 7 + 16) / 8 = 10.75 ms, so the next frame is due at 36.75 ms.
-        assert!(matches!(p.plan(t0 + ms(36)), Wait::Poll), "a new frame opens a new window");
+        // 3 ms late: the fit of frames 0-2 makes the period 11.5 ms (the median slope) and frame 3
+        // due at 34.5 ms; the window widens to a quarter of that period, 2.875 ms either side.
+        p.arrived(t0 + ms(23), 2);
+        assert!(matches!(p.plan(t0 + ms(32)), Wait::Poll), "a new frame opens a new window, wider after a late frame");
+    }
+
+    /// Within a microsecond (the fit is in floating-point seconds).
+    fn near(a: Instant, b: Instant) -> bool {
+        a.max(b) - a.min(b) < Duration::from_micros(1)
+    }
+
+    /// When the frame after the last one is due.
+    fn due(p: &mut Pace) -> Instant {
+        p.refit();
+        p.fit.expect("a fit").0
+    }
+
+    /// Frames every 10 ms from `start`, frame numbers `frames`, each `late` by the given amount.
+    fn feed(p: &mut Pace, t0: Instant, frames: std::ops::Range<u64>, late: impl Fn(u64) -> Duration) {
+        for f in frames {
+            p.arrived(t0 + Duration::from_millis(10 * f) + late(f), f);
+        }
+    }
+
+    #[test]
+    fn the_low_latency_window_widens_for_late_frames_and_narrows_when_they_stop() {
+        let (ms, us) = (Duration::from_millis, Duration::from_micros);
+        let t0 = Instant::now();
+        let mut p = Pace::new(ms(1));
+        feed(&mut p, t0, 0..20, |_| Duration::ZERO);
+        assert_eq!(p.half_width(), ms(1), "steady frames: the configured window");
+        // Every fourth frame 1.6 ms late (an inference that varies): a 1 ms window misses those.
+        feed(&mut p, t0, 20..40, |f| if f % 4 == 0 { us(1600) } else { Duration::ZERO });
+        let wide = p.half_width();
+        assert!(wide > ms(1) && wide <= ms(2), "widened, not to the cap: {wide:?}");
+        for (at, what) in [(us(0), "on time"), (us(1600), "late")] {
+            assert!(matches!(p.clone().plan(t0 + ms(400) + at), Wait::Poll), "frame 40 {what} is inside the window");
+        }
+        // Frame 40 is due on the sensor's tick, not 10 ms after the last late arrival.
+        assert!(near(due(&mut p), t0 + ms(400)), "phase kept: due {:?} after t0", due(&mut p) - t0);
+        // A one-off stall never widens it past 4 x spin, nor past a quarter of the period.
+        feed(&mut p, t0, 40..41, |_| ms(4));
+        assert_eq!(p.half_width(), p.period.unwrap() / 4, "capped at a quarter of the (about 10 ms) period, below 4 x spin");
+        assert!(near(due(&mut p), t0 + ms(410)), "one stalled frame moves neither period nor phase");
+        feed(&mut p, t0, 41..120, |_| Duration::ZERO);
+        assert_eq!(p.half_width(), ms(1), "back to the configured window once frames are steady");
+    }
+
+    #[test]
+    fn a_first_frame_that_came_late_does_not_put_the_next_windows_off() {
+        let ms = Duration::from_millis;
+        let t0 = Instant::now();
+        let mut p = Pace::new(ms(1));
+        // A sensor ticking every 80 ms whose first frame came 50 ms after its tick (a set that
+        // was starting): three frames later its ticks are found again.
+        p.arrived(t0 + ms(50), 0);
+        for f in 1..5 {
+            p.arrived(t0 + ms(80 * f), f);
+        }
+        assert!(near(due(&mut p), t0 + ms(400)), "frame 5 due on its tick: {:?} after t0", due(&mut p) - t0);
+        assert!((p.period.unwrap().as_secs_f64() - 0.080).abs() < 1e-9, "period {:?}", p.period);
+    }
+
+    #[test]
+    fn frames_lost_upstream_skip_periods_and_a_new_stream_starts_afresh() {
+        let ms = Duration::from_millis;
+        let t0 = Instant::now();
+        let mut p = Pace::new(ms(1));
+        feed(&mut p, t0, 0..10, |_| Duration::ZERO);
+        // Frames 10 and 11 were dropped upstream: frame 12 comes on its own tick.
+        p.arrived(t0 + ms(120), 12);
+        assert_eq!(p.half_width(), ms(1), "a skipped frame is not a late one");
+        assert!(near(due(&mut p), t0 + ms(130)));
+        assert!((p.period.unwrap().as_secs_f64() - 0.010).abs() < 1e-9, "the period is per frame: {:?}", p.period);
+        // A restarted upstream numbers from 0 again: the phase starts from its first frame, at
+        // the old rate.
+        p.arrived(t0 + ms(137), 0);
+        assert!(near(due(&mut p), t0 + ms(147)));
+        assert_eq!(p.half_width(), ms(1));
     }
 
     /// The start-up stall of issue 22: each stage slept the whole grace when it sent its first
