@@ -7,11 +7,12 @@
 //!   thread sleeps in `Input::next` (event listener, no spinning); the latency is the
 //!   subscriber's receive stamp minus the publisher's send stamp (both CLOCK_MONOTONIC).
 //!   Printed as p50 / p99 / max after the first 3 frames; the target is p99 < 50 us per hop.
-//! - The same at a sensor's period (80 ms, 400 frames, `TRANSPORT_FRAMES=N` for others), sleeping
-//!   and with the low-latency wait (`spin` 1 ms): what a stage of a real set sees, whose cores
-//!   idle between frames; then with each frame 0-3 ms after its tick, as the input of a stage
-//!   behind an inference whose time varies (the low-latency window widens to cover it). With a
-//!   window, the line counts the frames a poll received: the others paid a wake-up.
+//! - The same at a sensor's period (80 ms, 400 frames, 20 under `cargo test`,
+//!   `TRANSPORT_FRAMES=N` for others), sleeping and with the low-latency wait (`spin` 1 ms):
+//!   what a stage of a real set sees, whose cores idle between frames; then with each frame
+//!   0-3 ms after its tick, as the input of a stage behind an inference whose time varies (the
+//!   low-latency window widens to cover it). With a window, the line counts the frames a poll
+//!   received: the others paid a wake-up.
 
 use criterion::Criterion;
 use drow_core::sensor::SensorProfile;
@@ -32,7 +33,9 @@ fn header(frame: u64) -> FrameHeader {
 
 /// Frames of each row at the sensor's period.
 fn env_frames() -> u64 {
-    std::env::var("TRANSPORT_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(400)
+    // `cargo test` runs the bench once (without --bench) as a smoke test: a few frames do.
+    let measuring = std::env::args().any(|a| a == "--bench");
+    std::env::var("TRANSPORT_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(if measuring { 400 } else { 20 })
 }
 
 fn prefix(tag: &str) -> String {
