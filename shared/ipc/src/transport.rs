@@ -839,9 +839,9 @@ pub struct Input<T: Topic> {
 /// busy upstream stage, a slow inference, the first frame of a set that is starting) moves
 /// neither, and frames lost upstream (a gap in the frame numbers) skip whole periods. (The
 /// interval smoothed by 1/8, the first version, took 50 frames to find the ticks again after
-/// a stream began with a burst of six.) The window is `spin` either side at its narrowest and widens to
-/// cover the largest arrival error of the last [`ERROR_FRAMES`] frames, up to [`WIDEST_WINDOW`]
-/// x `spin` and a quarter of the period: an input behind an inference whose time varies by
+/// a stream began with a burst of six.) The window is `spin` either side at its narrowest and
+/// widens to cover the largest arrival error of the last [`ERROR_FRAMES`] frames, up to
+/// [`WIDEST_WINDOW`] x `spin` and a quarter of the period: an input behind an inference whose time varies by
 /// milliseconds would miss a fixed 1 ms window on many frames, and a steady one pays only for
 /// `spin`. (A peak that decayed by 1/16 a frame, tried first, shrank between the rare extreme
 /// frames and missed 1 in 10 of a stream 0-3 ms late.)
@@ -851,18 +851,17 @@ struct Pace {
     spin: Duration,
     /// The latest arrivals and their frame numbers, oldest first.
     recent: VecDeque<(Instant, u64)>,
-    /// When the frame after the last one is due, and the period; `None` until two frames (one
-    /// after a restarted upstream, whose rate is assumed unchanged).
-    fit: Option<(Instant, Duration)>,
+    /// When the frame after the last one is due, by the fit; `None` until two frames (one after
+    /// a restarted upstream, whose rate is assumed unchanged).
+    due: Option<Instant>,
     /// `recent` changed since the fit, which is made when the input next waits, off the path
     /// of a frame.
     stale: bool,
     /// The period of the last fit.
     period: Option<Duration>,
     /// |arrival - due| of the last frames (at most [`ERROR_FRAMES`], each capped at the widest
-    /// window), and the largest of them.
+    /// window).
     errors: VecDeque<Duration>,
-    error: Duration,
     /// The window around the current due time passed without a frame: sleep until one comes.
     missed: bool,
 }
@@ -892,11 +891,10 @@ impl Pace {
         Pace {
             spin,
             recent: VecDeque::with_capacity(FIT_FRAMES),
-            fit: None,
+            due: None,
             stale: false,
             period: None,
             errors: VecDeque::with_capacity(ERROR_FRAMES),
-            error: Duration::ZERO,
             missed: false,
         }
     }
@@ -906,7 +904,7 @@ impl Pace {
         if !std::mem::take(&mut self.stale) {
             return;
         }
-        self.fit = None;
+        self.due = None;
         let (Some(&(t0, f0)), Some(&(_, last))) = (self.recent.front(), self.recent.back()) else { return };
         let point = |&(t, f): &(Instant, u64)| ((f - f0) as f64, (t - t0).as_secs_f64());
         let mut slopes = [0f64; FIT_FRAMES * (FIT_FRAMES - 1) / 2];
@@ -933,7 +931,7 @@ impl Pace {
         let phase = median(&mut residuals[..self.recent.len()]);
         let due = phase + period * (last + 1 - f0) as f64;
         let period = Duration::from_secs_f64(period);
-        self.fit = Some((t0 + Duration::from_secs_f64(due.max(0.0)), period));
+        self.due = Some(t0 + Duration::from_secs_f64(due.max(0.0)));
         self.period = Some(period);
     }
 
@@ -942,7 +940,8 @@ impl Pace {
         self.refit();
         let widest = (self.spin * WIDEST_WINDOW).min(self.period.map_or(Duration::MAX, |p| p / 4));
         // Margin of a quarter over the largest error seen: the next outlier is rarely exactly the last.
-        (self.error * 5 / 4).clamp(self.spin.min(widest), widest)
+        let error = self.errors.iter().copied().max().unwrap_or_default();
+        (error * 5 / 4).clamp(self.spin.min(widest), widest)
     }
 
     /// Frame `frame` arrived at `now`.
@@ -955,14 +954,13 @@ impl Pace {
             Some(steps) => {
                 // Normally fitted while the input waited; here only when frames come back to back.
                 self.refit();
-                if let Some((next, period)) = self.fit {
+                if let (Some(next), Some(period)) = (self.due, self.period) {
                     let due = next + period * (steps - 1) as u32;
                     let error = if now >= due { now - due } else { due - now };
                     if self.errors.len() == ERROR_FRAMES {
                         self.errors.pop_front();
                     }
                     self.errors.push_back(error.min(self.spin * WIDEST_WINDOW));
-                    self.error = self.errors.iter().copied().max().unwrap_or_default();
                 }
                 if self.recent.len() == FIT_FRAMES {
                     self.recent.pop_front();
@@ -982,7 +980,7 @@ impl Pace {
             return Wait::Sleep(None);
         }
         let half = self.half_width();
-        let Some((due, _)) = self.fit else { return Wait::Sleep(None) };
+        let Some(due) = self.due else { return Wait::Sleep(None) };
         let (open, close) = (due.checked_sub(half).unwrap_or(due), due + half);
         if now < open {
             Wait::Sleep(Some(open))
@@ -1399,10 +1397,10 @@ mod tests {
     /// When the frame after the last one is due.
     fn due(p: &mut Pace) -> Instant {
         p.refit();
-        p.fit.expect("a fit").0
+        p.due.expect("a fit")
     }
 
-    /// Frames every 10 ms from `start`, frame numbers `frames`, each `late` by the given amount.
+    /// Frames every 10 ms from `t0`, frame numbers `frames`, each `late` by the given amount.
     fn feed(p: &mut Pace, t0: Instant, frames: std::ops::Range<u64>, late: impl Fn(u64) -> Duration) {
         for f in frames {
             p.arrived(t0 + Duration::from_millis(10 * f) + late(f), f);

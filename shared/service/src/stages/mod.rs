@@ -83,7 +83,8 @@ pub struct StageArgs {
     pub min_subscribers: usize,
     /// Low-latency wait: poll the input for this many microseconds either side of the moment
     /// the next frame is due instead of sleeping (costs about 2 * spin / period of a core, up to
-    /// 4 times that while frames come off their tick; 0 always sleeps) [default: $DROW_SPIN_US (the launch config's spin_us) or 0].
+    /// 4 times that while frames come off their tick; 0 always sleeps)
+    /// [default: $DROW_SPIN_US (the launch config's spin_us) or 0].
     #[arg(long, value_name = "US")]
     pub spin_us: Option<u64>,
 }
