@@ -1,6 +1,8 @@
 #!/usr/bin/env python3
 """Quantises an exported fp32 DROW3 model to int8 (QDQ, per-channel), calibrated on
-training shards, and compares fp32 and int8 on the validation cutouts. Needs no PyTorch.
+training shards, and compares fp32 and int8 on the validation cutouts. Needs no PyTorch, only
+`onnx` and `sympy` (ONNX Runtime's shape inference) beside the runtime packages; `scripts/setup.sh
+--train` installs both (sympy comes with PyTorch).
 
     .venv/bin/python scripts/train/quantize.py --model models/drow3-t1/drow3-t1.onnx --shards runs/shards-t1
 

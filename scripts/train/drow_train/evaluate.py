@@ -38,14 +38,16 @@ def onnx_predictor(path: str, threads: int | None = None) -> Predictor:
     a time, feeding its memory back, as the Rust runtime does."""
     import onnxruntime as ort
 
-    from .spaam import MEMORY_INPUTS, MEMORY_OUTPUT, run_steps
-
     options = ort.SessionOptions()
     if threads:
         options.intra_op_num_threads = threads
     session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
     inputs = {i.name: i.shape for i in session.get_inputs()}
     if "memory" in inputs:
+        # Imported here: the module defines the PyTorch network, and quantising or scoring a
+        # model without a memory needs no PyTorch (quantize.py on a runtime-only install).
+        from .spaam import MEMORY_INPUTS, MEMORY_OUTPUT, run_steps
+
         _, channels, _, length = inputs["memory"]
 
         def step(cutouts, memory, valid):
