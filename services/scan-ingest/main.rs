@@ -13,20 +13,23 @@ use anyhow::Context;
 use clap::Parser;
 use drow_core::sensor::SensorProfile;
 use drow_ipc::contract::{FrameId, Mode, Scans, Stage};
-use drow_ipc::transport::{StageNode, TransportOptions};
+use drow_ipc::transport::StageNode;
 use drow_service::ingest::{self, IngestOptions, SourceConfig};
 use drow_service::resend::Resender;
+use drow_service::stages::StageArgs;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "scan-ingest", version, about = "Publish laser scans from a recording, a ROS1 bag, the simulator or a live Hokuyo on drow/<prefix>/scans")]
+#[command(
+    name = "scan-ingest",
+    version,
+    about = "Publish laser scans from a recording, a ROS1 bag, the simulator or a live Hokuyo on drow/<prefix>/scans",
+    after_help = "This stage has no input to poll: with --spin-us (or the launch config's spin_us) set, the stages after it poll, and it yields its core between sending a scan and notifying, so that a stage polling on the same core takes the scan first."
+)]
 struct Args {
-    /// Service prefix: services are drow/<prefix>/scans, .../cutouts, ...
-    #[arg(long, default_value = "default")]
-    prefix: String,
-    /// realtime (latest frame wins) or lossless (wait for the pipeline; for evaluation replays).
-    #[arg(long, default_value = "realtime")]
-    mode: Mode,
+    /// Prefix, mode, --min-subscribers and --spin-us (see the text after the options).
+    #[command(flatten)]
+    stage: StageArgs,
     /// The source: the fields of a launch config's `[source]` table, as flags.
     #[command(flatten)]
     source: SourceConfig,
@@ -40,9 +43,6 @@ struct Args {
     /// Frame id written into every header.
     #[arg(long, default_value = "laser")]
     frame_id: String,
-    /// Lossless mode: subscribers to wait for before the first frame.
-    #[arg(long, default_value_t = 1)]
-    min_subscribers: usize,
     /// Lossless mode: keep each frame until the voting publisher has published it, and send
     /// again what a restarted stage lost, so that every frame is published exactly once
     /// through crashes of the middle stages (needs a voting publisher on the prefix; its
@@ -53,15 +53,17 @@ struct Args {
 
 /// Opens the source and the port; returns the replay loop.
 fn setup(args: Args) -> anyhow::Result<impl FnOnce() -> anyhow::Result<()>> {
-    anyhow::ensure!(!args.exactly_once || args.mode == Mode::Lossless, "--exactly-once needs --mode lossless (real time never re-sends)");
+    anyhow::ensure!(!args.exactly_once || args.stage.mode == Mode::Lossless, "--exactly-once needs --mode lossless (real time never re-sends)");
     let source = args.source;
     source.validate(std::path::Path::new("command line"))?;
     let sensor = SensorProfile::load(&args.sensor)?;
     let mut scans = source.open(&sensor)?;
-    let options = TransportOptions { min_subscribers: args.min_subscribers, ..TransportOptions::with_mode(args.mode) };
-    let node = StageNode::new(Stage::ScanIngest, &args.prefix, options)?;
+    let options = args.stage.transport()?;
+    let polling = !options.spin.is_zero();
+    let node = StageNode::new(Stage::ScanIngest, &args.stage.prefix, options)?;
     let mut output = node.output::<Scans>(sensor.n_beams)?;
-    tracing::info!("{} -> {} ({} mode)", scans.describe(), output.name(), args.mode);
+    output.yield_before_notify(polling);
+    tracing::info!("{} -> {} ({} mode)", scans.describe(), output.name(), args.stage.mode);
     let ingest_options = IngestOptions {
         pacing: source.pacing(),
         looping: source.looping,

@@ -8,7 +8,9 @@
 //!     default wait (sleep on the event listener) and once with the low-latency wait
 //!     (`spin_us`: poll around the due time of the next frame). Hops are shown as stamped and
 //!     "stage ready" (without the time a frame waited for a stage busy with the previous one:
-//!     inference time varies on a loaded machine).
+//!     inference time varies on a loaded machine). Below each low-latency section, the stages'
+//!     exit summaries say how many frames their window caught by a poll (the others paid a
+//!     wake-up).
 //!
 //! `cargo bench --bench pipeline` (needs the models and ONNX Runtime, e.g.
 //! `ORT_DYLIB_PATH=.venv/libonnxruntime.so`; `PIPELINE_FRAMES=N` to change the 300 frames (enough
@@ -109,6 +111,9 @@ struct Services {
     /// stage's publish of the frame before (ns) — the transport and wake-up alone, without the
     /// time a frame waited for a stage still busy with the previous one.
     ready_hops: [Vec<u64>; 3],
+    /// The stages' exit summaries that name their low-latency wait ("caught N of M by polling"):
+    /// whether a hop's figure is a poll's or a wake-up's.
+    polling_summaries: Vec<String>,
 }
 
 /// Launches the four services lossless on `seq_prefix` at `speed` times the recorded pace.
@@ -174,9 +179,16 @@ args = ["--model", "{{model}}"]
     let mut launcher = Command::new(bin("drow"))
         .args(["launch", "--config", config.to_str().unwrap()])
         .env("DROW_LOG", "warn")
-        .stdout(Stdio::null())
+        .stdout(Stdio::piped())
         .spawn()
         .expect("drow launch");
+    // The stages print their exit summaries on the launcher's stdout; read it all along so
+    // that a full pipe never blocks a stage.
+    let stdout = launcher.stdout.take().expect("piped stdout");
+    let summaries = std::thread::spawn(move || {
+        use std::io::BufRead;
+        std::io::BufReader::new(stdout).lines().map_while(Result::ok).filter(|l| l.contains("by polling")).collect::<Vec<_>>()
+    });
     let mut profiler = Profiler::observing(false, watched);
     let mut beyond_inference = Vec::new();
     let mut ready_hops: [Vec<u64>; 3] = Default::default();
@@ -207,7 +219,8 @@ args = ["--model", "{{model}}"]
     }
     let _ = launcher.wait();
     collectors.stop().expect("collectors");
-    Services { report: profiler.report(), beyond_inference, ready_hops }
+    let polling_summaries = summaries.join().expect("stdout reader");
+    Services { report: profiler.report(), beyond_inference, ready_hops, polling_summaries }
 }
 
 fn print_services(title: &str, s: &Services) {
@@ -218,6 +231,9 @@ fn print_services(title: &str, s: &Services) {
     row("end to end beyond inference", s.beyond_inference.clone());
     for (name, hops) in READY_HOPS.iter().zip(&s.ready_hops) {
         row(name, hops.clone());
+    }
+    for line in &s.polling_summaries {
+        println!("  {line}");
     }
 }
 

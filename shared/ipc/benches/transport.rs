@@ -13,6 +13,11 @@
 //!   0-3 ms after its tick, as the input of a stage behind an inference whose time varies (the
 //!   low-latency window widens to cover it). With a window, the line counts the frames a poll
 //!   received: the others paid a wake-up.
+//! - The low-latency rows again with both threads pinned to one core, where a source and the
+//!   stage polling for its scans often land on a 2-core machine: the subscriber takes the
+//!   sample only once the publisher is off the core, so the publisher's notification (a socket
+//!   write per listener) is in the hop, unless it yields first (`Output::yield_before_notify`,
+//!   which `scan-ingest` turns on with the low-latency wait).
 
 use criterion::Criterion;
 use drow_core::sensor::SensorProfile;
@@ -62,14 +67,55 @@ fn same_thread(c: &mut Criterion) {
     });
 }
 
+/// Where the publisher and the subscriber thread run, and whether the publisher yields the core
+/// before it notifies.
+#[derive(Clone, Copy)]
+enum Placement {
+    /// Wherever the scheduler puts them.
+    Free,
+    /// Both pinned to one core; the publisher notifies right after sending.
+    OneCore,
+    /// Both pinned to one core; the publisher yields between sending and notifying.
+    OneCoreYielding,
+}
+
+impl Placement {
+    fn describe(self) -> &'static str {
+        match self {
+            Placement::Free => "",
+            Placement::OneCore => ", both threads on one core",
+            Placement::OneCoreYielding => ", both threads on one core, the publisher yielding before it notifies",
+        }
+    }
+
+    /// Pins the calling thread to the first core it may run on (for the pinned placements);
+    /// returns the affinity it had, to restore.
+    fn pin(self) -> Option<libc::cpu_set_t> {
+        if matches!(self, Placement::Free) {
+            return None;
+        }
+        // SAFETY: cpu_set_t is plain data; both calls get its size and a valid pointer.
+        unsafe {
+            let mut old: libc::cpu_set_t = std::mem::zeroed();
+            assert_eq!(libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut old), 0, "sched_getaffinity");
+            let first = (0..libc::CPU_SETSIZE as usize).find(|&c| libc::CPU_ISSET(c, &old)).expect("a core to run on");
+            let mut one: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(first, &mut one);
+            assert_eq!(libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &one), 0, "sched_setaffinity");
+            Some(old)
+        }
+    }
+}
+
 /// Frames published every `period` on an absolute schedule (as a sensor ticks), each `late(frame)`
 /// after its tick (an upstream stage whose time varies), to a subscriber that sleeps in `Input::next`.
-fn wake_up_latency(mode: Mode, frames: u64, period: Duration, spin: Duration, late: (&str, fn(u64) -> Duration)) {
+fn wake_up_latency(mode: Mode, frames: u64, period: Duration, spin: Duration, late: (&str, fn(u64) -> Duration), placement: Placement) {
     let prefix = prefix("wake");
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let subscriber = {
         let prefix = prefix.clone();
         std::thread::spawn(move || {
+            placement.pin();
             let node = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions { spin, ..TransportOptions::with_mode(mode) }).unwrap();
             let mut input = node.input::<Scans>().unwrap();
             ready_tx.send(()).unwrap();
@@ -90,6 +136,8 @@ fn wake_up_latency(mode: Mode, frames: u64, period: Duration, spin: Duration, la
     ready_rx.recv().unwrap();
     let node = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::with_mode(mode)).unwrap();
     let mut output = node.output::<Scans>(BEAMS).unwrap();
+    output.yield_before_notify(matches!(placement, Placement::OneCoreYielding));
+    let unpinned = placement.pin();
     // As a source does before its first scan: the subscriber's attach grace is not the first
     // frame's (which would send the next few as a burst when the grace is over).
     output.prepare().unwrap();
@@ -101,11 +149,16 @@ fn wake_up_latency(mode: Mode, frames: u64, period: Duration, spin: Duration, la
         output.publish_slice(&header(frame), &ranges).unwrap();
     }
     let (mut l, polled) = subscriber.join().unwrap();
+    if let Some(old) = unpinned {
+        // SAFETY: restores the mask read above.
+        unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &old) };
+    }
     l.sort_unstable();
     let pct = |p: f64| l[((l.len() - 1) as f64 * p) as usize] as f64 / 1000.0;
     println!(
-        "hop latency with wake-up ({mode}, every {period:?}{}, spin {spin:?}, {} frames of {BEAMS} beams after the first {WARMUP}): p50 {:.1} us, p99 {:.1} us, max {:.1} us{}",
+        "hop latency with wake-up ({mode}, every {period:?}{}, spin {spin:?}{}, {} frames of {BEAMS} beams after the first {WARMUP}): p50 {:.1} us, p99 {:.1} us, max {:.1} us{}",
         late.0,
+        placement.describe(),
         l.len(),
         pct(0.5),
         pct(0.99),
@@ -122,13 +175,17 @@ fn main() {
     let on_tick: (&str, fn(u64) -> Duration) = ("", |_| Duration::ZERO);
     // 0-3 ms after the tick, spread evenly (a stage behind an inference whose time varies).
     let varying: (&str, fn(u64) -> Duration) = (", each 0-3 ms late", |f| Duration::from_micros(f * 7919 % 31 * 100));
-    wake_up_latency(Mode::Realtime, 2000, fast, Duration::ZERO, on_tick);
-    wake_up_latency(Mode::Lossless, 2000, fast, Duration::ZERO, on_tick);
+    let free = Placement::Free;
+    wake_up_latency(Mode::Realtime, 2000, fast, Duration::ZERO, on_tick, free);
+    wake_up_latency(Mode::Lossless, 2000, fast, Duration::ZERO, on_tick, free);
     let sensor = Duration::from_millis(80);
     let frames = env_frames();
-    wake_up_latency(Mode::Lossless, frames, sensor, Duration::ZERO, on_tick);
-    wake_up_latency(Mode::Lossless, frames, sensor, Duration::from_millis(1), on_tick);
-    wake_up_latency(Mode::Lossless, frames, sensor, Duration::ZERO, varying);
-    wake_up_latency(Mode::Lossless, frames, sensor, Duration::from_millis(1), varying);
+    let spin = Duration::from_millis(1);
+    wake_up_latency(Mode::Lossless, frames, sensor, Duration::ZERO, on_tick, free);
+    wake_up_latency(Mode::Lossless, frames, sensor, spin, on_tick, free);
+    wake_up_latency(Mode::Lossless, frames, sensor, Duration::ZERO, varying, free);
+    wake_up_latency(Mode::Lossless, frames, sensor, spin, varying, free);
+    wake_up_latency(Mode::Lossless, frames, sensor, spin, on_tick, Placement::OneCore);
+    wake_up_latency(Mode::Lossless, frames, sensor, spin, on_tick, Placement::OneCoreYielding);
     c.final_summary();
 }

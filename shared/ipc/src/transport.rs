@@ -339,6 +339,7 @@ impl StageNode {
             stalls_seen: 0,
             published: 0,
             attach: Attach::default(),
+            yield_before_notify: false,
         })
     }
 
@@ -477,6 +478,9 @@ pub struct Output<T: Topic> {
     stalls_seen: u64,
     published: u64,
     attach: Attach,
+    /// Yield the core between sending a sample and notifying its listeners (see
+    /// [`Output::yield_before_notify`]).
+    yield_before_notify: bool,
 }
 
 /// Lossless mode: which subscribers have had [`ATTACH_GRACE`] to attach.
@@ -625,6 +629,9 @@ impl<T: Topic> Output<T> {
             Err(e) => return Err(transport_error(&self.name, format!("send failed: {e:?}"))),
         };
         self.published += 1;
+        if self.yield_before_notify {
+            std::thread::yield_now();
+        }
         // A failed wake-up only costs the listener its next timeout slice; the sample is out.
         let _ = self.notifier.notify();
         let stalls = self.stalls();
@@ -639,6 +646,18 @@ impl<T: Topic> Output<T> {
             );
         }
         Ok(receivers)
+    }
+
+    /// Whether [`Output::publish`] yields the core between sending a sample and notifying the
+    /// listeners. For a source whose subscribers poll (the low-latency wait): on few cores a
+    /// subscriber polling for the sample may share the source's core, and the notification (a
+    /// socket write per listener; 25-50 us on a VM after a period of idleness) would make it
+    /// wait for the sample it could take at once (the hop scans -> cutouts was 60-100 us where the
+    /// two shared a core, 4-5 us where they did not). Off by default: a stage behind a busy
+    /// network may have compute threads on its core, and a yield would hand them the core
+    /// before the notification of a subscriber that sleeps.
+    pub fn yield_before_notify(&mut self, on: bool) {
+        self.yield_before_notify = on;
     }
 
     /// Publishes a copy of `data`.
@@ -1363,6 +1382,45 @@ mod tests {
             .unwrap();
         let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
         assert!(out.status.success() && stdout.contains("child: clean shutdown"), "child failed:\n{stdout}\n{stderr}");
+    }
+
+    #[test]
+    fn a_publisher_that_yields_before_notifying_still_wakes_a_sleeping_subscriber() {
+        // The subscriber sleeps on its listener (no spin). Were the notification skipped, it would
+        // find each frame only when its 50 ms wait slice ran out (tried: 4 of 10 over 25 ms late).
+        let prefix = unique_prefix("yield");
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let subscriber = {
+            let prefix = prefix.clone();
+            std::thread::spawn(move || {
+                let node = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
+                let mut input = node.input::<Scans>().unwrap();
+                ready_tx.send(()).unwrap();
+                let mut hops = Vec::new();
+                while hops.len() < 10 {
+                    match input.next(Duration::from_secs(2)).unwrap() {
+                        Next::Frame(f) => hops.push((f.header().frame, Duration::from_nanos(f.received_ns() - f.header().stages[0].published_ns))),
+                        Next::Timeout => break,
+                        _ => {}
+                    }
+                }
+                hops
+            })
+        };
+        ready_rx.recv().unwrap();
+        let node = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
+        let mut output = node.output::<Scans>(3).unwrap();
+        output.yield_before_notify(true);
+        output.prepare().unwrap();
+        for f in 0..10 {
+            let mut h = header(7, f);
+            h.shape = TensorShape::scan(3);
+            output.publish_slice(&h, &[1.0, 2.0, 3.0]).unwrap();
+            std::thread::sleep(Duration::from_millis(30));
+        }
+        let hops = subscriber.join().unwrap();
+        assert_eq!(hops.iter().map(|&(f, _)| f).collect::<Vec<_>>(), (0..10).collect::<Vec<_>>());
+        assert!(hops.iter().all(|&(_, hop)| hop < Duration::from_millis(25)), "a frame waited for the wait slice: {hops:?}");
     }
 
     #[test]
