@@ -1263,38 +1263,48 @@ mod tests {
         format!("unit-{tag}-{}-{}", std::process::id(), monotonic_ns())
     }
 
+    /// `frames` 3-beam scans every `period` from a source (yielding before it notifies if
+    /// `yielding`) to a subscriber thread whose input has `spin`: the input's counters and each
+    /// frame's number and hop (receipt minus publish).
+    fn stream(mode: Mode, spin: Duration, frames: u64, period: Duration, yielding: bool) -> (InputStats, Vec<(u64, Duration)>) {
+        let prefix = unique_prefix("stream");
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let subscriber = {
+            let prefix = prefix.clone();
+            std::thread::spawn(move || {
+                let node = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions { spin, ..TransportOptions::with_mode(mode) }).unwrap();
+                let mut input = node.input::<Scans>().unwrap();
+                ready_tx.send(()).unwrap();
+                let mut hops = Vec::new();
+                while (hops.len() as u64) < frames {
+                    match input.next(Duration::from_secs(2)).unwrap() {
+                        Next::Frame(f) => hops.push((f.header().frame, Duration::from_nanos(f.received_ns() - f.header().stages[0].published_ns))),
+                        Next::Timeout => break,
+                        _ => {}
+                    }
+                }
+                (input.stats(), hops)
+            })
+        };
+        ready_rx.recv().unwrap();
+        let node = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::with_mode(mode)).unwrap();
+        let mut output = node.output::<Scans>(3).unwrap();
+        output.yield_before_notify(yielding);
+        output.prepare().unwrap();
+        for f in 0..frames {
+            let mut h = header(7, f);
+            h.shape = TensorShape::scan(3);
+            output.publish_slice(&h, &[1.0, 2.0, 3.0]).unwrap();
+            std::thread::sleep(period);
+        }
+        subscriber.join().unwrap()
+    }
+
     #[test]
     fn the_low_latency_wait_finds_steady_frames_by_polling() {
         // Frames every 20 ms; the subscriber polls 3 ms either side of the due time. Until its
         // wait slept on a high-resolution timer it woke a scheduler tick late and found none.
-        let receive = |spin: Duration| {
-            let prefix = unique_prefix("poll");
-            let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-            let subscriber = {
-                let prefix = prefix.clone();
-                std::thread::spawn(move || {
-                    let node = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions { spin, ..TransportOptions::default() }).unwrap();
-                    let mut input = node.input::<Scans>().unwrap();
-                    ready_tx.send(()).unwrap();
-                    while input.stats().received < 25 {
-                        if matches!(input.next(Duration::from_secs(2)).unwrap(), Next::Timeout) {
-                            break;
-                        }
-                    }
-                    input.stats()
-                })
-            };
-            ready_rx.recv().unwrap();
-            let node = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::default()).unwrap();
-            let mut output = node.output::<Scans>(3).unwrap();
-            for f in 0..25 {
-                let mut h = header(7, f);
-                h.shape = TensorShape::scan(3);
-                output.publish_slice(&h, &[1.0, 2.0, 3.0]).unwrap();
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            subscriber.join().unwrap()
-        };
+        let receive = |spin: Duration| stream(Mode::Realtime, spin, 25, Duration::from_millis(20), false).0;
         let polling = receive(Duration::from_millis(3));
         assert_eq!(polling.received, 25);
         let polled = polling.polled.expect("counted with a spin window");
@@ -1388,37 +1398,7 @@ mod tests {
     fn a_publisher_that_yields_before_notifying_still_wakes_a_sleeping_subscriber() {
         // The subscriber sleeps on its listener (no spin). Were the notification skipped, it would
         // find each frame only when its 50 ms wait slice ran out (tried: 4 of 10 over 25 ms late).
-        let prefix = unique_prefix("yield");
-        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-        let subscriber = {
-            let prefix = prefix.clone();
-            std::thread::spawn(move || {
-                let node = StageNode::new(Stage::CutoutBuilder, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
-                let mut input = node.input::<Scans>().unwrap();
-                ready_tx.send(()).unwrap();
-                let mut hops = Vec::new();
-                while hops.len() < 10 {
-                    match input.next(Duration::from_secs(2)).unwrap() {
-                        Next::Frame(f) => hops.push((f.header().frame, Duration::from_nanos(f.received_ns() - f.header().stages[0].published_ns))),
-                        Next::Timeout => break,
-                        _ => {}
-                    }
-                }
-                hops
-            })
-        };
-        ready_rx.recv().unwrap();
-        let node = StageNode::new(Stage::ScanIngest, &prefix, TransportOptions::with_mode(Mode::Lossless)).unwrap();
-        let mut output = node.output::<Scans>(3).unwrap();
-        output.yield_before_notify(true);
-        output.prepare().unwrap();
-        for f in 0..10 {
-            let mut h = header(7, f);
-            h.shape = TensorShape::scan(3);
-            output.publish_slice(&h, &[1.0, 2.0, 3.0]).unwrap();
-            std::thread::sleep(Duration::from_millis(30));
-        }
-        let hops = subscriber.join().unwrap();
+        let (_, hops) = stream(Mode::Lossless, Duration::ZERO, 10, Duration::from_millis(30), true);
         assert_eq!(hops.iter().map(|&(f, _)| f).collect::<Vec<_>>(), (0..10).collect::<Vec<_>>());
         assert!(hops.iter().all(|&(_, hop)| hop < Duration::from_millis(25)), "a frame waited for the wait slice: {hops:?}");
     }
