@@ -117,7 +117,9 @@ fn shipped_configs_parse_and_name_their_stages() {
             .output()
             .unwrap();
         let text = String::from_utf8_lossy(&out.stdout);
-        assert!(text.contains("scan-ingest.0:") && text.contains("--prefix"), "{text}");
+        // The source starts once the rest of the set is ready; the others at once.
+        assert!(text.contains("scan-ingest.0 (once the others are ready): ") && text.contains("--prefix"), "{text}");
+        assert!(text.contains("cutout-builder.0: "), "{text}");
     }
 }
 

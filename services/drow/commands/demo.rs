@@ -19,7 +19,7 @@ const DEMO_CONFIG: &str = include_str!("../../../config/demo.toml");
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// How long to run, seconds (Ctrl-C ends early).
+    /// How long to run, seconds from the first scan (Ctrl-C ends early).
     #[arg(long, default_value_t = 15.0)]
     duration: f64,
     /// Model instead of config/demo.toml's (the shipped drow3-lf-t5-int8, screened by
@@ -119,9 +119,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut profiler = Profiler::new(false);
     let mut lines = FrameLines::default();
-    let end = Instant::now() + Duration::from_secs_f64(args.duration);
+    // The duration runs from the first scan: the source starts once the set is ready (a model
+    // loaded), which takes up to the config's ready timeout.
+    let duration = Duration::from_secs_f64(args.duration);
+    let mut end = Instant::now() + config.timeouts().ready + duration;
+    let mut first_frame = true;
     while !reader_gone && Instant::now() < end && !shutdown_requested() && !set.is_finished() {
         let Ok(obs) = rx.recv_timeout(Duration::from_millis(50)) else { continue };
+        if std::mem::take(&mut first_frame) {
+            end = Instant::now() + duration;
+        }
         profiler.observe(&obs);
         if let Some(v) = &mut viewer {
             v.bridge.log(&obs);

@@ -1,9 +1,8 @@
 //! `drow launch --config config/launch/NAME.toml`: start the service set and supervise it.
 
 use anyhow::bail;
-use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig};
+use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig, StartWhen};
 use std::path::PathBuf;
-use std::time::Duration;
 
 /// Start the DROW services of a launch config as child processes, restart the ones that die
 /// and stop them all on SIGINT/SIGTERM.
@@ -36,19 +35,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let plans = plan(&config, &args.config, &bin_dir)?;
     if args.dry_run {
         for p in &plans {
-            drow_ipc::logging::print_line(&format!("{}: {}", p.label, p.command_line()));
+            let when = match p.start {
+                StartWhen::AtOnce => "",
+                StartWhen::WhenReady => " (once the others are ready)",
+            };
+            drow_ipc::logging::print_line(&format!("{}{when}: {}", p.label, p.command_line()));
         }
     }
     check_binaries(&plans, &args.config)?;
     if args.dry_run {
         return Ok(());
     }
-    let summary = supervise(
-        plans,
-        &config.restart,
-        Duration::from_millis(config.stop_timeout_ms),
-        drow_ipc::transport::shutdown_requested,
-    )?;
+    let summary = supervise(plans, &config.restart, config.timeouts(), drow_ipc::transport::shutdown_requested)?;
     for (label, restarts, exit) in &summary.processes {
         drow_ipc::logging::eprint_line(&format!("drow launch: {label}: {} restart(s), last exit: {}", restarts, exit.as_deref().unwrap_or("still running")));
     }

@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
-use std::time::Duration;
 
 /// The set's processes, their binaries checked (from `bin_dir`, or next to this `drow`), with
 /// the services' own logs down to warnings unless `DROW_LOG` says otherwise.
@@ -37,8 +36,8 @@ pub struct Running {
 /// Starts supervising `plans` with the config's restart policy.
 pub fn start(plans: Vec<Planned>, config: &LaunchConfig) -> Running {
     let stop = Arc::new(AtomicBool::new(false));
-    let (flag, policy, timeout) = (stop.clone(), config.restart.clone(), Duration::from_millis(config.stop_timeout_ms));
-    let supervisor = std::thread::spawn(move || supervise(plans, &policy, timeout, move || flag.load(Ordering::Relaxed) || shutdown_requested()));
+    let (flag, policy, timeouts) = (stop.clone(), config.restart.clone(), config.timeouts());
+    let supervisor = std::thread::spawn(move || supervise(plans, &policy, timeouts, move || flag.load(Ordering::Relaxed) || shutdown_requested()));
     Running { stop, supervisor }
 }
 

@@ -70,6 +70,10 @@ pub const EXIT_STARTUP: u8 = 78;
 /// The life of a service: `setup` opens what it needs (the model, the ports, the source) and
 /// returns the loop, which then runs. A failure of `setup` exits with [`EXIT_STARTUP`], one of
 /// the loop with 1; either is printed as in [`exit`]. A setup cut short by SIGINT/SIGTERM exits 0.
+///
+/// Between the two the service tells its manager that it is ready (`READY=1` on
+/// `$NOTIFY_SOCKET`, the sd_notify protocol): the launcher starts a set's source only once the
+/// stages behind it listen, and a systemd unit of a service can be `Type=notify`.
 pub fn run_service<S, E1, E2>(binary: &str, setup: impl FnOnce() -> Result<S, E1>) -> std::process::ExitCode
 where
     S: FnOnce() -> Result<(), E2>,
@@ -77,13 +81,24 @@ where
     E2: std::fmt::Display,
 {
     match setup() {
-        Ok(serve) => exit(binary, serve()),
+        Ok(serve) => {
+            notify_ready(binary);
+            exit(binary, serve())
+        }
         // Stopped while it waited for something (a live sensor that is not up yet): a clean stop.
         Err(_) if crate::transport::shutdown_requested() => {
             eprint_line(&format!("{binary}: stopped by a signal before it started"));
             std::process::ExitCode::SUCCESS
         }
         Err(e) => fail(binary, e, std::process::ExitCode::from(EXIT_STARTUP)),
+    }
+}
+
+/// `READY=1` to the service manager, if one asked (`NOTIFY_SOCKET` set); a manager that cannot
+/// be told is logged, not fatal: the service runs either way.
+pub fn notify_ready(binary: &str) {
+    if let Err(e) = sd_notify::notify(&[sd_notify::NotifyState::Ready]) {
+        tracing::warn!("{binary}: cannot tell the service manager it is ready (NOTIFY_SOCKET): {e}");
     }
 }
 

@@ -11,6 +11,7 @@
 //! threads = 2                   # for {threads}
 //! screen = "model"              # for {screen}: the model's own screen, off, or M.onnx,MIN_FG
 //! stop_timeout_ms = 3000        # SIGTERM, then SIGKILL after this long
+//! ready_timeout_ms = 10000      # the longest the source waits for the others to be ready
 //! spin_us = 0                   # low-latency wait of the stages' inputs (--spin-us), us
 //!
 //! [source]                      # what scan-ingest replays ({source})
@@ -42,6 +43,15 @@
 //! shard frames by `frame % replicas == replica`. Binaries are looked up next to the running `drow` executable
 //! unless `binary` contains a `/`. Relative paths (source, model) are relative to the working
 //! directory. Each child's stderr is forwarded line by line, prefixed with `[stage.replica]`.
+//!
+//! **Start order.** The set's source (a `scan-ingest` stage, or any stage with
+//! `start = "when-ready"`) starts only once every other stage has said it is ready, so that its
+//! first scans find the set listening: a real-time stream waits for nobody, and an inference
+//! worker still loading its model would miss them. A child says so with `READY=1` on
+//! `$NOTIFY_SOCKET` (the sd_notify protocol, which every DROW service speaks once its model and
+//! ports are open); the launcher gives each child a socket of its own. A stage that never says
+//! it (a binary of another project) holds the source back for `ready_timeout_ms`, with a
+//! warning naming it. Under systemd, `drow launch` itself says `READY=1` once the whole set is.
 
 use crate::ingest::SourceConfig;
 use drow_core::error::{Error, Result};
@@ -49,6 +59,7 @@ use drow_ipc::contract::{validate_prefix, Mode};
 use drow_ipc::logging::EXIT_STARTUP;
 use serde::Deserialize;
 use std::io::BufRead;
+use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
@@ -86,6 +97,9 @@ pub struct LaunchConfig {
     /// How long stopping children may take before they are killed, ms.
     #[serde(default = "default_stop_timeout")]
     pub stop_timeout_ms: u64,
+    /// The longest the source is held back for the other stages to say they are ready, ms.
+    #[serde(default = "default_ready_timeout")]
+    pub ready_timeout_ms: u64,
     /// Low-latency wait of every stage's inputs, us (`--spin-us`; 0: always sleep).
     #[serde(default)]
     pub spin_us: u64,
@@ -106,6 +120,9 @@ fn default_threads() -> usize {
 }
 fn default_stop_timeout() -> u64 {
     3000
+}
+fn default_ready_timeout() -> u64 {
+    10_000
 }
 fn default_replicas() -> usize {
     1
@@ -129,15 +146,35 @@ pub struct StageConfig {
     /// Overrides `restart.when` for this stage.
     #[serde(default)]
     pub restart: Option<RestartWhen>,
+    /// When it starts with the set (default: `when-ready` for `scan-ingest`, the source, and
+    /// `at-once` for the others).
+    #[serde(default)]
+    pub start: Option<StartWhen>,
 }
 
 impl StageConfig {
+    /// When this stage starts with the set: the config's `start`, or `when-ready` for the source.
+    pub fn start_when(&self) -> StartWhen {
+        let source = Path::new(&self.binary).file_name().is_some_and(|n| n == "scan-ingest");
+        self.start.unwrap_or(if source { StartWhen::WhenReady } else { StartWhen::AtOnce })
+    }
+
     /// The label of the stage in logs.
     pub fn label(&self) -> String {
         self.name.clone().unwrap_or_else(|| {
             Path::new(&self.binary).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| self.binary.clone())
         })
     }
+}
+
+/// When a stage starts with the set (a restart is always at once, after its backoff).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StartWhen {
+    /// With the set.
+    AtOnce,
+    /// Once every `at-once` stage has said it is ready (or `ready_timeout_ms` has passed).
+    WhenReady,
 }
 
 /// When a child that exited is started again.
@@ -199,6 +236,11 @@ impl LaunchConfig {
         let config: LaunchConfig = toml::from_str(text).map_err(|e| Error::config(path, e.to_string()))?;
         config.validate(path)?;
         Ok(config)
+    }
+
+    /// The supervisor's waits, from the config.
+    pub fn timeouts(&self) -> Timeouts {
+        Timeouts { stop: Duration::from_millis(self.stop_timeout_ms), ready: Duration::from_millis(self.ready_timeout_ms) }
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
@@ -291,6 +333,8 @@ pub struct Planned {
     pub env: Vec<(String, String)>,
     /// Restart rule.
     pub when: RestartWhen,
+    /// When it starts with the set.
+    pub start: StartWhen,
 }
 
 impl Planned {
@@ -324,6 +368,7 @@ pub fn plan(config: &LaunchConfig, config_path: &Path, bin_dir: &Path) -> Result
                     (crate::stages::SPIN_ENV.into(), config.spin_us.to_string()),
                 ],
                 when: stage.restart.unwrap_or(config.restart.when),
+                start: stage.start_when(),
             });
         }
     }
@@ -362,6 +407,40 @@ pub struct LaunchSummary {
     pub failed: bool,
 }
 
+/// How long the supervisor waits for its children.
+#[derive(Clone, Copy, Debug)]
+pub struct Timeouts {
+    /// For the children to stop after SIGTERM, before they are killed.
+    pub stop: Duration,
+    /// For the `at-once` stages to say they are ready, before the `when-ready` ones start anyway.
+    pub ready: Duration,
+}
+
+/// The launcher's end of one child's readiness notification: a datagram socket whose path the
+/// child gets as `NOTIFY_SOCKET`. By hand: the sd-notify crate (which the services use) is the
+/// sending side only, and receiving is one non-blocking `recv`.
+struct ReadySocket {
+    socket: UnixDatagram,
+}
+
+impl ReadySocket {
+    fn bind(path: &Path) -> std::io::Result<Self> {
+        let socket = UnixDatagram::bind(path)?;
+        socket.set_nonblocking(true)?;
+        Ok(ReadySocket { socket })
+    }
+
+    /// Reads what has come; true if a datagram said `READY=1`.
+    fn said_ready(&self) -> bool {
+        let mut buf = [0u8; 4096];
+        let mut ready = false;
+        while let Ok(n) = self.socket.recv(&mut buf) {
+            ready |= buf[..n].split(|&b| b == b'\n').any(|line| line == b"READY=1");
+        }
+        ready
+    }
+}
+
 /// A stage that failed to start this many times in a row with the same error stops the set:
 /// retrying will not heal a missing library, model or file.
 pub const STARTUP_ATTEMPTS: u32 = 3;
@@ -382,6 +461,11 @@ struct Slot {
     /// The start-up failure (exit [`EXIT_STARTUP`], or 2 for a refused command line) of the
     /// last runs, and how often in a row.
     startup_failure: Option<(String, u32)>,
+    /// Where the child says it is ready (None: the socket could not be made; it counts as ready
+    /// once started).
+    notify: Option<(ReadySocket, PathBuf)>,
+    /// The running child has said it is ready.
+    ready: bool,
 }
 
 impl Slot {
@@ -421,10 +505,20 @@ fn describe(status: &ExitStatus) -> String {
     }
 }
 
-fn spawn(plan: &Planned, restart: u32, error_line: &Arc<Mutex<Option<String>>>) -> std::io::Result<(Child, Option<std::thread::JoinHandle<()>>)> {
+fn spawn(
+    plan: &Planned,
+    restart: u32,
+    error_line: &Arc<Mutex<Option<String>>>,
+    notify_socket: Option<&Path>,
+) -> std::io::Result<(Child, Option<std::thread::JoinHandle<()>>)> {
     use std::os::unix::process::CommandExt;
     let mut cmd = Command::new(&plan.program);
     cmd.args(&plan.args).envs(plan.env.iter().cloned()).env(crate::stages::RESTART_ENV, restart.to_string());
+    // Never the launcher's own NOTIFY_SOCKET (systemd's): the set is ready when the launcher says.
+    match notify_socket {
+        Some(path) => cmd.env("NOTIFY_SOCKET", path),
+        None => cmd.env_remove("NOTIFY_SOCKET"),
+    };
     cmd.stdin(Stdio::null()).stderr(Stdio::piped());
     // SAFETY: prctl is async-signal-safe; it only asks the kernel to SIGTERM the child when the
     // launcher dies, so that a crashed launcher leaves no orphans.
@@ -461,31 +555,43 @@ fn signal(child: &Child, sig: libc::c_int) {
 
 /// Runs the planned processes until every one has finished for good, or until `stop()` says so
 /// (pass [`drow_ipc::transport::shutdown_requested`] for SIGINT/SIGTERM); then SIGTERM to all, wait up to
-/// `stop_timeout`, SIGKILL what is left.
-pub fn supervise(
-    plans: Vec<Planned>,
-    policy: &RestartPolicy,
-    stop_timeout: Duration,
-    stop: impl Fn() -> bool,
-) -> Result<LaunchSummary> {
+/// `timeouts.stop`, SIGKILL what is left. The `when-ready` processes start once the others have
+/// said they are ready, or after `timeouts.ready` (see the module's "Start order").
+pub fn supervise(plans: Vec<Planned>, policy: &RestartPolicy, timeouts: Timeouts, stop: impl Fn() -> bool) -> Result<LaunchSummary> {
     let initial = Duration::from_millis(policy.initial_backoff_ms);
     let max = Duration::from_millis(policy.max_backoff_ms);
     let now = Instant::now();
+    let sockets = tempfile::Builder::new().prefix("drow-launch-").tempdir();
+    if let Err(e) = &sockets {
+        tracing::warn!("cannot make a directory for the children's readiness sockets ({e}): the source starts without waiting for the set");
+    }
     let mut slots: Vec<Slot> = plans
         .into_iter()
-        .map(|plan| Slot {
+        .enumerate()
+        .map(|(i, plan)| Slot {
+            next_start: (plan.start == StartWhen::AtOnce).then_some(now),
+            notify: sockets.as_ref().ok().and_then(|dir| {
+                let path = dir.path().join(format!("{i}.sock"));
+                ReadySocket::bind(&path)
+                    .inspect_err(|e| tracing::warn!("{}: cannot make its readiness socket {} ({e}); it counts as ready once started", plan.label, path.display()))
+                    .ok()
+                    .map(|socket| (socket, path))
+            }),
             plan,
             child: None,
             started: now,
             restarts: 0,
             backoff: initial,
-            next_start: Some(now),
             last_exit: None,
             error_line: Arc::default(),
             forwarder: None,
             startup_failure: None,
+            ready: false,
         })
         .collect();
+    // Until the `at-once` stages are ready: the instant the `when-ready` ones start anyway.
+    let (begun, mut holding) = (now, slots.iter().any(|s| s.plan.start == StartWhen::WhenReady).then_some(now + timeouts.ready));
+    let mut told_manager = false;
     let mut failed = false;
     let mut cannot_start = None;
     let stopped_by_signal = loop {
@@ -504,6 +610,7 @@ pub fn supervise(
                     Err(e) => return Err(Error::Invalid(format!("{}: cannot wait for pid {}: {e}", slot.plan.label, child.id()))),
                 };
                 slot.child = None;
+                slot.ready = false;
                 slot.last_exit = Some(status);
                 if let Some(error) = slot.startup_failed_for_good(&status) {
                     tracing::error!("{} cannot start: {error}; stopping the set", slot.plan.label);
@@ -534,7 +641,12 @@ pub fn supervise(
                 // A fresh error slot per run: the last run's forwarder may still be draining.
                 slot.error_line = Arc::default();
                 let restart = slot.restarts + u32::from(slot.last_exit.is_some());
-                match spawn(&slot.plan, restart, &slot.error_line) {
+                // What an earlier run said is not this run's readiness.
+                let notify_socket = slot.notify.as_ref().map(|(socket, path)| {
+                    socket.said_ready();
+                    path.as_path()
+                });
+                match spawn(&slot.plan, restart, &slot.error_line, notify_socket) {
                     Ok((child, forwarder)) => {
                         slot.forwarder = forwarder;
                         if slot.last_exit.is_some() {
@@ -552,13 +664,45 @@ pub fn supervise(
                 }
             }
         }
-        if slots.iter().all(|s| s.child.is_none() && s.next_start.is_none()) {
+        for slot in slots.iter_mut().filter(|s| s.child.is_some() && !s.ready) {
+            slot.ready = slot.notify.as_ref().is_none_or(|(socket, _)| socket.said_ready());
+            if slot.ready {
+                tracing::debug!("{} is ready ({:?} after its start)", slot.plan.label, slot.started.elapsed());
+            }
+        }
+        // A stage that has ended for good (finished, or failed with restart = never) holds nobody.
+        let gone = |s: &Slot| s.child.is_none() && s.next_start.is_none();
+        if let Some(deadline) = holding {
+            let waiting: Vec<&str> =
+                slots.iter().filter(|s| s.plan.start == StartWhen::AtOnce && !s.ready && !gone(s)).map(|s| s.plan.label.as_str()).collect();
+            if waiting.is_empty() || now >= deadline {
+                let held = slots.iter().filter(|s| s.plan.start == StartWhen::WhenReady).map(|s| s.plan.label.as_str()).collect::<Vec<_>>().join(", ");
+                if waiting.is_empty() {
+                    tracing::info!("the set is ready after {:.0?}: starting {held}", now - begun);
+                } else {
+                    tracing::warn!(
+                        "{} not ready after {:?} (no READY=1 on its NOTIFY_SOCKET): starting {held} anyway",
+                        waiting.join(", "),
+                        timeouts.ready
+                    );
+                }
+                for slot in slots.iter_mut().filter(|s| s.plan.start == StartWhen::WhenReady) {
+                    slot.next_start = Some(now);
+                }
+                holding = None;
+            }
+        }
+        if !told_manager && holding.is_none() && slots.iter().all(|s| s.ready || gone(s)) {
+            drow_ipc::logging::notify_ready("drow launch");
+            told_manager = true;
+        }
+        if slots.iter().all(gone) {
             break false;
         }
         std::thread::sleep(Duration::from_millis(20));
     };
     if stopped_by_signal {
-        stop_all(&mut slots, stop_timeout);
+        stop_all(&mut slots, timeouts.stop);
     }
     if let Some((label, error)) = cannot_start {
         return Err(Error::Invalid(format!(
@@ -700,6 +844,7 @@ loop = true
                 args: vec!["-c".into(), "exit 3".into()],
                 env: vec![],
                 when: RestartWhen::OnFailure,
+                start: StartWhen::AtOnce,
             },
             Planned {
                 label: "done.0".into(),
@@ -707,19 +852,20 @@ loop = true
                 args: vec!["-c".into(), "exit 0".into()],
                 env: vec![],
                 when: RestartWhen::OnFailure,
+                start: StartWhen::AtOnce,
             },
         ];
         let policy = RestartPolicy { initial_backoff_ms: 10, max_backoff_ms: 40, when: RestartWhen::OnFailure };
         let mut once = plans.clone();
         once[0].when = RestartWhen::Never;
-        let summary = supervise(once, &policy, Duration::from_secs(1), || false).unwrap();
+        let summary = supervise(once, &policy, timeouts(1), || false).unwrap();
         assert!(summary.failed && !summary.stopped_by_signal);
         assert_eq!(summary.processes[0], ("fails.0".to_string(), 0, Some("exit code 3".to_string())));
         assert_eq!(summary.processes[1], ("done.0".to_string(), 0, Some("exit code 0".to_string())));
 
         // With on-failure the failing process is restarted until the set is stopped.
         let start = Instant::now();
-        let summary = supervise(plans, &policy, Duration::from_secs(1), || start.elapsed() > Duration::from_millis(400)).unwrap();
+        let summary = supervise(plans, &policy, timeouts(1), || start.elapsed() > Duration::from_millis(400)).unwrap();
         assert!(summary.stopped_by_signal);
         let restarts = summary.processes[0].1;
         // 10+20+40+40+... ms delays within 400 ms: several restarts, but far fewer than without backoff.
@@ -728,7 +874,82 @@ loop = true
     }
 
     fn sh(label: &str, script: &str) -> Planned {
-        Planned { label: label.into(), program: "/bin/sh".into(), args: vec!["-c".into(), script.into()], env: vec![], when: RestartWhen::OnFailure }
+        Planned {
+            label: label.into(),
+            program: "/bin/sh".into(),
+            args: vec!["-c".into(), script.into()],
+            env: vec![],
+            when: RestartWhen::OnFailure,
+            start: StartWhen::AtOnce,
+        }
+    }
+
+    fn timeouts(stop_s: u64) -> Timeouts {
+        Timeouts { stop: Duration::from_secs(stop_s), ready: Duration::from_secs(10) }
+    }
+
+    /// A stage that says `READY=1` on its NOTIFY_SOCKET (as sd_notify does: one datagram) after
+    /// `delay_s`, then runs on.
+    fn says_ready_after(label: &str, delay_s: f64) -> Planned {
+        let send = "import os, socket; s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM); s.sendto(b'STATUS=up\\nREADY=1\\n', os.environ['NOTIFY_SOCKET'])";
+        sh(label, &format!("sleep {delay_s}; python3 -c \"{send}\" && exec sleep 30"))
+    }
+
+    /// A `when-ready` stage that writes the time it started (ns since the epoch) to `file`.
+    fn source(file: &Path) -> Planned {
+        Planned { start: StartWhen::WhenReady, ..sh("source.0", &format!("date +%s%N > {}; exec sleep 30", file.display())) }
+    }
+
+    fn epoch_ns() -> u128 {
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos()
+    }
+
+    /// The instant (ns since the epoch) `file` recorded, if it has.
+    fn started_at(file: &Path) -> Option<u128> {
+        std::fs::read_to_string(file).ok().and_then(|t| t.trim().parse().ok())
+    }
+
+    #[test]
+    fn the_source_starts_once_the_other_stages_say_they_are_ready() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("source-started");
+        let policy = RestartPolicy::default();
+        let begun = epoch_ns();
+        let plans = vec![source(&file), says_ready_after("slow.0", 0.6), says_ready_after("quick.0", 0.1)];
+        let watch = file.clone();
+        let stop = move || started_at(&watch).is_some();
+        let summary = supervise(plans, &policy, timeouts(2), stop).unwrap();
+        assert!(summary.stopped_by_signal);
+        let after_ms = (started_at(&file).unwrap() - begun) / 1_000_000;
+        // Held for the slower of the two (0.6 s), and not for the 10 s timeout.
+        assert!((600..5000).contains(&after_ms), "the source started {after_ms} ms after the set");
+        // The shipped source is held back by default; the other stages are not.
+        let stage = |binary: &str| StageConfig { binary: binary.into(), name: None, args: vec![], replicas: 1, restart: None, start: None };
+        assert_eq!(stage("scan-ingest").start_when(), StartWhen::WhenReady);
+        assert_eq!(stage("target/release/scan-ingest").start_when(), StartWhen::WhenReady);
+        assert_eq!(stage("inference-worker").start_when(), StartWhen::AtOnce);
+        assert_eq!(StageConfig { start: Some(StartWhen::AtOnce), ..stage("scan-ingest") }.start_when(), StartWhen::AtOnce);
+    }
+
+    #[test]
+    fn a_stage_that_never_says_it_is_ready_holds_the_source_only_until_the_timeout() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("source-started");
+        let begun = epoch_ns();
+        let plans = vec![source(&file), sh("silent.0", "exec sleep 30")];
+        let watch = file.clone();
+        let timeouts = Timeouts { stop: Duration::from_secs(2), ready: Duration::from_millis(500) };
+        supervise(plans, &RestartPolicy::default(), timeouts, move || started_at(&watch).is_some()).unwrap();
+        let after_ms = (started_at(&file).unwrap() - begun) / 1_000_000;
+        assert!((500..5000).contains(&after_ms), "the source started {after_ms} ms after the set");
+        // A stage that has ended for good holds nobody: the source starts at once.
+        let file = dir.path().join("second");
+        let begun = epoch_ns();
+        let plans = vec![source(&file), Planned { when: RestartWhen::Never, ..sh("done.0", "exit 0") }];
+        let watch = file.clone();
+        supervise(plans, &RestartPolicy::default(), timeouts, move || started_at(&watch).is_some()).unwrap();
+        let after_ms = (started_at(&file).unwrap() - begun) / 1_000_000;
+        assert!(after_ms < 450, "the source started {after_ms} ms after the set");
     }
 
     #[test]
@@ -736,12 +957,12 @@ loop = true
         let plans = vec![sh("broken.0", "echo 'sh: error: model m.onnx: No such file' >&2; exit 78"), sh("healthy.0", "exec sleep 30")];
         let policy = RestartPolicy { initial_backoff_ms: 10, max_backoff_ms: 40, when: RestartWhen::OnFailure };
         let start = Instant::now();
-        let e = supervise(plans, &policy, Duration::from_secs(2), || start.elapsed() > Duration::from_secs(20)).unwrap_err().to_string();
+        let e = supervise(plans, &policy, timeouts(2), || start.elapsed() > Duration::from_secs(20)).unwrap_err().to_string();
         assert!(e.contains("broken.0 cannot start") && e.contains("model m.onnx: No such file") && e.contains("3 times"), "{e}");
         assert!(start.elapsed() < Duration::from_secs(5), "stopped at once, not after the deadline: {:?}", start.elapsed());
         // A refused command line (clap's usage error, exit 2) cannot heal either.
         let plans = vec![sh("usage.0", "echo \"error: unexpected argument '--bogus' found\" >&2; exit 2")];
-        let e = supervise(plans, &policy, Duration::from_secs(2), || start.elapsed() > Duration::from_secs(20)).unwrap_err().to_string();
+        let e = supervise(plans, &policy, timeouts(2), || start.elapsed() > Duration::from_secs(20)).unwrap_err().to_string();
         assert!(e.contains("usage.0 cannot start: unexpected argument '--bogus' found"), "{e}");
     }
 
@@ -753,7 +974,7 @@ loop = true
         let crashing = sh("crashing.0", "echo 'sh: error: lost the peer' >&2; exit 1");
         let policy = RestartPolicy { initial_backoff_ms: 10, max_backoff_ms: 40, when: RestartWhen::OnFailure };
         let start = Instant::now();
-        let summary = supervise(vec![changing, crashing], &policy, Duration::from_secs(1), || start.elapsed() > Duration::from_millis(500)).unwrap();
+        let summary = supervise(vec![changing, crashing], &policy, timeouts(1), || start.elapsed() > Duration::from_millis(500)).unwrap();
         assert!(summary.stopped_by_signal);
         assert!(summary.processes.iter().all(|p| p.1 >= STARTUP_ATTEMPTS), "{:?}", summary.processes);
     }
