@@ -16,7 +16,9 @@
 //! `ORT_DYLIB_PATH=.venv/libonnxruntime.so`; `PIPELINE_FRAMES=N` to change the 300 frames (enough
 //! that a p99 is not the maximum; 10 when `cargo test` runs it as a smoke test), `PIPELINE_SPIN_US=N` the 1000 us low-latency window,
 //! `PIPELINE_MODELS=drow3-t1` for fewer models, `PIPELINE_WATCH=all` to subscribe to every topic
-//! as `drow profile` does instead of to the detections only). About 13 minutes on a 2-core machine.
+//! as `drow profile` does instead of to the detections only, `PIPELINE_CPU_LATENCY_US=N` to hold
+//! a CPU wake-up latency of N us through the whole bench, as `drow launch --cpu-latency-us N`
+//! does: root or a udev rule). About 13 minutes on a 2-core machine.
 //! The bench watches only the detections, whose headers carry every stage's stamps: a subscriber
 //! on each topic is one more listener to wake on every publish, and on 2 cores those wake-ups
 //! land in the hops being measured.
@@ -268,6 +270,9 @@ fn main() {
     let frames: usize = env_or("PIPELINE_FRAMES", if measuring { 300 } else { 10 });
     let spin_us: u64 = env_or("PIPELINE_SPIN_US", 1000);
     let watch_all = env_or("PIPELINE_WATCH", String::new()) == "all";
+    let cpu_latency_us = std::env::var("PIPELINE_CPU_LATENCY_US").ok().map(|v| v.parse::<u32>().expect("PIPELINE_CPU_LATENCY_US: microseconds"));
+    let _cpu_latency = cpu_latency_us.map(|us| drow_service::launch::CpuLatencyRequest::hold(us).expect("PIPELINE_CPU_LATENCY_US"));
+    let held = cpu_latency_us.map_or(String::new(), |us| format!(", CPU wake-up latency held at {us} us"));
     let dir = tempfile::tempdir().unwrap();
     let (seq, seq_prefix) = simulated_sequence(dir.path(), frames);
     let n = seq.sensor.n_beams;
@@ -282,7 +287,7 @@ fn main() {
         let polling = services(dir.path(), path, &seq_prefix, speed, spin_us, frames, period_s, watch_all);
 
         let t = offline.time_steps;
-        println!("\npipeline bench: {frames} frames of a {n}-beam scan (SICK S300, simulated, with odometry), model {} (T={t})", path.display());
+        println!("\npipeline bench: {frames} frames of a {n}-beam scan (SICK S300, simulated, with odometry), model {} (T={t}){held}", path.display());
         println!("{:<48} {:>6} {:>10} {:>10} {:>10}", "microseconds", "frames", "p50", "p99", "max");
         println!("-- in process (drow detect's steps)");
         let detect_beyond: Vec<u64> = offline.total.iter().zip(&offline.inference).map(|(a, b)| a - b).collect();

@@ -86,6 +86,28 @@ fn the_launcher_restarts_a_killed_child_and_stops_all_on_sigterm() {
 }
 
 #[test]
+fn the_launcher_holds_its_cpu_latency_request_while_the_set_runs() {
+    use drow_service::launch::CpuLatencyRequest;
+    if std::fs::OpenOptions::new().write(true).open(CpuLatencyRequest::DEVICE).is_err() {
+        eprintln!("SKIPPED: {} is not writable here (it takes root or a udev rule)", CpuLatencyRequest::DEVICE);
+        return;
+    }
+    // 7 us: a value no other process of the machine is likely to hold, so that the reading
+    // shows this launcher's request (the kernel reports the smallest held).
+    let (_dir, prefix, mut launcher) = looping_bag_set("cpu-latency");
+    let (_node, mut input) = subscribe(&prefix, Mode::Realtime);
+    let mut launcher = launcher.args(["--cpu-latency-us", "7"]).spawn().unwrap();
+    let lines = stderr_lines(&mut launcher);
+    next_frame(&mut input, Duration::from_secs(5)).expect("the set runs");
+    assert!(CpuLatencyRequest::current().is_some_and(|us| us <= 7), "held: {:?}", CpuLatencyRequest::current());
+    assert!(wait_for_line(&lines, "holding a CPU wake-up latency of 7 us", Duration::from_secs(1)).is_some());
+    signal(launcher.id(), libc::SIGTERM);
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(5)).expect("the launcher stops on SIGTERM");
+    assert!(status.success(), "{status:?}");
+    assert!(CpuLatencyRequest::current().is_some_and(|us| us != 7), "withdrawn with the set: {:?}", CpuLatencyRequest::current());
+}
+
+#[test]
 fn a_stage_that_is_not_built_is_named_before_anything_starts() {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("l.bag");

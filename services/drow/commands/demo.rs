@@ -40,6 +40,11 @@ pub struct Args {
     /// the detections that reach the model's operating thresholds and the confirmed tracks.
     #[arg(long)]
     all: bool,
+    /// Hold a CPU wake-up latency of US while the demo runs (as `drow launch --cpu-latency-us`:
+    /// /dev/cpu_dma_latency, root or a udev rule; 0 keeps idle CPUs polling, so a stage that
+    /// sleeps between frames wakes in microseconds).
+    #[arg(long, value_name = "US", value_parser = clap::value_parser!(u32).range(..=i64::from(drow_service::launch::CpuLatencyRequest::MAX_US)))]
+    cpu_latency_us: Option<u32>,
     /// Directory of the service binaries (default: next to this `drow`).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -70,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(threads) = args.threads {
         config.threads = threads.into();
     }
+    config.cpu_latency_us = args.cpu_latency_us;
     // The config's screen is for its model: another model runs with its own unless --screen says.
     match (&args.screen, &args.model) {
         (Some(screen), _) => config.screen = screen.clone(),
@@ -103,7 +109,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         false => None,
     };
-    let set = super::set::start(plans, &config);
+    let set = super::set::start(plans, &config)?;
     // A closed stdout (`drow demo | head`) ends the demo as its end time would: the services
     // are stopped and the command succeeds.
     let mut reader_gone = !print_line(&format!(

@@ -1,7 +1,7 @@
 //! `drow launch --config config/launch/NAME.toml`: start the service set and supervise it.
 
 use anyhow::bail;
-use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, LaunchConfig, StartWhen};
+use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, CpuLatencyRequest, LaunchConfig, StartWhen};
 use std::path::PathBuf;
 
 /// Start the DROW services of a launch config as child processes, restart the ones that die
@@ -20,12 +20,19 @@ pub struct Args {
     /// Low-latency wait of every stage's inputs, us (overrides the config's spin_us).
     #[arg(long, value_name = "US")]
     spin_us: Option<u64>,
+    /// Hold a CPU wake-up latency of US while the set runs (/dev/cpu_dma_latency: needs root
+    /// or a udev rule; 0 keeps idle CPUs polling; overrides the config's cpu_latency_us).
+    #[arg(long, value_name = "US", value_parser = clap::value_parser!(u32).range(..=i64::from(CpuLatencyRequest::MAX_US)))]
+    cpu_latency_us: Option<u32>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut config = LaunchConfig::load(&args.config)?;
     if let Some(us) = args.spin_us {
         config.spin_us = us;
+    }
+    if let Some(us) = args.cpu_latency_us {
+        config.cpu_latency_us = Some(us);
     }
     let bin_dir = match args.bin_dir {
         Some(d) => d,
@@ -46,6 +53,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.dry_run {
         return Ok(());
     }
+    let _cpu_latency = config.hold_cpu_latency()?;
     let summary = supervise(plans, &config.restart, config.timeouts(), drow_ipc::transport::shutdown_requested)?;
     for (label, restarts, exit) in &summary.processes {
         drow_ipc::logging::eprint_line(&format!("drow launch: {label}: {} restart(s), last exit: {}", restarts, exit.as_deref().unwrap_or("still running")));

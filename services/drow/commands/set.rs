@@ -33,12 +33,17 @@ pub struct Running {
     supervisor: JoinHandle<drow_core::Result<LaunchSummary>>,
 }
 
-/// Starts supervising `plans` with the config's restart policy.
-pub fn start(plans: Vec<Planned>, config: &LaunchConfig) -> Running {
+/// Starts supervising `plans` with the config's restart policy (and its CPU latency request,
+/// held until the set stops).
+pub fn start(plans: Vec<Planned>, config: &LaunchConfig) -> anyhow::Result<Running> {
+    let cpu_latency = config.hold_cpu_latency()?;
     let stop = Arc::new(AtomicBool::new(false));
     let (flag, policy, timeouts) = (stop.clone(), config.restart.clone(), config.timeouts());
-    let supervisor = std::thread::spawn(move || supervise(plans, &policy, timeouts, move || flag.load(Ordering::Relaxed) || shutdown_requested()));
-    Running { stop, supervisor }
+    let supervisor = std::thread::spawn(move || {
+        let _cpu_latency = cpu_latency;
+        supervise(plans, &policy, timeouts, move || flag.load(Ordering::Relaxed) || shutdown_requested())
+    });
+    Ok(Running { stop, supervisor })
 }
 
 impl Running {

@@ -177,7 +177,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.model = Some(model.clone());
     let plans = super::set::prepare(&config, Path::new("config/soak.toml"), args.bin_dir.clone())?;
     let (collectors, rx) = spawn_collectors(&config.prefix, Mode::Realtime, &Stage::PIPELINE)?;
-    let set = super::set::start(plans, &config);
+    let set = super::set::start(plans, &config)?;
     print_line(&format!(
         "drow soak: simulator as {} -> {} on drow/{}/*, real time, {:.1} min, a sample every {:.0} s, growth measured from t={:.0} s",
         config.sensor,

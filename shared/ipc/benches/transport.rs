@@ -18,6 +18,9 @@
 //!   sample only once the publisher is off the core, so the publisher's notification (a socket
 //!   write per listener) is in the hop, unless it yields first (`Output::yield_before_notify`,
 //!   which `scan-ingest` turns on with the low-latency wait).
+//!
+//! `TRANSPORT_CPU_LATENCY_US=N` runs every row with idle CPUs held to wake within N us
+//! ([`drow_ipc::cpu_latency::CpuLatencyRequest`]).
 
 use criterion::Criterion;
 use drow_core::sensor::SensorProfile;
@@ -170,6 +173,13 @@ fn wake_up_latency(mode: Mode, frames: u64, period: Duration, spin: Duration, la
 
 fn main() {
     let mut c = Criterion::default().configure_from_args();
+    // `TRANSPORT_CPU_LATENCY_US=N`: every row with idle CPUs held to wake within N us, as
+    // `drow launch --cpu-latency-us N` does (root or a udev rule).
+    let cpu_latency = std::env::var("TRANSPORT_CPU_LATENCY_US").ok().map(|v| v.parse::<u32>().expect("TRANSPORT_CPU_LATENCY_US: microseconds"));
+    let _held = cpu_latency.map(|us| drow_ipc::cpu_latency::CpuLatencyRequest::hold(us).expect("TRANSPORT_CPU_LATENCY_US"));
+    if let Some(us) = cpu_latency {
+        println!("transport bench: CPU wake-up latency held at {us} us ({})", drow_ipc::cpu_latency::CpuLatencyRequest::DEVICE);
+    }
     same_thread(&mut c);
     let fast = Duration::from_micros(500);
     let on_tick: (&str, fn(u64) -> Duration) = ("", |_| Duration::ZERO);

@@ -4,9 +4,11 @@
 //! Every hop is an iceoryx2 publish-subscribe service `drow/<prefix>/<topic>` whose samples carry
 //! a [`contract::FrameHeader`] and a `#[repr(C)]` slice payload ([`contract`]); [`transport`]
 //! opens them for a stage or a consumer. [`logging`] is the process plumbing every participant
-//! shares (tracing to stderr, one-line errors, SIGPIPE).
+//! shares (tracing to stderr, one-line errors, SIGPIPE); [`cpu_latency`] keeps idle CPUs quick to
+//! wake, for a set (or a consumer) whose hops must take microseconds.
 
 pub mod contract;
+pub mod cpu_latency;
 pub mod logging;
 pub mod transport;
 

@@ -13,6 +13,7 @@
 //! stop_timeout_ms = 3000        # SIGTERM, then SIGKILL after this long
 //! ready_timeout_ms = 10000      # the longest the source waits for the others to be ready
 //! spin_us = 0                   # low-latency wait of the stages' inputs (--spin-us), us
+//! cpu_latency_us = 0            # optional: idle CPUs wake within this, held while the set runs
 //!
 //! [source]                      # what scan-ingest replays ({source})
 //! kind = "sequence"             # or "bag" (with topic = "/scan", odom_topic = ...)
@@ -56,6 +57,7 @@
 use crate::ingest::SourceConfig;
 use drow_core::error::{Error, Result};
 use drow_ipc::contract::{validate_prefix, Mode};
+pub use drow_ipc::cpu_latency::CpuLatencyRequest;
 use drow_ipc::logging::EXIT_STARTUP;
 use serde::Deserialize;
 use std::io::BufRead;
@@ -103,6 +105,10 @@ pub struct LaunchConfig {
     /// Low-latency wait of every stage's inputs, us (`--spin-us`; 0: always sleep).
     #[serde(default)]
     pub spin_us: u64,
+    /// A CPU wake-up latency the launcher holds while the set runs, us ([`CpuLatencyRequest`]; none by
+    /// default: the machine's idle states as they are).
+    #[serde(default)]
+    pub cpu_latency_us: Option<u32>,
     /// The stages, in start order.
     #[serde(rename = "stage", default)]
     pub stages: Vec<StageConfig>,
@@ -238,6 +244,11 @@ impl LaunchConfig {
         Ok(config)
     }
 
+    /// Holds the config's CPU wake-up latency request ([`CpuLatencyRequest`]), if it makes one.
+    pub fn hold_cpu_latency(&self) -> Result<Option<CpuLatencyRequest>> {
+        self.cpu_latency_us.map(CpuLatencyRequest::hold).transpose()
+    }
+
     /// The supervisor's waits, from the config.
     pub fn timeouts(&self) -> Timeouts {
         Timeouts { stop: Duration::from_millis(self.stop_timeout_ms), ready: Duration::from_millis(self.ready_timeout_ms) }
@@ -252,6 +263,9 @@ impl LaunchConfig {
         }
         if self.threads == 0 {
             return Err(Error::config(path, "threads = 0 (need at least 1)"));
+        }
+        if let Some(us) = self.cpu_latency_us.filter(|&us| us > CpuLatencyRequest::MAX_US) {
+            return Err(Error::config(path, format!("cpu_latency_us = {us} (at most {})", CpuLatencyRequest::MAX_US)));
         }
         self.screen.parse::<drow_core::gate::ScreenChoice>().map_err(|e| Error::config(path, format!("screen = {e}")))?;
         let r = &self.restart;
@@ -804,6 +818,8 @@ loop = true
         assert!(e.contains("replicas = 1000000000000") && e.contains("256"), "{e}");
         let e = config("").unwrap_err().to_string();
         assert!(e.contains("no [[stage]]"), "{e}");
+        let e = LaunchConfig::from_toml(&format!("cpu_latency_us = 3000000000\n{BASE}[[stage]]\nbinary = \"x\"\n"), Path::new("l.toml")).unwrap_err().to_string();
+        assert!(e.contains("l.toml") && e.contains("cpu_latency_us = 3000000000") && e.contains("2000000000"), "{e}");
         let e = LaunchConfig::from_toml(&format!("screen = \"s.onnx\"\n{BASE}[[stage]]\nbinary = \"x\"\n"), Path::new("l.toml")).unwrap_err().to_string();
         assert!(e.contains("l.toml") && e.contains("screen = 's.onnx'") && e.contains("M.onnx,MIN_FG"), "{e}");
         let e = LaunchConfig::from_toml(&format!("{}[[stage]]\nbinary = \"x\"\n", BASE.replace("front", "a b")), Path::new("l.toml")).unwrap_err().to_string();
