@@ -6,6 +6,9 @@
 //! between, optionally pushed. Agents follow waypoint routes with a social-force model
 //! (goal attraction, repulsion from people, the robot, walls and furniture), pause and turn,
 //! walk in groups, stand, or sit on chairs.
+// Headings are drawn from -3.14..3.14, not -PI..PI: those draws made the simulated data the
+// shipped models were trained and evaluated on, and PI would move every scene.
+#![allow(clippy::approx_constant)]
 
 use drow_core::dataset::Class;
 use drow_core::pose::wrap_angle;
