@@ -104,6 +104,13 @@ impl OnnxSession {
         if opts.threads > 0 {
             builder = builder.with_intra_threads(opts.threads).map_err(|e| model_err(path, e))?;
         }
+        // The intra-op threads spin between the operators of a run (that pays) but also after it,
+        // by default, waiting for the next: with a screen, the screen's two threads spun while
+        // the temporal network's two ran, on 2 cores, and in a service set they spin through the
+        // time the voting publisher needs its core. Stopped after each run: the screened
+        // drow3-lf-t5-int8 33.5 -> 16.2 ms per scan on 2 threads, a single network unchanged
+        // (`drow bench`, session 43).
+        builder = builder.with_config_entry("session.force_spinning_stop", "1").map_err(|e| model_err(path, e))?;
         if opts.device == Device::Cuda {
             use ort::ep::ExecutionProvider;
             let cuda = ort::ep::CUDA::default();
