@@ -270,9 +270,8 @@ fn main() {
     let frames: usize = env_or("PIPELINE_FRAMES", if measuring { 300 } else { 10 });
     let spin_us: u64 = env_or("PIPELINE_SPIN_US", 1000);
     let watch_all = env_or("PIPELINE_WATCH", String::new()) == "all";
-    let cpu_latency_us = std::env::var("PIPELINE_CPU_LATENCY_US").ok().map(|v| v.parse::<u32>().expect("PIPELINE_CPU_LATENCY_US: microseconds"));
-    let _cpu_latency = cpu_latency_us.map(|us| drow_service::launch::CpuLatencyRequest::hold(us).expect("PIPELINE_CPU_LATENCY_US"));
-    let held = cpu_latency_us.map_or(String::new(), |us| format!(", CPU wake-up latency held at {us} us"));
+    let cpu_latency = drow_service::launch::CpuLatencyRequest::hold_from_env("PIPELINE_CPU_LATENCY_US").expect("PIPELINE_CPU_LATENCY_US");
+    let held = cpu_latency.as_ref().map_or(String::new(), |(us, _)| format!(", CPU wake-up latency held at {us} us"));
     let dir = tempfile::tempdir().unwrap();
     let (seq, seq_prefix) = simulated_sequence(dir.path(), frames);
     let n = seq.sensor.n_beams;

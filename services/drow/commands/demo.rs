@@ -40,11 +40,8 @@ pub struct Args {
     /// the detections that reach the model's operating thresholds and the confirmed tracks.
     #[arg(long)]
     all: bool,
-    /// Hold a CPU wake-up latency of US while the demo runs (as `drow launch --cpu-latency-us`:
-    /// /dev/cpu_dma_latency, root or a udev rule; 0 keeps idle CPUs polling, so a stage that
-    /// sleeps between frames wakes in microseconds).
-    #[arg(long, value_name = "US", value_parser = clap::value_parser!(u32).range(..=i64::from(drow_service::launch::CpuLatencyRequest::MAX_US)))]
-    cpu_latency_us: Option<u32>,
+    #[command(flatten)]
+    cpu_latency: drow_service::launch::CpuLatencyArgs,
     /// Directory of the service binaries (default: next to this `drow`).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -75,7 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(threads) = args.threads {
         config.threads = threads.into();
     }
-    config.cpu_latency_us = args.cpu_latency_us;
+    args.cpu_latency.apply(&mut config);
     // The config's screen is for its model: another model runs with its own unless --screen says.
     match (&args.screen, &args.model) {
         (Some(screen), _) => config.screen = screen.clone(),

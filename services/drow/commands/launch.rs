@@ -1,7 +1,7 @@
 //! `drow launch --config config/launch/NAME.toml`: start the service set and supervise it.
 
 use anyhow::bail;
-use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, CpuLatencyRequest, LaunchConfig, StartWhen};
+use drow_service::launch::{check_binaries, plan, sibling_dir, supervise, CpuLatencyArgs, LaunchConfig, StartWhen};
 use std::path::PathBuf;
 
 /// Start the DROW services of a launch config as child processes, restart the ones that die
@@ -20,10 +20,8 @@ pub struct Args {
     /// Low-latency wait of every stage's inputs, us (overrides the config's spin_us).
     #[arg(long, value_name = "US")]
     spin_us: Option<u64>,
-    /// Hold a CPU wake-up latency of US while the set runs (/dev/cpu_dma_latency: needs root
-    /// or a udev rule; 0 keeps idle CPUs polling; overrides the config's cpu_latency_us).
-    #[arg(long, value_name = "US", value_parser = clap::value_parser!(u32).range(..=i64::from(CpuLatencyRequest::MAX_US)))]
-    cpu_latency_us: Option<u32>,
+    #[command(flatten)]
+    cpu_latency: CpuLatencyArgs,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -31,9 +29,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(us) = args.spin_us {
         config.spin_us = us;
     }
-    if let Some(us) = args.cpu_latency_us {
-        config.cpu_latency_us = Some(us);
-    }
+    args.cpu_latency.apply(&mut config);
     let bin_dir = match args.bin_dir {
         Some(d) => d,
         None => sibling_dir()?,

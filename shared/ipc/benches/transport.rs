@@ -25,6 +25,7 @@
 use criterion::Criterion;
 use drow_core::sensor::SensorProfile;
 use drow_ipc::contract::{monotonic_ns, FrameHeader, Mode, Scans, SensorGeometry, Stage, TensorShape};
+use drow_ipc::cpu_latency::CpuLatencyRequest;
 use drow_ipc::transport::{Next, StageNode, TransportOptions};
 use std::time::{Duration, Instant};
 
@@ -175,10 +176,9 @@ fn main() {
     let mut c = Criterion::default().configure_from_args();
     // `TRANSPORT_CPU_LATENCY_US=N`: every row with idle CPUs held to wake within N us, as
     // `drow launch --cpu-latency-us N` does (root or a udev rule).
-    let cpu_latency = std::env::var("TRANSPORT_CPU_LATENCY_US").ok().map(|v| v.parse::<u32>().expect("TRANSPORT_CPU_LATENCY_US: microseconds"));
-    let _held = cpu_latency.map(|us| drow_ipc::cpu_latency::CpuLatencyRequest::hold(us).expect("TRANSPORT_CPU_LATENCY_US"));
-    if let Some(us) = cpu_latency {
-        println!("transport bench: CPU wake-up latency held at {us} us ({})", drow_ipc::cpu_latency::CpuLatencyRequest::DEVICE);
+    let held = CpuLatencyRequest::hold_from_env("TRANSPORT_CPU_LATENCY_US").expect("TRANSPORT_CPU_LATENCY_US");
+    if let Some((us, _)) = &held {
+        println!("transport bench: CPU wake-up latency held at {us} us ({})", CpuLatencyRequest::DEVICE);
     }
     same_thread(&mut c);
     let fast = Duration::from_micros(500);

@@ -39,6 +39,14 @@ impl CpuLatencyRequest {
         Ok(CpuLatencyRequest { _device: device })
     }
 
+    /// Holds the request that the environment variable `var` names in microseconds, if it is
+    /// set (the benches' `*_CPU_LATENCY_US`): the value and the request.
+    pub fn hold_from_env(var: &str) -> Result<Option<(u32, Self)>> {
+        let Ok(text) = std::env::var(var) else { return Ok(None) };
+        let us = text.parse::<u32>().map_err(|e| Error::Invalid(format!("{var}={text}: not microseconds ({e})")))?;
+        Ok(Some((us, Self::hold(us)?)))
+    }
+
     /// The machine's current latency limit (the smallest request held), us, if it can be read.
     pub fn current() -> Option<u32> {
         use std::io::Read;

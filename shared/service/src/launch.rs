@@ -421,6 +421,25 @@ pub struct LaunchSummary {
     pub failed: bool,
 }
 
+/// `--cpu-latency-us US` of the commands that run a set (`drow launch`, `drow demo`).
+#[derive(Clone, Debug, clap::Args)]
+pub struct CpuLatencyArgs {
+    /// Hold a CPU wake-up latency of US while the set runs (/dev/cpu_dma_latency: needs root or
+    /// a udev rule; 0 keeps idle CPUs polling, so a stage that sleeps between frames wakes in
+    /// microseconds; overrides the config's cpu_latency_us).
+    #[arg(long, value_name = "US", value_parser = clap::value_parser!(u32).range(..=i64::from(CpuLatencyRequest::MAX_US)))]
+    pub cpu_latency_us: Option<u32>,
+}
+
+impl CpuLatencyArgs {
+    /// Puts the flag, if given, into `config`.
+    pub fn apply(&self, config: &mut LaunchConfig) {
+        if let Some(us) = self.cpu_latency_us {
+            config.cpu_latency_us = Some(us);
+        }
+    }
+}
+
 /// How long the supervisor waits for its children.
 #[derive(Clone, Copy, Debug)]
 pub struct Timeouts {
@@ -435,13 +454,15 @@ pub struct Timeouts {
 /// sending side only, and receiving is one non-blocking `recv`.
 struct ReadySocket {
     socket: UnixDatagram,
+    /// Where it is bound: the child's `NOTIFY_SOCKET`.
+    path: PathBuf,
 }
 
 impl ReadySocket {
-    fn bind(path: &Path) -> std::io::Result<Self> {
-        let socket = UnixDatagram::bind(path)?;
+    fn bind(path: PathBuf) -> std::io::Result<Self> {
+        let socket = UnixDatagram::bind(&path)?;
         socket.set_nonblocking(true)?;
-        Ok(ReadySocket { socket })
+        Ok(ReadySocket { socket, path })
     }
 
     /// Reads what has come; true if a datagram said `READY=1`.
@@ -477,7 +498,7 @@ struct Slot {
     startup_failure: Option<(String, u32)>,
     /// Where the child says it is ready (None: the socket could not be made; it counts as ready
     /// once started).
-    notify: Option<(ReadySocket, PathBuf)>,
+    notify: Option<ReadySocket>,
     /// The running child has said it is ready.
     ready: bool,
 }
@@ -586,10 +607,10 @@ pub fn supervise(plans: Vec<Planned>, policy: &RestartPolicy, timeouts: Timeouts
             next_start: (plan.start == StartWhen::AtOnce).then_some(now),
             notify: sockets.as_ref().ok().and_then(|dir| {
                 let path = dir.path().join(format!("{i}.sock"));
-                ReadySocket::bind(&path)
-                    .inspect_err(|e| tracing::warn!("{}: cannot make its readiness socket {} ({e}); it counts as ready once started", plan.label, path.display()))
+                let shown = path.display().to_string();
+                ReadySocket::bind(path)
+                    .inspect_err(|e| tracing::warn!("{}: cannot make its readiness socket {shown} ({e}); it counts as ready once started", plan.label))
                     .ok()
-                    .map(|socket| (socket, path))
             }),
             plan,
             child: None,
@@ -656,9 +677,9 @@ pub fn supervise(plans: Vec<Planned>, policy: &RestartPolicy, timeouts: Timeouts
                 slot.error_line = Arc::default();
                 let restart = slot.restarts + u32::from(slot.last_exit.is_some());
                 // What an earlier run said is not this run's readiness.
-                let notify_socket = slot.notify.as_ref().map(|(socket, path)| {
+                let notify_socket = slot.notify.as_ref().map(|socket| {
                     socket.said_ready();
-                    path.as_path()
+                    socket.path.as_path()
                 });
                 match spawn(&slot.plan, restart, &slot.error_line, notify_socket) {
                     Ok((child, forwarder)) => {
@@ -679,7 +700,7 @@ pub fn supervise(plans: Vec<Planned>, policy: &RestartPolicy, timeouts: Timeouts
             }
         }
         for slot in slots.iter_mut().filter(|s| s.child.is_some() && !s.ready) {
-            slot.ready = slot.notify.as_ref().is_none_or(|(socket, _)| socket.said_ready());
+            slot.ready = slot.notify.as_ref().is_none_or(ReadySocket::said_ready);
             if slot.ready {
                 tracing::debug!("{} is ready ({:?} after its start)", slot.plan.label, slot.started.elapsed());
             }
