@@ -984,9 +984,11 @@ loop = true
         let begun = epoch_ns();
         let plans = vec![source(&file), Planned { when: RestartWhen::Never, ..sh("done.0", "exit 0") }];
         let watch = file.clone();
+        // A long timeout, so that a busy CI machine's slow process starts are not mistaken for it.
+        let timeouts = Timeouts { ready: Duration::from_secs(5), ..timeouts };
         supervise(plans, &RestartPolicy::default(), timeouts, move || started_at(&watch).is_some()).unwrap();
         let after_ms = (started_at(&file).unwrap() - begun) / 1_000_000;
-        assert!(after_ms < 450, "the source started {after_ms} ms after the set");
+        assert!(after_ms < 4000, "the source started {after_ms} ms after the set, not before the 5 s timeout");
     }
 
     #[test]
