@@ -29,3 +29,40 @@ fn drow_bench_times_the_named_models_and_names_the_cpu() {
     let err = drow_err(&["bench", "--models", "no-such-model", "--frames", "1"]);
     assert!(err.contains("no-such-model"), "{err}");
 }
+
+/// `DROW_CPU_LEVEL=x86-64-v3`: the kernels of an AVX2 CPU without VNNI (how the README's rows
+/// for such CPUs are measured); the machine line says which features ONNX Runtime saw and that
+/// the rest was hidden, and a level that is no level is one clear error on every CPU.
+#[test]
+fn drow_bench_under_a_hidden_cpu_level_names_it_and_sees_avx2_only() {
+    let run = |level: &str, json: &std::path::Path| {
+        std::process::Command::new(bin("drow"))
+            .args(["bench", "--models", "drow3-t1-int8", "--threads", "1", "--frames", "2", "--warmup", "1", "--json", json.to_str().unwrap()])
+            .env("DROW_CPU_LEVEL", level)
+            .output()
+            .expect("drow binary runs")
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let out = run("avx2", &json);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("drow: error: DROW_CPU_LEVEL=\"avx2\"") && stderr.contains("x86-64-v3"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+
+    if let Err(e) = drow_runtime::cpu_level::cpuid_faulting() {
+        eprintln!("SKIPPED drow bench under DROW_CPU_LEVEL=x86-64-v3: {e}");
+        return;
+    }
+    let out = run("x86-64-v3", &json);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&out.stderr));
+    let machine = stdout.lines().find(|l| l.starts_with("machine: ")).unwrap_or_else(|| panic!("{stdout}"));
+    assert!(machine.contains("DROW_CPU_LEVEL=x86-64-v3") && !machine.contains("avx512") && !machine.contains("vnni"), "{machine}");
+    // ONNX Runtime read CPUID through the handler, at start-up only.
+    let emulated: u64 = stdout.lines().find_map(|l| l.strip_prefix("cpuid instructions emulated: ")).and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("{stdout}"));
+    assert!(emulated > 0, "{stdout}");
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(doc["machine"]["cpu_level"], "x86-64-v3");
+    let isa: Vec<&str> = doc["machine"]["isa"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert!(!isa.contains(&"avx512f") && !isa.contains(&"avx512_vnni") && !isa.contains(&"avx_vnni"), "{isa:?}");
+}

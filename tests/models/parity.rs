@@ -79,8 +79,10 @@ fn shipped_models_match_their_pytorch_outputs() {
         .map(|rd| rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|e| e == "onnx")).collect())
         .unwrap_or_default();
     models.sort();
-    // Which kernels ONNX Runtime could pick here (the emulated run below reads this line).
-    eprintln!("{CPU_LINE} {}", cpu_features());
+    // Which kernels ONNX Runtime could pick here (the runs below read this line), after
+    // `DROW_CPU_LEVEL` where it is set, as loading ONNX Runtime applies it.
+    drow_runtime::cpu_level::apply_from_env().unwrap_or_else(|e| panic!("{e}"));
+    eprintln!("{CPU_LINE} {}", drow_runtime::cpu_level::visible_isa().join(" "));
     if models.is_empty() {
         eprintln!("SKIPPED shipped_models_match_their_pytorch_outputs: no *.onnx in {}", dir.display());
         return;
@@ -94,40 +96,61 @@ fn shipped_models_match_their_pytorch_outputs() {
 /// Starts the line that names the CPU features the parity run saw.
 const CPU_LINE: &str = "parity CPU features:";
 
-fn cpu_features() -> String {
-    let f = [
-        ("avx2", std::arch::is_x86_feature_detected!("avx2")),
-        ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
-        ("avx512vnni", std::arch::is_x86_feature_detected!("avx512vnni")),
-        ("avxvnni", std::arch::is_x86_feature_detected!("avxvnni")),
-    ];
-    f.iter().map(|(name, on)| format!("{name}={on}")).collect::<Vec<_>>().join(" ")
-}
-
 /// The emulated CPU: AMD's Zen 2 as QEMU models it (AVX2 and FMA, no AVX-512, no VNNI), the
 /// kind of robot PC whose int8 kernels saturate 8-bit weights.
 const EMULATED_CPU: &str = "EPYC-Rome";
 
-#[test]
-fn shipped_models_match_their_pytorch_outputs_on_a_cpu_without_avx512_or_vnni() {
-    let Some(qemu) = std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default()).map(|d| d.join("qemu-x86_64")).find(|p| p.exists()) else {
-        eprintln!("SKIPPED the emulated-CPU parity check: no qemu-x86_64 on PATH (scripts/setup.sh --test installs Debian's qemu-user)");
-        return;
-    };
-    // This test binary again, the one test above, every instruction emulated (about a minute).
-    let out = std::process::Command::new(&qemu)
-        .args(["-cpu", EMULATED_CPU])
-        .arg(std::env::current_exe().unwrap())
+/// Runs the test above in `cmd` (this test binary, under an emulator or a hidden CPU level) and
+/// checks that it saw AVX2 but no AVX-512 or VNNI and passed; returns its per-model lines.
+fn parity_elsewhere(mut cmd: std::process::Command, what: &str) -> Vec<String> {
+    let out = cmd
         .args(["--exact", "parity::shipped_models_match_their_pytorch_outputs", "--nocapture", "--test-threads", "1"])
         .output()
-        .expect("qemu-x86_64 runs");
+        .unwrap_or_else(|e| panic!("{what}: {e}"));
     let text = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
-    let features = text.lines().find(|l| l.starts_with(CPU_LINE)).unwrap_or_else(|| panic!("the emulated run printed no '{CPU_LINE}' line:\n{text}"));
-    for absent in ["avx512f=false", "avx512vnni=false", "avxvnni=false"] {
-        assert!(features.contains(absent), "qemu -cpu {EMULATED_CPU} still offers more than AVX2 ({features})");
+    let features = text.lines().find(|l| l.starts_with(CPU_LINE)).unwrap_or_else(|| panic!("{what} printed no '{CPU_LINE}' line:\n{text}"));
+    let seen: Vec<&str> = features[CPU_LINE.len()..].split_whitespace().collect();
+    for absent in ["avx512f", "avx512_vnni", "avx_vnni", "amx_int8"] {
+        assert!(!seen.contains(&absent), "{what} still offers more than AVX2 ({features})");
     }
-    assert!(features.contains("avx2=true"), "qemu -cpu {EMULATED_CPU}: {features}");
-    let report: Vec<&str> = text.lines().filter(|l| l.contains(": parity probs") || l.contains("deviates")).collect();
-    assert!(out.status.success() && text.contains("1 passed"), "on an emulated {EMULATED_CPU} ({features}):\n{}\n{text}", report.join("\n"));
-    eprintln!("emulated {EMULATED_CPU} ({features}):\n{}", report.join("\n"));
+    assert!(seen.contains(&"avx2"), "{what}: {features}");
+    let report: Vec<String> = text.lines().filter(|l| l.contains(": parity probs") || l.contains("deviates")).map(String::from).collect();
+    assert!(out.status.success() && text.contains("1 passed"), "{what} ({features}):\n{}\n{text}", report.join("\n"));
+    eprintln!("{what} ({features}):\n{}", report.join("\n"));
+    report
+}
+
+/// The kernels of a CPU without AVX-512 or VNNI, two ways where this machine has them: QEMU's
+/// user-mode emulation of a Zen 2 (every instruction emulated, about a minute), and this CPU
+/// with AVX-512 and VNNI hidden from the process (`DROW_CPU_LEVEL=x86-64-v3`, CPUID faulting,
+/// native speed: how `drow bench` measures such a CPU's speed). Both must pass, and where both
+/// ran they must give the same outputs, which shows the hidden level picks a Zen 2's kernels.
+#[test]
+fn shipped_models_match_their_pytorch_outputs_on_a_cpu_without_avx512_or_vnni() {
+    let qemu = std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default()).map(|d| d.join("qemu-x86_64")).find(|p| p.exists());
+    let emulated = match qemu {
+        Some(qemu) => {
+            let mut cmd = std::process::Command::new(qemu);
+            cmd.args(["-cpu", EMULATED_CPU]).arg(std::env::current_exe().unwrap()).env_remove(drow_runtime::cpu_level::ENV_VAR);
+            Some(parity_elsewhere(cmd, &format!("an emulated {EMULATED_CPU}")))
+        }
+        None => {
+            eprintln!("SKIPPED the emulated-CPU parity check: no qemu-x86_64 on PATH (scripts/setup.sh --test installs Debian's qemu-user)");
+            None
+        }
+    };
+    let hidden = match drow_runtime::cpu_level::cpuid_faulting() {
+        Ok(()) => {
+            let mut cmd = std::process::Command::new(std::env::current_exe().unwrap());
+            cmd.env(drow_runtime::cpu_level::ENV_VAR, "x86-64-v3");
+            Some(parity_elsewhere(cmd, "this CPU with DROW_CPU_LEVEL=x86-64-v3"))
+        }
+        Err(e) => {
+            eprintln!("SKIPPED the parity check with AVX-512 and VNNI hidden: {e}");
+            None
+        }
+    };
+    if let (Some(emulated), Some(hidden)) = (emulated, hidden) {
+        assert_eq!(hidden, emulated, "DROW_CPU_LEVEL=x86-64-v3 here and an emulated {EMULATED_CPU} ran different kernels");
+    }
 }

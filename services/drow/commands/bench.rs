@@ -74,28 +74,23 @@ struct Row {
 struct Machine {
     cpu: String,
     cores: usize,
+    /// The features that decide ONNX Runtime's kernels (AVX2: fp32, int8 via u8s8; AVX-512,
+    /// VNNI, AMX), as this process sees them.
     isa: Vec<&'static str>,
+    /// `DROW_CPU_LEVEL`, where it hides some of them.
+    cpu_level: Option<&'static str>,
 }
 
-fn machine() -> Machine {
+fn machine() -> anyhow::Result<Machine> {
+    let level = drow_runtime::cpu_level::apply_from_env()?;
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    let field = |name: &str| {
-        info.lines()
-            .find(|l| l.starts_with(name))
-            .and_then(|l| l.split_once(':'))
-            .map(|(_, v)| v.trim().to_string())
-            .unwrap_or_default()
-    };
-    let flags = field("flags");
-    let flags: Vec<&str> = flags.split_whitespace().collect();
-    // What decides ONNX Runtime's kernels here: AVX2 (fp32, int8 via u8s8), AVX-512, VNNI, AMX.
-    let isa = ["avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "amx_int8"].into_iter().filter(|f| flags.contains(f)).collect();
-    let cpu = field("model name");
-    Machine {
-        cpu: if cpu.is_empty() { "unknown CPU".into() } else { cpu },
+    let cpu = info.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string());
+    Ok(Machine {
+        cpu: cpu.filter(|c| !c.is_empty()).unwrap_or_else(|| "unknown CPU".into()),
         cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
-        isa,
-    }
+        isa: drow_runtime::cpu_level::visible_isa(),
+        cpu_level: level.map(|l| l.name()),
+    })
 }
 
 fn simulated(sensor: &SensorProfile, world: &str, frames: usize) -> anyhow::Result<Sequence> {
@@ -167,12 +162,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let sensor = SensorProfile::load(&args.sensor)?;
     let seq = simulated(&sensor, &args.world, args.frames + args.warmup)?;
-    let m = machine();
+    let m = machine()?;
     println!(
         "drow bench: {} scans of a simulated {} ({} beams, {:.1} Hz), world {}, {} warm-up scans left out",
         args.frames, sensor.name, sensor.n_beams, sensor.rate_hz, args.world, args.warmup
     );
-    println!("machine: {}, {} cores, {}", m.cpu, m.cores, if m.isa.is_empty() { "no AVX2".to_string() } else { m.isa.join(" ") });
+    let isa = if m.isa.is_empty() { "no AVX2".to_string() } else { m.isa.join(" ") };
+    let level = m.cpu_level.map_or_else(String::new, |l| format!(" (DROW_CPU_LEVEL={l}: what is above it hidden from ONNX Runtime)"));
+    println!("machine: {}, {} cores, {isa}{level}", m.cpu, m.cores);
     println!(
         "{:<22} {:<9} {:>2} {:>7} {:>9} {:>9} {:>7} {:>10} {:>17} {:>10}",
         "model", "precision", "T", "threads", "p50 ms", "p90 ms", "Hz", "voting ms", "beams evaluated", "gate"
@@ -194,6 +191,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
             rows.push(r);
         }
+    }
+    if m.cpu_level.is_some() {
+        // Each one is a trap; a count that grew with the frames would be a cost in the rows.
+        println!("cpuid instructions emulated: {}", drow_runtime::cpu_level::emulated_cpuid_count());
     }
     if let Some(path) = &args.json {
         let doc = serde_json::json!({ "machine": m, "sensor": sensor.name, "world": args.world, "rows": rows });

@@ -68,7 +68,10 @@ pub fn find_dylib(explicit: Option<&Path>) -> Result<PathBuf> {
 }
 
 /// The process-wide ONNX Runtime environment (ONNX Runtime allows only one per process).
+/// Honours `DROW_CPU_LEVEL` first ([`crate::cpu_level`]) in the calling thread, which then
+/// loads the library or opens sessions and starts their threads.
 pub fn environment(dylib: Option<&Path>) -> Result<&'static ort::environment::Environment> {
+    crate::cpu_level::apply_from_env()?;
     let env = ENV.get_or_init(|| {
         let path = find_dylib(dylib).map_err(|e| e.to_string())?;
         let builder = ort::init_from(&path).map_err(|e| format!("loading ONNX Runtime from {}: {e}", path.display()))?;
