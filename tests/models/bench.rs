@@ -66,3 +66,32 @@ fn drow_bench_under_a_hidden_cpu_level_names_it_and_sees_avx2_only() {
     let isa: Vec<&str> = doc["machine"]["isa"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
     assert!(!isa.contains(&"avx512f") && !isa.contains(&"avx512_vnni") && !isa.contains(&"avx_vnni"), "{isa:?}");
 }
+
+/// `DROW_ORT_PROFILE=DIR/`: each session's per-operator profile (Chrome trace JSON) lands in
+/// DIR when the session closes; a directory that is not there is one clear error.
+#[test]
+fn drow_ort_profile_writes_each_sessions_operator_trace() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |prefix: &str| {
+        std::process::Command::new(bin("drow"))
+            .args(["bench", "--models", "drow3-t1-w25", "--threads", "1", "--frames", "2", "--warmup", "1", "--screen", "off"])
+            .env("DROW_ORT_PROFILE", prefix)
+            .output()
+            .expect("drow binary runs")
+    };
+    let out = run(&format!("{}/", dir.path().display()));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let traces: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(traces.len(), 1, "{traces:?}");
+    let name = traces[0].file_name().unwrap().to_string_lossy().into_owned();
+    assert!(name.starts_with("drow3-t1-w25") && name.ends_with(".json"), "{name}");
+    let events: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(&traces[0]).unwrap()).unwrap();
+    // 3 warm-up and 2 timed scans, one model run each, and the convolutions inside them.
+    let runs = events.iter().filter(|e| e["name"] == "model_run").count();
+    let convs = events.iter().filter(|e| e["cat"] == "Node" && e["args"]["op_name"] == "Conv").count();
+    assert!(runs >= 3 && convs >= runs, "{runs} runs, {convs} convolutions in {name}");
+
+    let out = run(&format!("{}/missing/", dir.path().display()));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("DROW_ORT_PROFILE") && stderr.contains("missing") && !stderr.contains("panicked"), "{stderr}");
+}

@@ -87,6 +87,25 @@ pub struct OnnxSession {
     /// Every input's name and declared shape (-1 for dynamic dimensions), in the graph's order.
     inputs: Vec<(String, Vec<i64>)>,
     outputs: Vec<String>,
+    /// ONNX Runtime's own per-operator profile is being recorded (`DROW_ORT_PROFILE`).
+    profiling: bool,
+}
+
+/// `DROW_ORT_PROFILE=PREFIX`: every session records ONNX Runtime's per-operator profile
+/// (Chrome trace JSON: chrome://tracing, Perfetto) into `PREFIX<model>_<time>.json`, written when
+/// the session closes; a `PREFIX` ending in `/` names a directory, which must exist.
+pub const PROFILE_ENV_VAR: &str = "DROW_ORT_PROFILE";
+
+impl Drop for OnnxSession {
+    fn drop(&mut self) {
+        if self.profiling {
+            match self.session.end_profiling() {
+                Ok(file) if Path::new(&file).is_file() => tracing::info!("ONNX Runtime profile of {} written to {file}", self.path.display()),
+                Ok(file) => tracing::warn!("{PROFILE_ENV_VAR}: the profile of {} was not written to {file}", self.path.display()),
+                Err(e) => tracing::warn!("{PROFILE_ENV_VAR}: the profile of {} was not written: {e}", self.path.display()),
+            }
+        }
+    }
 }
 
 /// One input of [`OnnxSession::run_inputs`]: name, values, shape.
@@ -114,6 +133,18 @@ impl OnnxSession {
         // drow3-lf-t5-int8 33.5 -> 16.2 ms per scan on 2 threads, a single network unchanged
         // (`drow bench`, session 43).
         builder = builder.with_config_entry("session.force_spinning_stop", "1").map_err(|e| model_err(path, e))?;
+        let profile = std::env::var_os(PROFILE_ENV_VAR).filter(|p| !p.is_empty());
+        if let Some(prefix) = &profile {
+            let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let mut file = prefix.clone();
+            file.push(&stem);
+            let file = PathBuf::from(file);
+            // ONNX Runtime would say it wrote a profile into a directory that is not there.
+            if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty() && !d.is_dir()) {
+                return Err(Error::Invalid(format!("{PROFILE_ENV_VAR}={}: directory {} does not exist", prefix.to_string_lossy(), dir.display())));
+            }
+            builder = builder.with_profiling(&file).map_err(|e| model_err(path, format!("{PROFILE_ENV_VAR}: {e}")))?;
+        }
         if opts.device == Device::Cuda {
             use ort::ep::ExecutionProvider;
             let cuda = ort::ep::CUDA::default();
@@ -148,7 +179,7 @@ impl OnnxSession {
                 return Err(model_err(path, format!("model has no output '{req}' (outputs: {})", names.join(", "))));
             }
         }
-        Ok(OnnxSession { session, path: path.to_path_buf(), inputs, outputs: names })
+        Ok(OnnxSession { session, path: path.to_path_buf(), inputs, outputs: names, profiling: profile.is_some() })
     }
 
     pub fn path(&self) -> &Path {
