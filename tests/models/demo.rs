@@ -28,7 +28,7 @@ fn demo_detects_persons(args: &[&str], model: &str) -> String {
 fn the_demo_detects_persons_with_the_screened_temporal_model_and_reports_latency() {
     let stdout = demo_detects_persons(&[], "drow3-lf-t5-int8");
     let screened = stdout.lines().find(|l| l.starts_with("inference-worker: beam gate off, screen ")).unwrap_or_default();
-    assert!(screened.contains("drow3-t1-w25.onnx at foreground 0.01"), "the worker ran config/demo.toml's screen:\n{stdout}");
+    assert!(screened.contains("drow3-t1-w25-int8.onnx at foreground 0.01"), "the worker ran config/demo.toml's screen:\n{stdout}");
     // The simulator starts once the set is ready, so its first scan finds the inference worker
     // listening (a real-time stream waits for nobody: before, the worker was still loading its
     // two models and missed it).

@@ -23,7 +23,7 @@ pub struct Args {
     #[arg(long, default_value_t = 15.0)]
     duration: f64,
     /// Model instead of config/demo.toml's (the shipped drow3-lf-t5-int8, screened by
-    /// drow3-t1-w25 at 0.01); it runs with its own screen, if any, unless --screen is given.
+    /// drow3-t1-w25-int8 at 0.01); it runs with its own screen, if any, unless --screen is given.
     #[arg(long, value_name = "M.onnx")]
     model: Option<String>,
     /// Screening network of the model, for the inference worker: `M.onnx,MIN_FG` (a file or a
