@@ -139,22 +139,22 @@ pub fn visible_isa() -> Vec<&'static str> {
 
 #[cfg(all(target_os = "linux", target_arch = "x86_64"))]
 mod imp {
-    use super::{CpuLevel, ENV_VAR};
+    use super::{CpuLevel, Hidden, ENV_VAR};
     use drow_core::error::{Error, Result};
     use std::arch::x86_64::{CpuidResult, __cpuid_count};
-    use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
-    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::{Mutex, OnceLock};
 
     const ARCH_GET_CPUID: libc::c_int = 0x1011;
     const ARCH_SET_CPUID: libc::c_int = 0x1012;
 
-    /// The masks the handler applies (0: none installed yet), one `CpuLevel` per process.
-    static HIDDEN: [AtomicU32; 5] = [const { AtomicU32::new(0) }; 5];
+    /// The bits the handler clears, set once before it is installed (one level per process).
+    static HIDDEN: OnceLock<Hidden> = OnceLock::new();
     static LEVEL: Mutex<Option<CpuLevel>> = Mutex::new(None);
     static EMULATED: AtomicU64 = AtomicU64::new(0);
     /// The SIGSEGV action before ours (Rust's stack-overflow handler, or the default), for
-    /// every fault that is not a `cpuid`.
-    static mut PREVIOUS: Option<libc::sigaction> = None;
+    /// every fault that is not a `cpuid`; set before the handler is installed.
+    static PREVIOUS: OnceLock<libc::sigaction> = OnceLock::new();
 
     fn set_faulting(on: bool) -> libc::c_long {
         // SAFETY: arch_prctl with an integer argument changes only this thread's CPUID faulting.
@@ -170,10 +170,7 @@ mod imp {
             Some(_) => {}
             None => {
                 probe()?;
-                let h = level.hidden();
-                for (slot, v) in HIDDEN.iter().zip([h.ebx, h.ecx, h.edx, h.sub1_eax, h.sub1_edx]) {
-                    slot.store(v, Ordering::SeqCst);
-                }
+                let _ = HIDDEN.set(level.hidden());
                 install_handler()?;
                 *installed = Some(level);
             }
@@ -202,8 +199,7 @@ mod imp {
 
     fn install_handler() -> Result<()> {
         // SAFETY: a zeroed sigaction is a valid "no flags, empty mask"; the handler only reads
-        // its context, makes two arch_prctl calls and writes registers of the interrupted
-        // context; PREVIOUS is written once, before the handler can run.
+        // its context, makes two arch_prctl calls and writes registers of the interrupted context.
         unsafe {
             let mut action: libc::sigaction = std::mem::zeroed();
             action.sa_sigaction = on_sigsegv as *const () as usize;
@@ -213,7 +209,7 @@ mod imp {
             if libc::sigaction(libc::SIGSEGV, std::ptr::null(), &mut previous) != 0 {
                 return Err(Error::Invalid(format!("{ENV_VAR}: reading the SIGSEGV action: {}", std::io::Error::last_os_error())));
             }
-            PREVIOUS = Some(previous);
+            let _ = PREVIOUS.set(previous);
             if libc::sigaction(libc::SIGSEGV, &action, std::ptr::null_mut()) != 0 {
                 return Err(Error::Invalid(format!("{ENV_VAR}: installing the CPUID handler: {}", std::io::Error::last_os_error())));
             }
@@ -222,16 +218,16 @@ mod imp {
     }
 
     fn masked(leaf: u32, sub: u32, mut r: CpuidResult) -> CpuidResult {
-        let h = |i: usize| HIDDEN[i].load(Ordering::Relaxed);
+        let Some(h) = HIDDEN.get() else { return r };
         match (leaf, sub) {
             (7, 0) => {
-                r.ebx &= !h(0);
-                r.ecx &= !h(1);
-                r.edx &= !h(2);
+                r.ebx &= !h.ebx;
+                r.ecx &= !h.ecx;
+                r.edx &= !h.edx;
             }
             (7, 1) => {
-                r.eax &= !h(3);
-                r.edx &= !h(4);
+                r.eax &= !h.sub1_eax;
+                r.edx &= !h.sub1_edx;
             }
             _ => {}
         }
@@ -264,8 +260,7 @@ mod imp {
                 return;
             }
             // Any other fault: what would have happened without us.
-            #[allow(static_mut_refs)]
-            match PREVIOUS {
+            match PREVIOUS.get().copied() {
                 Some(prev) if prev.sa_sigaction != libc::SIG_DFL && prev.sa_sigaction != libc::SIG_IGN => {
                     if prev.sa_flags & libc::SA_SIGINFO != 0 {
                         let f: extern "C" fn(libc::c_int, *mut libc::siginfo_t, *mut libc::c_void) = std::mem::transmute(prev.sa_sigaction);
