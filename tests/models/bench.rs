@@ -30,9 +30,10 @@ fn drow_bench_times_the_named_models_and_names_the_cpu() {
     assert!(err.contains("no-such-model"), "{err}");
 }
 
-/// `DROW_CPU_LEVEL=x86-64-v3`: the kernels of an AVX2 CPU without VNNI (how the README's rows
-/// for such CPUs are measured); the machine line says which features ONNX Runtime saw and that
-/// the rest was hidden, and a level that is no level is one clear error on every CPU.
+/// `DROW_CPU_LEVEL=x86-64-v3` (or `--cpu-level x86-64-v3`): the kernels of an AVX2 CPU without
+/// VNNI (how the README's rows for such CPUs are measured); the machine line says which
+/// features ONNX Runtime saw and that the rest was hidden, and a level that is no level is one
+/// clear error on every CPU.
 #[test]
 fn drow_bench_under_a_hidden_cpu_level_names_it_and_sees_avx2_only() {
     let run = |level: &str, json: &std::path::Path| {
@@ -53,7 +54,16 @@ fn drow_bench_under_a_hidden_cpu_level_names_it_and_sees_avx2_only() {
         eprintln!("SKIPPED drow bench under DROW_CPU_LEVEL=x86-64-v3: {e}");
         return;
     }
-    let out = run("x86-64-v3", &json);
+    // The flag sets the variable for the command (and the services it would start).
+    let flagged = drow(&["bench", "--models", "drow3-t1-int8", "--frames", "1", "--cpu-level", "avx2"]);
+    let stderr = String::from_utf8_lossy(&flagged.stderr);
+    assert!(flagged.status.code() == Some(2) && stderr.contains("expected x86-64-v3"), "{stderr}");
+    let out = std::process::Command::new(bin("drow"))
+        .args(["bench", "--models", "drow3-t1-int8", "--threads", "1", "--frames", "2", "--warmup", "1", "--json", json.to_str().unwrap()])
+        .args(["--cpu-level", "x86-64-v3"])
+        .env_remove("DROW_CPU_LEVEL")
+        .output()
+        .expect("drow binary runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&out.stderr));
     let machine = stdout.lines().find(|l| l.starts_with("machine: ")).unwrap_or_else(|| panic!("{stdout}"));

@@ -163,20 +163,24 @@ mod imp {
 
     pub fn apply(level: CpuLevel) -> Result<()> {
         let mut installed = LEVEL.lock().unwrap_or_else(|e| e.into_inner());
-        match *installed {
+        let first = match *installed {
             Some(l) if l != level => {
                 return Err(Error::Invalid(format!("{ENV_VAR}: {} applied already, cannot switch to {}", l.name(), level.name())))
             }
-            Some(_) => {}
+            Some(_) => false,
             None => {
                 probe()?;
                 let _ = HIDDEN.set(level.hidden());
                 install_handler()?;
                 *installed = Some(level);
+                true
             }
-        }
+        };
         if set_faulting(true) < 0 {
             return Err(unsupported());
+        }
+        if first {
+            tracing::info!("{ENV_VAR}={}: ONNX Runtime sees this CPU as {}", level.name(), visible_isa().join(" "));
         }
         Ok(())
     }
