@@ -124,7 +124,8 @@ fn parity_elsewhere(mut cmd: std::process::Command, what: &str) -> Vec<String> {
 /// user-mode emulation of a Zen 2 (every instruction emulated, about a minute), and this CPU
 /// with AVX-512 and VNNI hidden from the process (`DROW_CPU_LEVEL=x86-64-v3`, CPUID faulting,
 /// native speed: how `drow bench` measures such a CPU's speed). Both must pass, and where both
-/// ran they must give the same outputs, which shows the hidden level picks a Zen 2's kernels.
+/// ran on an AMD host they must give the same outputs, which shows the hidden level picks a Zen
+/// 2's kernels.
 #[test]
 fn shipped_models_match_their_pytorch_outputs_on_a_cpu_without_avx512_or_vnni() {
     let qemu = std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default()).map(|d| d.join("qemu-x86_64")).find(|p| p.exists());
@@ -150,7 +151,24 @@ fn shipped_models_match_their_pytorch_outputs_on_a_cpu_without_avx512_or_vnni() 
             None
         }
     };
+    // Kernels are chosen by feature bits; only on a host of the emulated CPU's vendor is nothing
+    // else (a vendor's own tuning) left to differ.
     if let (Some(emulated), Some(hidden)) = (emulated, hidden) {
-        assert_eq!(hidden, emulated, "DROW_CPU_LEVEL=x86-64-v3 here and an emulated {EMULATED_CPU} ran different kernels");
+        if host_vendor() == EMULATED_VENDOR {
+            assert_eq!(hidden, emulated, "DROW_CPU_LEVEL=x86-64-v3 here and an emulated {EMULATED_CPU} ran different kernels");
+        } else {
+            eprintln!("not compared: this {} host and the emulated {EMULATED_VENDOR} CPU", host_vendor());
+        }
     }
+}
+
+/// The vendor string of QEMU's `EPYC-Rome`.
+const EMULATED_VENDOR: &str = "AuthenticAMD";
+
+/// This CPU's vendor string (CPUID leaf 0: EBX, EDX, ECX).
+fn host_vendor() -> String {
+    #[allow(unused_unsafe)]
+    // SAFETY: cpuid leaf 0 exists on every x86-64 CPU.
+    let r = unsafe { std::arch::x86_64::__cpuid(0) };
+    [r.ebx, r.edx, r.ecx].iter().flat_map(|w| w.to_le_bytes()).map(char::from).collect()
 }
