@@ -17,12 +17,11 @@ struct Cli {
     /// starts: x86-64-v3 (AVX2 without AVX-512 or VNNI), x86-64-v3+avxvnni, x86-64-v4 (AVX-512
     /// without VNNI). The same as DROW_CPU_LEVEL=LEVEL in the environment (README, "Speed").
     #[arg(long, global = true, value_name = "LEVEL", value_parser = cpu_level)]
-    cpu_level: Option<String>,
+    cpu_level: Option<drow_runtime::cpu_level::CpuLevel>,
 }
 
-fn cpu_level(value: &str) -> Result<String, String> {
-    let expected = || "expected x86-64-v3, x86-64-v3+avxvnni or x86-64-v4".to_string();
-    drow_runtime::cpu_level::CpuLevel::parse(value).map(|l| l.name().to_string()).map_err(|_| expected())
+fn cpu_level(value: &str) -> Result<drow_runtime::cpu_level::CpuLevel, String> {
+    drow_runtime::cpu_level::CpuLevel::parse(value).map_err(|_| "expected x86-64-v3, x86-64-v3+avxvnni or x86-64-v4".to_string())
 }
 
 #[derive(Subcommand)]
@@ -69,9 +68,9 @@ enum Command {
 fn main() -> ExitCode {
     drow_ipc::logging::init();
     let cli = Cli::parse();
-    if let Some(level) = &cli.cpu_level {
+    if let Some(level) = cli.cpu_level {
         // Before any thread: ONNX Runtime reads it where it is loaded, the services inherit it.
-        std::env::set_var(drow_runtime::cpu_level::ENV_VAR, level);
+        std::env::set_var(drow_runtime::cpu_level::ENV_VAR, level.name());
     }
     // The long-running commands handle a closed output themselves (they must stop their
     // services cleanly); every other command ends silently when its reader goes away.

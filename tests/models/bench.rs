@@ -36,34 +36,35 @@ fn drow_bench_times_the_named_models_and_names_the_cpu() {
 /// clear error on every CPU.
 #[test]
 fn drow_bench_under_a_hidden_cpu_level_names_it_and_sees_avx2_only() {
-    let run = |level: &str, json: &std::path::Path| {
-        std::process::Command::new(bin("drow"))
-            .args(["bench", "--models", "drow3-t1-int8", "--threads", "1", "--frames", "2", "--warmup", "1", "--json", json.to_str().unwrap()])
-            .env("DROW_CPU_LEVEL", level)
-            .output()
-            .expect("drow binary runs")
-    };
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("bench.json");
-    let out = run("avx2", &json);
+    // `drow bench` on drow3-t1-int8 with the level given by `DROW_CPU_LEVEL` or by the flag.
+    let run = |env_level: Option<&str>, flag_level: Option<&str>| {
+        let mut cmd = std::process::Command::new(bin("drow"));
+        cmd.args(["bench", "--models", "drow3-t1-int8", "--threads", "1", "--frames", "2", "--warmup", "1", "--json", json.to_str().unwrap()]);
+        match env_level {
+            Some(level) => cmd.env("DROW_CPU_LEVEL", level),
+            None => cmd.env_remove("DROW_CPU_LEVEL"),
+        };
+        if let Some(level) = flag_level {
+            cmd.args(["--cpu-level", level]);
+        }
+        cmd.output().expect("drow binary runs")
+    };
+    let out = run(Some("avx2"), None);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && stderr.contains("drow: error: DROW_CPU_LEVEL=\"avx2\"") && stderr.contains("x86-64-v3"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
+    let flagged = run(None, Some("avx2"));
+    let stderr = String::from_utf8_lossy(&flagged.stderr);
+    assert!(flagged.status.code() == Some(2) && stderr.contains("expected x86-64-v3"), "{stderr}");
 
     if let Err(e) = drow_runtime::cpu_level::cpuid_faulting() {
         eprintln!("SKIPPED drow bench under DROW_CPU_LEVEL=x86-64-v3: {e}");
         return;
     }
     // The flag sets the variable for the command (and the services it would start).
-    let flagged = drow(&["bench", "--models", "drow3-t1-int8", "--frames", "1", "--cpu-level", "avx2"]);
-    let stderr = String::from_utf8_lossy(&flagged.stderr);
-    assert!(flagged.status.code() == Some(2) && stderr.contains("expected x86-64-v3"), "{stderr}");
-    let out = std::process::Command::new(bin("drow"))
-        .args(["bench", "--models", "drow3-t1-int8", "--threads", "1", "--frames", "2", "--warmup", "1", "--json", json.to_str().unwrap()])
-        .args(["--cpu-level", "x86-64-v3"])
-        .env_remove("DROW_CPU_LEVEL")
-        .output()
-        .expect("drow binary runs");
+    let out = run(None, Some("x86-64-v3"));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}\n{stdout}", String::from_utf8_lossy(&out.stderr));
     let machine = stdout.lines().find(|l| l.starts_with("machine: ")).unwrap_or_else(|| panic!("{stdout}"));

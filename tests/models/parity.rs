@@ -140,7 +140,13 @@ fn shipped_models_match_their_pytorch_outputs_on_a_cpu_without_avx512_or_vnni() 
             None
         }
     };
-    let hidden = match drow_runtime::cpu_level::cpuid_faulting() {
+    // Hiding can only take features away: a host without AVX2 (an Ivy Bridge faults CPUID too)
+    // cannot show ONNX Runtime an AVX2 CPU.
+    let can_hide = drow_runtime::cpu_level::cpuid_faulting().and_then(|()| match drow_runtime::cpu_level::visible_isa().contains(&"avx2") {
+        true => Ok(()),
+        false => Err(drow_core::error::Error::Invalid("this CPU has no AVX2 to keep".into())),
+    });
+    let hidden = match can_hide {
         Ok(()) => {
             let mut cmd = std::process::Command::new(std::env::current_exe().unwrap());
             cmd.env(drow_runtime::cpu_level::ENV_VAR, "x86-64-v3");
